@@ -1,0 +1,211 @@
+"""The whole TFA decision of a robot: sensed points in, velocity out.
+
+Rules:
+1. Pure numpy: no clock, no RNG, no I/O. ``decide_batch`` is the law; ``decide`` is the same law
+   for one robot (a batch of one), so the agent process and the batch simulator run one code.
+2. Frames: everything is in the robot's compass frame (robot at origin, x east, y north).
+
+The law, per robot (paper sections III–V):
+* Aggregation (``mode="aggregate"``): select (s1, s2) among all sensed robots and head for
+  p_g = goal_position(s1, s2). A robot that senses fewer than two robots holds still: TFA has no
+  goal without two neighbours, and the paper assumes every robot has two (section IV).
+* Flocking (``mode="flock"``): SA_d is the open half of the sensing disc toward the target
+  (points with p·u > 0, u the unit vector to the target).
+  - ≥ 2 robots in SA_d: select (s1, s2) among them, as in aggregation;
+  - exactly 1: s1 is a virtual point at ``virtual_distance`` along u and s2 is that robot;
+  - none: head for the target itself.
+  A flocking robot whose reply carries no target falls back to aggregation.
+* Speed. ``constant``: the paper's unit speed (``v_max``) toward p_g, which gives Fig. 3's
+  oscillation; ``proportional``: min(v_max, gain·|p_g|). Both are capped at |p_g|/period so a
+  command held for one control period never overshoots p_g.
+* Obstacles: v = v_tfa + v_max · repulsion (Eq. 1–2), then clipped to v_max.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from agents.avoidance import repulsion
+from agents.neighbours import select_pairs
+from agents.tfa import IRREGULAR_RULES, IrregularRule, goal_position
+
+Mode = Literal["aggregate", "flock"]
+SpeedModel = Literal["constant", "proportional"]
+MODES: tuple[str, ...] = ("aggregate", "flock")
+SPEED_MODELS: tuple[str, ...] = ("constant", "proportional")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Control parameters of one robot.
+
+    Attributes:
+        d_u: Desired side length of the triangles, units (> 0).
+        mode: ``"aggregate"`` or ``"flock"``.
+        speed_model: ``"constant"`` or ``"proportional"``.
+        v_max: Top (and, for ``constant``, cruise) speed, units/s.
+        gain: Proportional gain k of ``proportional``, 1/s.
+        period: The control period in s: how long a command is held. Caps speed at |p_g|/period.
+        margin: Obstacle safety margin d of Eq. (1), units.
+        virtual_distance: Distance of the virtual s1 in flocking, units; None means d_u.
+        irregular_rule: Which sides trigger the centroid; see ``agents.tfa``.
+    """
+
+    d_u: float
+    mode: Mode = "aggregate"
+    speed_model: SpeedModel = "constant"
+    v_max: float = 1.0
+    gain: float = 1.0
+    period: float = 0.1
+    margin: float = 3.0
+    virtual_distance: float | None = None
+    irregular_rule: IrregularRule = "any_side"
+
+    def __post_init__(self) -> None:
+        for name in ("d_u", "v_max", "gain", "period", "margin"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        vd = self.virtual_distance
+        if vd is not None and not (np.isfinite(vd) and vd > 0):
+            raise ValueError(f"virtual_distance must be > 0 or None, got {vd!r}")
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.speed_model not in SPEED_MODELS:
+            raise ValueError(f"speed_model must be one of {SPEED_MODELS}, got {self.speed_model!r}")
+        if self.irregular_rule not in IRREGULAR_RULES:
+            raise ValueError(f"irregular_rule must be one of {IRREGULAR_RULES}")
+
+    @property
+    def flock_distance(self) -> float:
+        return self.d_u if self.virtual_distance is None else float(self.virtual_distance)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What one robot senses, in its compass frame.
+
+    Attributes:
+        neighbours: Shape ``(k, 2)``, sensed robots, units.
+        obstacles: Shape ``(m, 2)``, nearest point of each sensed obstacle, units.
+        target: Shape ``(2,)`` relative target position, or None.
+    """
+
+    neighbours: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+    obstacles: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+    target: NDArray[np.float64] | None = None
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The law's output for a batch of robots.
+
+    Attributes:
+        velocity: Shape ``(n, 2)``, commanded velocity, units/s.
+        goal: Shape ``(n, 2)``, p_g (the target when heading for it; 0 when holding).
+        i1: Shape ``(n,)``, index of s1 among the candidates; -1 when s1 is virtual or absent.
+        i2: Shape ``(n,)``, index of s2 among the candidates; -1 when absent.
+    """
+
+    velocity: NDArray[np.float64]
+    goal: NDArray[np.float64]
+    i1: NDArray[np.intp]
+    i2: NDArray[np.intp]
+
+
+def _take(points: NDArray[np.float64], index: NDArray[np.intp]) -> NDArray[np.float64]:
+    return np.take_along_axis(points, np.maximum(index, 0)[:, None, None], axis=1)[:, 0, :]
+
+
+def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
+                 obstacle_valid: ArrayLike, target: ArrayLike | None,
+                 params: Params) -> Decision:
+    """Runs the TFA law for n robots at once.
+
+    Args:
+        neighbours: Shape ``(n, K, 2)``, padded sensed robots per robot, each in its own frame.
+        neighbour_valid: Shape ``(n, K)``, bool, False for padding.
+        obstacles: Shape ``(n, M, 2)``, padded nearest obstacle points.
+        obstacle_valid: Shape ``(n, M)``, bool.
+        target: Shape ``(n, 2)`` relative target per robot, or None (no target).
+        params: Shared control parameters.
+
+    Returns:
+        The ``Decision`` for every robot.
+    """
+    pts = np.asarray(neighbours, dtype=np.float64)
+    ok = np.asarray(neighbour_valid, dtype=bool)
+    n = pts.shape[0]
+    if pts.shape[1] == 0:  # nobody sensed: one padding column keeps the gathers in bounds
+        pts, ok = np.zeros((n, 1, 2)), np.zeros((n, 1), dtype=bool)
+    flock = params.mode == "flock" and target is not None
+    if flock:
+        tgt = np.asarray(target, dtype=np.float64).reshape(n, 2)
+        tdist = np.hypot(tgt[:, 0], tgt[:, 1])
+        u = tgt / np.where(tdist > 0, tdist, 1.0)[:, None]
+        ahead = ok & (np.einsum("nkd,nd->nk", pts, u) > 0.0)
+    else:
+        ahead = ok
+    count = ahead.sum(axis=1)
+    i1, i2 = select_pairs(pts, ahead)
+    s1 = _take(pts, i1)
+    s2 = _take(pts, i2)
+    if flock:
+        one = count == 1
+        # Exactly one ahead: s1 is the virtual point, s2 the lone robot (found as i1 above).
+        s2 = np.where(one[:, None], s1, s2)
+        s1 = np.where(one[:, None], params.flock_distance * u, s1)
+        i2 = np.where(one, i1, i2)
+        i1 = np.where(one, -1, i1)
+        has_pair = count >= 1
+    else:
+        has_pair = count >= 2
+    goal = goal_position(s1, s2, params.d_u, params.irregular_rule)
+    if flock:
+        goal = np.where(has_pair[:, None], goal, tgt)
+    else:
+        goal = np.where(has_pair[:, None], goal, 0.0)
+    i1 = np.where(count >= (1 if flock else 2), i1, -1)
+    i2 = np.where(has_pair, i2, -1)
+
+    gdist = np.hypot(goal[:, 0], goal[:, 1])
+    if params.speed_model == "constant":
+        speed = np.full(n, params.v_max)
+    else:
+        speed = np.minimum(params.v_max, params.gain * gdist)
+    speed = np.minimum(speed, gdist / params.period)
+    vel = goal / np.where(gdist > 0, gdist, 1.0)[:, None] * speed[:, None]
+
+    obs = np.asarray(obstacles, dtype=np.float64)
+    if obs.size:
+        vel = vel + params.v_max * repulsion(obs, params.margin, obstacle_valid)
+    norm = np.hypot(vel[:, 0], vel[:, 1])
+    vel = vel * np.minimum(1.0, params.v_max / np.where(norm > 0, norm, 1.0))[:, None]
+    return Decision(velocity=vel, goal=goal, i1=i1.astype(np.intp), i2=i2.astype(np.intp))
+
+
+def decide(observation: Observation, params: Params) -> NDArray[np.float64]:
+    """Runs the TFA law for one robot: the same code as ``decide_batch``, for a batch of one.
+
+    Args:
+        observation: What the robot senses, in its compass frame.
+        params: Its control parameters.
+
+    Returns:
+        Shape ``(2,)``: the velocity command, units/s, compass frame.
+
+    Examples:
+        >>> obs = Observation(neighbours=np.array([[10.0, 0.0], [5.0, 8.660254]]))
+        >>> np.round(decide(obs, Params(d_u=10.0)), 6) + 0.0  # already at E_i: hold
+        array([0., 0.])
+    """
+    nb = np.asarray(observation.neighbours, dtype=np.float64).reshape(1, -1, 2)
+    ob = np.asarray(observation.obstacles, dtype=np.float64).reshape(1, -1, 2)
+    tgt = None if observation.target is None else np.asarray(observation.target).reshape(1, 2)
+    out = decide_batch(nb, np.ones(nb.shape[:2], bool), ob, np.ones(ob.shape[:2], bool), tgt,
+                       params)
+    return out.velocity[0]

@@ -1,0 +1,119 @@
+"""Neighbour selection of TFA for swarms of more than three robots (paper, section IV).
+
+Rules:
+1. Pure numpy: no clock, no RNG, no I/O.
+2. Points are sensed positions in the robot frame (robot at the origin), shape ``(k, 2)``.
+
+The rule: s1 is the sensed robot nearest to the robot; s2 is the one (other than s1) that
+minimises the path length robot → s2 → s1, i.e. |p_j| + |p_j − p_s1|. The paper allows any
+choice among ties; we take the lowest index, in both forms below, so they always agree.
+
+Two forms:
+* ``select_pair(points)``: one robot, exact, with the pruning bound: since the path length is at
+  least |p_j|, a candidate farther than the best total so far cannot win.
+* ``select_pairs(points, valid)``: a batch over padded candidate sets, shape ``(..., K, 2)``,
+  exact for the candidates it is given. Callers that cut candidates (e.g. the K nearest) must
+  check ``prune_certified`` to know that no robot outside the cut could have won.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+def select_pair(points: ArrayLike) -> tuple[int, int] | None:
+    """Selects TFA's two neighbours among sensed points.
+
+    Args:
+        points: Shape ``(k, 2)``, sensed positions in the robot frame, units.
+
+    Returns:
+        ``(i1, i2)``, indices into ``points`` of s1 and s2, or None when k < 2.
+
+    Examples:
+        >>> select_pair([[3.0, 0.0], [1.0, 0.0], [0.0, 2.0]])
+        (1, 0)
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(pts) < 2:
+        return None
+    dist = np.hypot(pts[:, 0], pts[:, 1])
+    order = np.argsort(dist, kind="stable")  # ties keep index order
+    i1 = int(order[0])
+    best_total = np.inf
+    best = -1
+    for j in order[1:]:
+        if dist[j] > best_total:  # path >= |p_j| > best: no later candidate can win
+            break
+        total = dist[j] + np.hypot(*(pts[j] - pts[i1]))
+        if total < best_total or (total == best_total and j < best):
+            best_total, best = total, int(j)
+    return i1, best
+
+
+def select_pairs(points: ArrayLike, valid: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Batch form of ``select_pair`` over padded candidate sets.
+
+    Args:
+        points: Shape ``(..., K, 2)``, candidate positions in each robot's frame, units.
+        valid: Shape ``(..., K)``, bool; False marks padding or excluded candidates.
+
+    Returns:
+        ``(i1, i2)``, each of shape ``(...)``: indices along the K axis, -1 where a robot has
+        fewer than one (i1) or two (i2) valid candidates.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    ok = np.asarray(valid, dtype=bool)
+    if pts.shape[-2] == 0:
+        none = np.full(pts.shape[:-2], -1, dtype=np.intp)
+        return none, none.copy()
+    dist = np.where(ok, np.hypot(pts[..., 0], pts[..., 1]), np.inf)
+    i1 = np.argmin(dist, axis=-1)
+    s1 = np.take_along_axis(pts, i1[..., None, None], axis=-2)
+    total = dist + np.hypot(pts[..., 0] - s1[..., 0], pts[..., 1] - s1[..., 1])
+    k = pts.shape[-2]
+    not_s1 = np.arange(k) != i1[..., None]
+    total = np.where(ok & not_s1, total, np.inf)
+    i2 = np.argmin(total, axis=-1)
+    count = ok.sum(axis=-1)
+    i1 = np.where(count >= 1, i1, -1)
+    i2 = np.where(count >= 2, i2, -1)
+    return i1, i2
+
+
+def pair_total(points: ArrayLike, i1: ArrayLike, i2: ArrayLike) -> NDArray[np.float64]:
+    """Path length |p_s2| + |p_s2 − p_s1| of a selection, shape ``(...)``; inf where i2 < 0.
+
+    Args:
+        points: Shape ``(..., K, 2)``.
+        i1: Shape ``(...)``, index of s1 (-1 for none).
+        i2: Shape ``(...)``, index of s2 (-1 for none).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    i1 = np.asarray(i1)
+    i2 = np.asarray(i2)
+    s1 = np.take_along_axis(pts, np.maximum(i1, 0)[..., None, None], axis=-2)[..., 0, :]
+    s2 = np.take_along_axis(pts, np.maximum(i2, 0)[..., None, None], axis=-2)[..., 0, :]
+    total = np.hypot(s2[..., 0], s2[..., 1]) + np.hypot(*np.moveaxis(s2 - s1, -1, 0))
+    return np.where(i2 >= 0, total, np.inf)
+
+
+def prune_certified(total: ArrayLike, cut_radius: ArrayLike) -> NDArray[np.bool_]:
+    """Whether a selection made among the candidates within ``cut_radius`` is exact.
+
+    Any robot outside the cut is farther than ``cut_radius``, so its path length exceeds it;
+    if the best total found is at most ``cut_radius``, no robot outside could have won (ties at
+    exactly the radius are counted as uncertified, to keep lowest-index tie-breaking exact).
+
+    Args:
+        total: Shape ``(...)``, best path length found among the candidates (inf if none).
+        cut_radius: Shape ``(...)``, distance of the nearest robot left out of the candidates
+            (inf when none was left out).
+
+    Returns:
+        Shape ``(...)``, bool.
+    """
+    total = np.asarray(total, dtype=np.float64)
+    cut = np.asarray(cut_radius, dtype=np.float64)
+    return np.isinf(cut) | (total < cut)

@@ -1,0 +1,1 @@
+"""Launch and deployment: the ``tfa`` command line, scenarios, Zenoh profiles and recordings."""

@@ -1,0 +1,371 @@
+"""Every message of the protocol: a frozen dataclass whose encode and decode sit side by side.
+
+Rules:
+1. A message on the wire is one msgpack map with ``"type"`` (the tag below) and ``"v"``
+   (``PROTOCOL_VERSION``) plus its own fields; unknown fields are rejected.
+2. Arrays of points are msgpack ``bin``: float64 little-endian, row-major, shape ``(k, 2)``.
+3. Positions are in length units (the scenario's; metres on hardware), velocities in units/s,
+   times in seconds. Sensed points are in the receiving robot's compass frame: robot at the
+   origin, x east, y north.
+4. ``decode`` never raises anything but ``ProtocolError`` (with a reason from
+   ``protocol.validate.REASONS``), whatever bytes it is given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Self
+
+import msgpack
+import numpy as np
+
+from protocol import validate as v
+from protocol.errors import ProtocolError
+from protocol.keys import MAX_ROBOT_ID, check_robot_id, check_swarm
+
+PROTOCOL_VERSION = 1
+
+#: Default cap on one encoded message (bytes). WorldState of large swarms may raise it.
+MAX_MESSAGE_BYTES = 1 << 20
+MAX_SENSED = 4096
+MAX_OBSTACLES = 1024
+MAX_ROBOTS = 1 << 20
+
+
+def _empty_points() -> np.ndarray:
+    arr = np.zeros((0, 2))
+    arr.setflags(write=False)
+    return arr
+
+
+def _unpack(payload: bytes | bytearray | memoryview, max_bytes: int) -> dict[str, Any]:
+    data = bytes(payload)
+    if len(data) > max_bytes:
+        raise ProtocolError("too-large", f"message of {len(data)} bytes exceeds {max_bytes}")
+    try:
+        obj = msgpack.unpackb(
+            data, raw=False, strict_map_key=True, use_list=True,
+            max_bin_len=max_bytes, max_str_len=max_bytes, max_array_len=MAX_ROBOTS,
+            max_map_len=64, max_ext_len=0,
+        )
+    except Exception as exc:  # msgpack raises many types (ValueError, ExtraData, ...)
+        raise ProtocolError("not-msgpack", f"{type(exc).__name__}: {exc}") from None
+    if not isinstance(obj, dict):
+        raise ProtocolError("not-a-map", f"top level is {type(obj).__name__}, not a map")
+    return obj
+
+
+class Message:
+    """Mixin: ``encode()`` to bytes and ``decode(bytes)`` with full validation."""
+
+    TYPE: ClassVar[str]
+    REQUIRED: ClassVar[tuple[str, ...]]
+    OPTIONAL: ClassVar[tuple[str, ...]] = ()
+    MAX_BYTES: ClassVar[int] = MAX_MESSAGE_BYTES
+
+    def to_map(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    @classmethod
+    def from_map(cls, data: dict[str, Any]) -> Self:
+        raise NotImplementedError
+
+    def encode(self) -> bytes:
+        """Returns the msgpack bytes of this message."""
+        return msgpack.packb({"type": self.TYPE, "v": PROTOCOL_VERSION, **self.to_map()},
+                             use_bin_type=True)
+
+    @classmethod
+    def check_header(cls, data: dict[str, Any]) -> dict[str, Any]:
+        """Checks type, version and field names of a decoded map; returns it without header."""
+        if data.get("type") != cls.TYPE:
+            raise ProtocolError("bad-type", f"expected type {cls.TYPE!r}, got {data.get('type')!r}")
+        if data.get("v") != PROTOCOL_VERSION:
+            raise ProtocolError("bad-version",
+                                f"version {data.get('v')!r}, this side speaks {PROTOCOL_VERSION}")
+        body = {k: val for k, val in data.items() if k not in ("type", "v")}
+        v.check_fields(body, cls.REQUIRED, cls.OPTIONAL, cls.TYPE)
+        return body
+
+    @classmethod
+    def decode(cls, payload: bytes | bytearray | memoryview, max_bytes: int | None = None) -> Self:
+        """Parses and validates ``payload``.
+
+        Raises:
+            ProtocolError: with a counted reason, for anything that is not a valid message.
+        """
+        data = _unpack(payload, max_bytes or cls.MAX_BYTES)
+        return cls.from_map(cls.check_header(data))
+
+
+def _id(value: Any) -> int:
+    v.as_int(value, "id", 0, MAX_ROBOT_ID)
+    return check_robot_id(value)
+
+
+@dataclass(frozen=True)
+class SenseRequest(Message):
+    """An agent's query payload on ``tfa/<swarm>/sense/<id>``.
+
+    Attributes:
+        id: The asking robot; must equal the ``<id>`` of the key.
+        seq: The agent's tick counter, strictly increasing per agent run.
+        t: The agent's monotonic clock in seconds (informational, not comparable across hosts).
+    """
+
+    TYPE: ClassVar[str] = "sense_request"
+    REQUIRED: ClassVar[tuple[str, ...]] = ("id", "seq", "t")
+    id: int
+    seq: int
+    t: float
+
+    def to_map(self) -> dict[str, Any]:
+        return {"id": self.id, "seq": self.seq, "t": float(self.t)}
+
+    @classmethod
+    def from_map(cls, d: dict[str, Any]) -> Self:
+        return cls(id=_id(d["id"]), seq=v.as_int(d["seq"], "seq"),
+                   t=v.as_float(d["t"], "t", 1e12))
+
+
+@dataclass(frozen=True)
+class SenseReply(Message):
+    """What robot ``id`` senses, in its compass frame (robot at origin, x east, y north).
+
+    Attributes:
+        id: The robot the reply is for.
+        seq: Echo of the request's ``seq``.
+        t: World time in seconds when the sensing was taken.
+        neighbours: Shape ``(k, 2)``, relative positions of the robots within SR (self excluded).
+        obstacles: Shape ``(m, 2)``, the nearest point of each obstacle within SR.
+        target: Relative position of the flocking target, or None when the scenario has none.
+    """
+
+    TYPE: ClassVar[str] = "sense_reply"
+    REQUIRED: ClassVar[tuple[str, ...]] = ("id", "seq", "t", "neighbours", "obstacles")
+    OPTIONAL: ClassVar[tuple[str, ...]] = ("target",)
+    id: int
+    seq: int
+    t: float
+    neighbours: np.ndarray = field(default_factory=_empty_points)
+    obstacles: np.ndarray = field(default_factory=_empty_points)
+    target: tuple[float, float] | None = None
+
+    def to_map(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "id": self.id, "seq": self.seq, "t": float(self.t),
+            "neighbours": v.points_to_bin(self.neighbours),
+            "obstacles": v.points_to_bin(self.obstacles),
+        }
+        if self.target is not None:
+            out["target"] = [float(self.target[0]), float(self.target[1])]
+        return out
+
+    @classmethod
+    def from_map(cls, d: dict[str, Any]) -> Self:
+        target = d.get("target")
+        return cls(
+            id=_id(d["id"]), seq=v.as_int(d["seq"], "seq"), t=v.as_float(d["t"], "t", 1e12),
+            neighbours=v.as_points(d["neighbours"], "neighbours", MAX_SENSED),
+            obstacles=v.as_points(d["obstacles"], "obstacles", MAX_OBSTACLES),
+            target=None if target is None else v.as_vec2(target, "target"),
+        )
+
+
+@dataclass(frozen=True)
+class Command(Message):
+    """A velocity command on ``tfa/<swarm>/cmd/<id>``.
+
+    Attributes:
+        id: The commanding robot; must equal the ``<id>`` of the key.
+        seq: The ``seq`` of the sense reply this command answers (audit pairs them).
+        t: The agent's monotonic clock in seconds.
+        vel: ``(vx, vy)`` in units/s, compass frame. The world clamps it to its speed limit.
+    """
+
+    TYPE: ClassVar[str] = "command"
+    REQUIRED: ClassVar[tuple[str, ...]] = ("id", "seq", "t", "vel")
+    id: int
+    seq: int
+    t: float
+    vel: tuple[float, float]
+
+    def to_map(self) -> dict[str, Any]:
+        return {"id": self.id, "seq": self.seq, "t": float(self.t),
+                "vel": [float(self.vel[0]), float(self.vel[1])]}
+
+    @classmethod
+    def from_map(cls, d: dict[str, Any]) -> Self:
+        return cls(id=_id(d["id"]), seq=v.as_int(d["seq"], "seq"), t=v.as_float(d["t"], "t", 1e12),
+                   vel=v.as_vec2(d["vel"], "vel", v.MAX_ABS_SPEED))
+
+
+@dataclass(frozen=True)
+class WorldState(Message):
+    """Ground truth of every body, on ``tfa/<swarm>/world/state`` (and in every recording).
+
+    Attributes:
+        t: World time in seconds since the world started.
+        tick: Physics tick counter.
+        ids: Shape ``(n,)``, robot ids (uint32 on the wire).
+        pos: Shape ``(n, 2)``, positions in the world frame (x east, y north), units.
+        vel: Shape ``(n, 2)``, applied velocities in units/s.
+        alive: Shape ``(n,)``, False for a robot whose agent is gone (its body stays).
+    """
+
+    TYPE: ClassVar[str] = "world_state"
+    REQUIRED: ClassVar[tuple[str, ...]] = ("t", "tick", "ids", "pos", "vel", "alive")
+    MAX_BYTES: ClassVar[int] = 64 << 20
+    t: float
+    tick: int
+    ids: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    alive: np.ndarray
+
+    def to_map(self) -> dict[str, Any]:
+        return {
+            "t": float(self.t), "tick": int(self.tick),
+            "ids": np.asarray(self.ids, dtype="<u4").tobytes(),
+            "pos": v.points_to_bin(self.pos), "vel": v.points_to_bin(self.vel),
+            "alive": np.asarray(self.alive, dtype="u1").tobytes(),
+        }
+
+    @classmethod
+    def from_map(cls, d: dict[str, Any]) -> Self:
+        ids = v.as_uint_array(d["ids"], "ids", "<u4", MAX_ROBOTS)
+        pos = v.as_points(d["pos"], "pos", MAX_ROBOTS)
+        vel = v.as_points(d["vel"], "vel", MAX_ROBOTS, limit=v.MAX_ABS_SPEED)
+        alive = v.as_uint_array(d["alive"], "alive", "u1", MAX_ROBOTS).astype(bool)
+        if not len(ids) == len(pos) == len(vel) == len(alive):
+            raise ProtocolError("bad-field", "ids, pos, vel and alive differ in length")
+        if len(np.unique(ids)) != len(ids):
+            raise ProtocolError("bad-id", "ids are not unique")
+        return cls(t=v.as_float(d["t"], "t", 1e12), tick=v.as_int(d["tick"], "tick"),
+                   ids=ids, pos=pos, vel=vel, alive=alive)
+
+
+@dataclass(frozen=True)
+class WorldInfo(Message):
+    """Static facts of a world, the reply of ``tfa/<swarm>/world/info``.
+
+    Attributes:
+        swarm: The swarm name.
+        scenario: The scenario as TOML text (agents read their control parameters from it).
+        sr: Sensing range in units.
+        tick: Physics tick in seconds.
+        speed_limit: Largest applied speed in units/s.
+        ids: Robot ids this world simulates (or bridges).
+        obstacles: Shape ``(m, 3)``: ``(cx, cy, radius)`` discs in the world frame.
+        target: World-frame target, or None.
+    """
+
+    TYPE: ClassVar[str] = "world_info"
+    REQUIRED: ClassVar[tuple[str, ...]] = ("swarm", "scenario", "sr", "tick", "speed_limit",
+                                           "ids", "obstacles")
+    OPTIONAL: ClassVar[tuple[str, ...]] = ("target",)
+    swarm: str
+    scenario: str
+    sr: float
+    tick: float
+    speed_limit: float
+    ids: tuple[int, ...]
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    target: tuple[float, float] | None = None
+
+    def to_map(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "swarm": self.swarm, "scenario": self.scenario, "sr": float(self.sr),
+            "tick": float(self.tick), "speed_limit": float(self.speed_limit),
+            "ids": [int(i) for i in self.ids],
+            "obstacles": v.points_to_bin(self.obstacles, width=3),
+        }
+        if self.target is not None:
+            out["target"] = [float(self.target[0]), float(self.target[1])]
+        return out
+
+    @classmethod
+    def from_map(cls, d: dict[str, Any]) -> Self:
+        ids = d["ids"]
+        if not isinstance(ids, list) or len(ids) > MAX_ROBOTS:
+            raise ProtocolError("bad-field", "ids must be a list of at most 2**20 robot ids")
+        target = d.get("target")
+        return cls(
+            swarm=check_swarm(d["swarm"]), scenario=v.as_str(d["scenario"], "scenario"),
+            sr=v.as_float(d["sr"], "sr"), tick=v.as_float(d["tick"], "tick"),
+            speed_limit=v.as_float(d["speed_limit"], "speed_limit", v.MAX_ABS_SPEED),
+            ids=tuple(_id(i) for i in ids),
+            obstacles=v.as_points(d["obstacles"], "obstacles", MAX_OBSTACLES, width=3),
+            target=None if target is None else v.as_vec2(target, "target"),
+        )
+
+
+@dataclass(frozen=True)
+class SenseExchange(Message):
+    """One served sense query, published on ``tfa/<swarm>/world/served/<id>`` for recorders.
+
+    Queries are invisible to subscribers, so the world re-publishes each one it answered, but
+    only while a subscriber (a recorder) is matched.
+    """
+
+    TYPE: ClassVar[str] = "sense_exchange"
+    REQUIRED: ClassVar[tuple[str, ...]] = ("request", "reply")
+    request: SenseRequest
+    reply: SenseReply
+
+    def to_map(self) -> dict[str, Any]:
+        return {
+            "request": {"type": SenseRequest.TYPE, "v": PROTOCOL_VERSION, **self.request.to_map()},
+            "reply": {"type": SenseReply.TYPE, "v": PROTOCOL_VERSION, **self.reply.to_map()},
+        }
+
+    @classmethod
+    def from_map(cls, d: dict[str, Any]) -> Self:
+        parts = []
+        for name, kind in (("request", SenseRequest), ("reply", SenseReply)):
+            if not isinstance(d[name], dict):
+                raise ProtocolError("bad-field", f"{name} must be a map")
+            parts.append(kind.from_map(kind.check_header(d[name])))
+        request, reply = parts
+        if request.id != reply.id or request.seq != reply.seq:
+            raise ProtocolError("id-mismatch", "request and reply differ in id or seq")
+        return cls(request=request, reply=reply)
+
+
+@dataclass(frozen=True)
+class LivelinessEvent(Message):
+    """A liveliness token appearing (``put``) or vanishing (``delete``), as a recorder saw it."""
+
+    TYPE: ClassVar[str] = "liveliness"
+    REQUIRED: ClassVar[tuple[str, ...]] = ("key", "kind", "t")
+    key: str
+    kind: str
+    t: float
+
+    def to_map(self) -> dict[str, Any]:
+        return {"key": self.key, "kind": self.kind, "t": float(self.t)}
+
+    @classmethod
+    def from_map(cls, d: dict[str, Any]) -> Self:
+        kind = v.as_str(d["kind"], "kind", 8)
+        if kind not in ("put", "delete"):
+            raise ProtocolError("bad-field", f"kind must be 'put' or 'delete', got {kind!r}")
+        return cls(key=v.as_str(d["key"], "key", 1024), kind=kind,
+                   t=v.as_float(d["t"], "t", 1e12))
+
+
+#: Every message class by its wire tag, for recorders and generic tools.
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    cls.TYPE: cls
+    for cls in (SenseRequest, SenseReply, Command, WorldState, WorldInfo, SenseExchange,
+                LivelinessEvent)
+}
+
+
+def decode_any(payload: bytes | bytearray | memoryview) -> Message:
+    """Decodes a message of any type by its ``"type"`` tag."""
+    data = _unpack(payload, WorldState.MAX_BYTES)
+    kind = MESSAGE_TYPES.get(data.get("type"))  # type: ignore[arg-type]
+    if kind is None:
+        raise ProtocolError("bad-type", f"unknown message type {data.get('type')!r}")
+    return kind.from_map(kind.check_header(data))

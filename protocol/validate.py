@@ -1,0 +1,133 @@
+"""Field checks shared by every message decoder.
+
+Rules:
+1. Each check takes the raw decoded value and the field name, and returns the clean value or
+   raises ``ProtocolError`` with a reason from ``REASONS`` and a detail naming the field.
+2. No check mutates its input; arrays come back as read-only numpy copies.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from protocol.errors import ProtocolError
+
+#: Every rejection reason a decoder can give; receivers count rejections by these.
+REASONS = (
+    "not-msgpack",
+    "too-large",
+    "not-a-map",
+    "bad-type",
+    "bad-version",
+    "missing-field",
+    "unknown-field",
+    "bad-field",
+    "not-finite",
+    "out-of-range",
+    "too-many",
+    "bad-id",
+    "bad-key",
+    "bad-swarm",
+    "id-mismatch",
+)
+
+#: Largest absolute coordinate (length units) or velocity component accepted on the wire.
+MAX_ABS_COORD = 1e6
+MAX_ABS_SPEED = 1e3
+
+
+def as_int(value: Any, field: str, lo: int = 0, hi: int = 2**63 - 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ProtocolError("bad-field", f"{field} must be an integer, got {type(value).__name__}")
+    if not lo <= value <= hi:
+        raise ProtocolError("out-of-range", f"{field}={value} outside [{lo}, {hi}]")
+    return value
+
+
+def as_float(value: Any, field: str, limit: float = MAX_ABS_COORD) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ProtocolError("bad-field", f"{field} must be a number, got {type(value).__name__}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ProtocolError("not-finite", f"{field} is {value}")
+    if abs(value) > limit:
+        raise ProtocolError("out-of-range", f"|{field}|={abs(value):g} exceeds {limit:g}")
+    return value
+
+
+def as_str(value: Any, field: str, max_len: int = 1 << 20) -> str:
+    if not isinstance(value, str):
+        raise ProtocolError("bad-field", f"{field} must be a string, got {type(value).__name__}")
+    if len(value) > max_len:
+        raise ProtocolError("too-large", f"{field} has {len(value)} characters, max {max_len}")
+    return value
+
+
+def as_bool(value: Any, field: str) -> bool:
+    if not isinstance(value, bool):
+        raise ProtocolError("bad-field", f"{field} must be a boolean, got {type(value).__name__}")
+    return value
+
+
+def as_vec2(value: Any, field: str, limit: float = MAX_ABS_COORD) -> tuple[float, float]:
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        raise ProtocolError("bad-field", f"{field} must be a list of 2 numbers")
+    return (as_float(value[0], f"{field}[0]", limit), as_float(value[1], f"{field}[1]", limit))
+
+
+def as_points(value: Any, field: str, max_rows: int, width: int = 2,
+              limit: float = MAX_ABS_COORD) -> np.ndarray:
+    """Decodes a float64 little-endian row-major array of shape ``(k, width)`` from msgpack bin.
+
+    Returns:
+        A read-only array of shape ``(k, width)``, dtype float64.
+    """
+    if not isinstance(value, bytes | bytearray):
+        raise ProtocolError("bad-field", f"{field} must be bin (float64 LE), got {type(value).__name__}")
+    row = 8 * width
+    if len(value) % row:
+        raise ProtocolError("bad-field", f"{field} has {len(value)} bytes, not a multiple of {row}")
+    rows = len(value) // row
+    if rows > max_rows:
+        raise ProtocolError("too-many", f"{field} has {rows} rows, max {max_rows}")
+    arr = np.frombuffer(value, dtype="<f8").reshape(rows, width).astype(np.float64)
+    if not np.isfinite(arr).all():
+        raise ProtocolError("not-finite", f"{field} holds NaN or inf")
+    if rows and np.abs(arr).max() > limit:
+        raise ProtocolError("out-of-range", f"{field} has a value beyond ±{limit:g}")
+    arr.setflags(write=False)
+    return arr
+
+
+def as_uint_array(value: Any, field: str, dtype: str, max_rows: int) -> np.ndarray:
+    """Decodes a little-endian unsigned integer array (``<u4`` or ``u1``) from msgpack bin."""
+    if not isinstance(value, bytes | bytearray):
+        raise ProtocolError("bad-field", f"{field} must be bin ({dtype}), got {type(value).__name__}")
+    size = np.dtype(dtype).itemsize
+    if len(value) % size:
+        raise ProtocolError("bad-field", f"{field} has {len(value)} bytes, not a multiple of {size}")
+    if len(value) // size > max_rows:
+        raise ProtocolError("too-many", f"{field} has {len(value) // size} entries, max {max_rows}")
+    arr = np.frombuffer(value, dtype=dtype).astype(np.int64)
+    arr.setflags(write=False)
+    return arr
+
+
+def points_to_bin(points: np.ndarray, width: int = 2) -> bytes:
+    """Encodes an array of shape ``(k, width)`` as float64 little-endian row-major bytes."""
+    arr = np.ascontiguousarray(np.asarray(points, dtype="<f8").reshape(-1, width))
+    return arr.tobytes()
+
+
+def check_fields(data: dict[str, Any], required: tuple[str, ...], optional: tuple[str, ...],
+                 what: str) -> None:
+    """Raises if ``data`` misses a required key or holds a key that is neither."""
+    for key in required:
+        if key not in data:
+            raise ProtocolError("missing-field", f"{what} lacks field {key!r}")
+    extra = set(data) - set(required) - set(optional)
+    if extra:
+        raise ProtocolError("unknown-field", f"{what} has unknown field(s) {sorted(map(str, extra))}")
