@@ -36,7 +36,7 @@ def repulsion(obstacle_points: ArrayLike, margin: ArrayLike,
 
     Examples:
         >>> repulsion([[1.0, 0.0]], 4.0)  # obstacle 1 east, margin 4: push 0.75 west
-        array([-0.75, -0.  ])
+        array([-0.75,  0.  ])
     """
     pts = np.asarray(obstacle_points, dtype=np.float64)
     margin = np.asarray(margin, dtype=np.float64)

@@ -32,8 +32,8 @@ def select_pair(points: ArrayLike) -> tuple[int, int] | None:
         ``(i1, i2)``, indices into ``points`` of s1 and s2, or None when k < 2.
 
     Examples:
-        >>> select_pair([[3.0, 0.0], [1.0, 0.0], [0.0, 2.0]])
-        (1, 0)
+        >>> select_pair([[3.0, 0.0], [1.0, 0.0], [0.0, 2.0]])  # 2 + √5 < 3 + 2
+        (1, 2)
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     if len(pts) < 2:

@@ -52,12 +52,11 @@ def goal_position(s1: ArrayLike, s2: ArrayLike, d_u: ArrayLike,
         >>> goal_position([6.0, 0.0], [-6.0, 0.0], 10.0)  # collinear: the -y apex
         array([ 0., -8.])
         >>> np.round(goal_position([5.0, 5.0], [-5.0, 5.0], 10.0), 4)  # apex toward the robot
-        array([0.    , -3.6603])
+        array([ 0.    , -3.6603])
     """
     s1 = np.asarray(s1, dtype=np.float64)
     s2 = np.asarray(s2, dtype=np.float64)
     d_u = np.asarray(d_u, dtype=np.float64)
-    du = d_u[..., None]
     seg = s2 - s1
     length = np.hypot(seg[..., 0], seg[..., 1])
     too_far = length > 2.0 * d_u

@@ -75,7 +75,7 @@ class McapRecorder:
 
     def __enter__(self) -> McapRecorder:
         try:
-            self._stream = open(self.path, "wb")  # noqa: SIM115 (closed in close())
+            self._stream = open(self.path, "wb")
         except OSError as exc:
             raise RecordingError(f"cannot write {self.path}: {exc.strerror}") from None
         self._writer = Writer(self._stream, chunk_size=self._chunk_size,
@@ -172,7 +172,8 @@ def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
                                  f"off by a crash, rebuild it first") from None
 
 
-def iter_messages(path: str | Path, types: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
+def iter_messages(path: str | Path,
+                  types: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
     """Yields the messages of a recording in log-time order.
 
     Args:

@@ -252,7 +252,8 @@ def parse(text: str, source: str = "<string>", overrides: Iterable[str] = ()) ->
             raise ConfigError(f"{source}: missing required table [{name}]")
     sections = {name: _section(raw.get(name, {}), name, SCHEMA[name], source)
                 for name in SCHEMA if name != "target"}
-    target = _section(raw["target"], "target", SCHEMA["target"], source) if "target" in raw else None
+    target = (_section(raw["target"], "target", SCHEMA["target"], source)
+              if "target" in raw else None)
     obstacles_raw = raw.get("obstacles", [])
     if not isinstance(obstacles_raw, list):
         raise ConfigError(f"{source}: obstacles must be an array of tables ([[obstacles]])")

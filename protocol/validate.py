@@ -86,10 +86,12 @@ def as_points(value: Any, field: str, max_rows: int, width: int = 2,
         A read-only array of shape ``(k, width)``, dtype float64.
     """
     if not isinstance(value, bytes | bytearray):
-        raise ProtocolError("bad-field", f"{field} must be bin (float64 LE), got {type(value).__name__}")
+        raise ProtocolError("bad-field",
+                            f"{field} must be bin (float64 LE), got {type(value).__name__}")
     row = 8 * width
     if len(value) % row:
-        raise ProtocolError("bad-field", f"{field} has {len(value)} bytes, not a multiple of {row}")
+        raise ProtocolError("bad-field",
+                            f"{field} has {len(value)} bytes, not a multiple of {row}")
     rows = len(value) // row
     if rows > max_rows:
         raise ProtocolError("too-many", f"{field} has {rows} rows, max {max_rows}")
@@ -105,12 +107,15 @@ def as_points(value: Any, field: str, max_rows: int, width: int = 2,
 def as_uint_array(value: Any, field: str, dtype: str, max_rows: int) -> np.ndarray:
     """Decodes a little-endian unsigned integer array (``<u4`` or ``u1``) from msgpack bin."""
     if not isinstance(value, bytes | bytearray):
-        raise ProtocolError("bad-field", f"{field} must be bin ({dtype}), got {type(value).__name__}")
+        raise ProtocolError("bad-field",
+                            f"{field} must be bin ({dtype}), got {type(value).__name__}")
     size = np.dtype(dtype).itemsize
     if len(value) % size:
-        raise ProtocolError("bad-field", f"{field} has {len(value)} bytes, not a multiple of {size}")
+        raise ProtocolError("bad-field",
+                            f"{field} has {len(value)} bytes, not a multiple of {size}")
     if len(value) // size > max_rows:
-        raise ProtocolError("too-many", f"{field} has {len(value) // size} entries, max {max_rows}")
+        raise ProtocolError("too-many",
+                            f"{field} has {len(value) // size} entries, max {max_rows}")
     arr = np.frombuffer(value, dtype=dtype).astype(np.int64)
     arr.setflags(write=False)
     return arr
@@ -130,4 +135,5 @@ def check_fields(data: dict[str, Any], required: tuple[str, ...], optional: tupl
             raise ProtocolError("missing-field", f"{what} lacks field {key!r}")
     extra = set(data) - set(required) - set(optional)
     if extra:
-        raise ProtocolError("unknown-field", f"{what} has unknown field(s) {sorted(map(str, extra))}")
+        raise ProtocolError("unknown-field",
+                            f"{what} has unknown field(s) {sorted(map(str, extra))}")

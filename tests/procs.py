@@ -10,6 +10,7 @@ Rules:
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -95,10 +96,8 @@ class Proc:
 
     def signal(self, sig: int) -> None:
         """Sends ``sig`` to the process group."""
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(self.popen.pid, sig)
-        except ProcessLookupError:
-            pass
 
     def stop(self, timeout: float = 20.0, sig: int = signal.SIGINT) -> int:
         """SIGINT to the group, wait; returns the exit code (SIGKILL and -9 on a hang)."""

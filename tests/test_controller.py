@@ -1,0 +1,138 @@
+"""agents.avoidance and agents.controller: Eq. (1)-(2), speed models, modes, no overshoot."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from agents.avoidance import ramp, repulsion
+from agents.controller import Observation, Params, decide, decide_batch
+from agents.tfa import goal_position
+
+pts = arrays(np.float64, st.tuples(st.integers(0, 8), st.just(2)),
+             elements=st.floats(-30, 30, allow_nan=False))
+
+
+def test_ramp():
+    np.testing.assert_array_equal(ramp([-1.0, 0.0, 0.5]), [0.0, 0.0, 0.5])
+
+
+def test_repulsion_equation_one():
+    # Obstacle point 1 north of the robot, margin 4: |v_r| = 1 - 1/4, pointing south.
+    np.testing.assert_allclose(repulsion([[0.0, 1.0]], 4.0), [0.0, -0.75])
+    # Beyond the margin: nothing.
+    np.testing.assert_array_equal(repulsion([[0.0, 5.0]], 4.0), [0.0, 0.0])
+    # Touching (distance -> 0): magnitude -> 1.
+    np.testing.assert_allclose(np.hypot(*repulsion([[1e-9, 0.0]], 4.0)), 1.0, atol=1e-8)
+    # Two obstacles sum.
+    np.testing.assert_allclose(repulsion([[1.0, 0.0], [-2.0, 0.0]], 4.0), [-0.75 + 0.5, 0.0])
+
+
+@given(arrays(np.float64, (5, 2), elements=st.floats(-10, 10, allow_nan=False)),
+       st.floats(0.1, 10))
+def test_each_repulsion_term_is_bounded_and_points_away(points, margin):
+    for p in points:
+        v = repulsion(p[None], margin)
+        assert np.hypot(*v) <= 1.0 + 1e-12
+        assert np.dot(v, p) <= 1e-12
+
+
+def test_repulsion_masks_padding():
+    got = repulsion([[[1.0, 0.0], [0.0, 1.0]]], 4.0, valid=[[True, False]])
+    np.testing.assert_allclose(got, [[-0.75, 0.0]])
+
+
+def test_aggregation_with_fewer_than_two_neighbours_holds_still():
+    params = Params(d_u=5.0)
+    np.testing.assert_array_equal(decide(Observation(), params), [0.0, 0.0])
+    np.testing.assert_array_equal(
+        decide(Observation(neighbours=np.array([[3.0, 0.0]])), params), [0.0, 0.0])
+
+
+@given(pts, st.sampled_from(["constant", "proportional"]), st.floats(0.01, 1.0),
+       st.floats(0.1, 5.0))
+def test_never_overshoots_goal_and_respects_v_max(neighbours, model, period, v_max):
+    """Held for one period, the command moves the robot at most to p_g, never beyond."""
+    params = Params(d_u=5.0, speed_model=model, period=period, v_max=v_max)
+    out = decide_batch(neighbours[None], np.ones((1, len(neighbours)), bool),
+                       np.zeros((1, 0, 2)), np.zeros((1, 0), bool), None, params)
+    v = out.velocity[0]
+    step = v * period
+    goal = out.goal[0]
+    assert np.hypot(*v) <= v_max * (1 + 1e-12)
+    assert np.hypot(*step) <= np.hypot(*goal) * (1 + 1e-9) + 1e-12
+    if np.hypot(*step) > 0:  # moving along p_g
+        cos = np.dot(step, goal) / (np.hypot(*step) * np.hypot(*goal))
+        assert cos == pytest.approx(1.0, abs=1e-9)
+
+
+def test_constant_speed_is_unit_until_close():
+    params = Params(d_u=10.0, v_max=1.0, period=0.1)
+    far = Observation(neighbours=np.array([[30.0, 0.0], [30.0, 5.0]]))  # irregular: centroid
+    v = decide(far, params)
+    assert np.hypot(*v) == pytest.approx(1.0)
+    np.testing.assert_allclose(v / np.hypot(*v), np.array([60.0, 5.0]) / math.hypot(60, 5))
+
+
+def test_proportional_slows_near_goal():
+    params = Params(d_u=10.0, speed_model="proportional", gain=0.5, v_max=1.0, period=0.1)
+    nb = np.array([[10.0, 0.0], [5.0, 8.0]])
+    goal = goal_position(nb[0], nb[1], 10.0)
+    v = decide(Observation(neighbours=nb), params)
+    assert np.hypot(*v) == pytest.approx(min(1.0, 0.5 * np.hypot(*goal)))
+
+
+def test_flocking_three_cases():
+    params = Params(d_u=4.0, mode="flock", v_max=1.0, period=0.1, virtual_distance=6.0)
+    target = np.array([100.0, 0.0])
+    # None ahead (one behind): head for the target at full speed.
+    v = decide(Observation(neighbours=np.array([[-3.0, 0.0]]), target=target), params)
+    np.testing.assert_allclose(v, [1.0, 0.0])
+    # Exactly one ahead: virtual s1 at 6 along the flocking direction, s2 that robot.
+    lone = np.array([3.0, 1.0])
+    v = decide(Observation(neighbours=np.array([lone, [-2.0, 0.0]]), target=target), params)
+    goal = goal_position([6.0, 0.0], lone, 4.0)
+    np.testing.assert_allclose(v, goal / np.hypot(*goal))
+    # Two or more ahead: TFA among those ahead only (the one behind is ignored).
+    ahead = np.array([[2.0, 1.0], [3.0, -2.0], [-1.0, 0.0]])
+    v = decide(Observation(neighbours=ahead, target=target), params)
+    goal = goal_position(ahead[0], ahead[1], 4.0)
+    np.testing.assert_allclose(v, goal / np.hypot(*goal) * min(1.0, np.hypot(*goal) / 0.1))
+
+
+def test_flocking_without_target_falls_back_to_aggregation():
+    params = Params(d_u=4.0, mode="flock")
+    nb = np.array([[2.0, 1.0], [3.0, -2.0]])
+    np.testing.assert_array_equal(decide(Observation(neighbours=nb), params),
+                                  decide(Observation(neighbours=nb), Params(d_u=4.0)))
+
+
+def test_robot_driving_into_obstacle_at_full_speed_stops_at_contact():
+    """Paper V.B: at contact the repulsion cancels a unit velocity toward the obstacle."""
+    params = Params(d_u=4.0, mode="flock", v_max=1.0, margin=3.0, period=0.1)
+    obs = Observation(obstacles=np.array([[1e-9, 0.0]]), target=np.array([50.0, 0.0]))
+    np.testing.assert_allclose(decide(obs, params), [0.0, 0.0], atol=1e-8)
+
+
+def test_decide_equals_decide_batch_row():
+    rng = np.random.default_rng(3)
+    params = Params(d_u=3.0, mode="flock", margin=2.0)
+    nb = rng.uniform(-10, 10, (4, 6, 2))
+    ob = rng.uniform(-3, 3, (4, 2, 2))
+    tg = rng.uniform(-50, 50, (4, 2))
+    batch = decide_batch(nb, np.ones((4, 6), bool), ob, np.ones((4, 2), bool), tg, params)
+    for r in range(4):
+        one = decide(Observation(neighbours=nb[r], obstacles=ob[r], target=tg[r]), params)
+        np.testing.assert_array_equal(one, batch.velocity[r])
+
+
+@pytest.mark.parametrize(("field", "value"), [("d_u", 0.0), ("v_max", -1.0), ("period", math.nan),
+                                              ("mode", "swim"), ("speed_model", "warp")])
+def test_params_reject_bad_values(field, value):
+    with pytest.raises(ValueError, match=field):
+        Params(**{"d_u": 1.0, field: value})
