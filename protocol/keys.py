@@ -14,6 +14,7 @@ Rules:
 | ``tfa/<swarm>/world/state``       | put (stream)      | world (or bridge) | WorldState         |
 | ``tfa/<swarm>/world/info``        | queryable         | world (or bridge) | WorldInfo          |
 | ``tfa/<swarm>/world/served/<id>`` | put (record only) | world (or bridge) | SenseExchange      |
+| ``tfa/<swarm>/world/stats``       | queryable         | world (or bridge) | world_stats map    |
 """
 
 from __future__ import annotations
@@ -100,6 +101,10 @@ class Keys:
     @property
     def info(self) -> str:
         return f"{self.prefix}/world/info"
+
+    @property
+    def stats(self) -> str:
+        return f"{self.prefix}/world/stats"
 
     @property
     def everything(self) -> str:
