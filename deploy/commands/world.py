@@ -1,0 +1,73 @@
+"""``tfa world``: run the world service (ground truth, sensing, physics) over Zenoh.
+
+Rules:
+1. A thin shell: flags -> scenario -> ``world.service.WorldService``; nothing else.
+2. Prints exactly one ``READY world swarm=<s> n=<n> listen=<endpoints>`` line on stdout once
+   everything is declared, and ``FINAL world stats=<json>`` when it stops.
+3. SIGINT and SIGTERM stop it cleanly: session closed, final counters printed, exit code 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from types import FrameType
+
+from deploy import scenario as scenarios
+from deploy.zenoh_config import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
+from protocol.errors import ConfigError
+from protocol.keys import check_swarm
+
+HELP = "run the world service (ground truth, sensing, physics) over Zenoh"
+EXAMPLE = ("  tfa world flock20                       # router on tcp/127.0.0.1:7447\n"
+           "  tfa world fig5 --swarm s1 --n 50 --seed 3 --listen tcp/127.0.0.1:7500")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", nargs="?", default="flock20",
+                        help="scenario name or .toml path (default: flock20)")
+    parser.add_argument("--swarm", default="default", help="swarm name (default: default)")
+    parser.add_argument("--n", type=int, default=None, help="number of robots (default: the "
+                                                             "scenario's scenario.n)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="seed of start positions and sensor model (default: scenario.seed)")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        dest="overrides", help="override a scenario value (repeatable)")
+    parser.add_argument("--status-every", type=float, default=5.0, metavar="SECONDS",
+                        help="seconds between status log lines on stderr; 0 = none")
+    add_zenoh_arguments(parser, "router")
+
+
+def run(args: argparse.Namespace) -> int:
+    from world.service import WorldService  # heavy imports only once the flags are fine
+
+    try:
+        check_swarm(args.swarm)
+    except Exception as exc:
+        raise ConfigError(f"--swarm: {exc}") from None
+    overrides = list(args.overrides)
+    if args.n is not None:
+        overrides.append(f"scenario.n={args.n}")
+    scen = scenarios.load(args.scenario, overrides)
+    seed = int(scen.scenario.seed if args.seed is None else args.seed)
+    if not 0 <= seed < 2**32:
+        raise ConfigError(f"--seed must be in [0, 2**32), got {seed}")
+    if args.status_every < 0:
+        raise ConfigError(f"--status-every must be >= 0, got {args.status_every}")
+    conf = config_from_args(args)
+    listen = args.listen or ([DEFAULT_ENDPOINT] if args.mode == "router" else [])
+    with WorldService(scen, args.swarm, seed, conf, status_every=args.status_every) as world:
+        def on_signal(signum: int, frame: FrameType | None) -> None:
+            world.stop()
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+        print(f"READY world swarm={args.swarm} n={scen.n} listen={','.join(listen) or '-'}",
+              flush=True)
+        while not world.wait(0.5):
+            pass
+        print(f"world: final {world.status_line()}", file=sys.stderr, flush=True)
+        stats = {**world.counters.snapshot(), **world.extra_stats()}
+    print(f"FINAL world stats={json.dumps(stats, sort_keys=True)}", flush=True)
+    return 0

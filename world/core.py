@@ -1,0 +1,204 @@
+"""The world's ground truth and its rules, without Zenoh: what ``tfa world`` serves.
+
+Rules:
+1. ``WorldCore`` owns the bodies (positions, applied velocities, latest commands, liveliness)
+   under one lock; Zenoh callbacks and the physics thread call its methods concurrently.
+2. Input comes in as ``(key, payload bytes)``, exactly as it came off the wire, and is fully
+   checked here: a bad message raises ``ProtocolError`` (reason as in ``protocol/README.md``)
+   and changes nothing. Nothing here raises anything else on input.
+3. The spatial index is rebuilt once per physics tick, never per query; a sense query reads the
+   snapshot of the last tick (``SenseReply.t`` is that tick's world time).
+4. Time comes in as arguments (``now``: the caller's monotonic seconds); no clock, no I/O here.
+   The sensor model's generator is seeded from the run's seed.
+5. Liveliness: a robot is ``waiting`` until its token is first seen, ``alive`` while it is
+   present, ``gone`` after it vanishes (and alive again if it comes back). Only ``gone`` bodies
+   count as not alive; a ``gone`` body never moves. With ``runtime.dead_body = "remove"`` a gone
+   body is also left out of sensing and of ``WorldState``.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+from numpy.typing import NDArray
+
+from deploy.scenario import Scenario
+from protocol.errors import ProtocolError
+from protocol.keys import Keys
+from protocol.messages import Command, SenseReply, SenseRequest, WorldInfo, WorldState
+from world import physics
+from world.sensing import SpatialIndex, sense_one
+from world.sensor_model import SensorModel
+
+WAITING, ALIVE, GONE = 0, 1, 2
+#: Reasons the world adds to the decoders' (``protocol.validate.REASONS``).
+WORLD_REASONS = ("unknown-robot",)
+
+
+def start_positions(scenario: Scenario, seed: int, n: int) -> NDArray[np.float64]:
+    """The start positions of a run, as the batch simulator draws them.
+
+    Uses ``world.batch.BatchSim`` when it exists, so both worlds start alike for one seed;
+    otherwise draws ``box_center + (U[0,1) - 0.5) * box_size`` from ``default_rng(seed)``.
+
+    Returns:
+        Shape ``(n, 2)``, world frame, units.
+    """
+    try:
+        from world import batch
+    except ImportError:
+        batch = None
+    if batch is not None:
+        sim = batch.BatchSim(scenario, seed, n)
+        return np.array(sim.positions, dtype=np.float64).reshape(n, 2)
+    sw = scenario.swarm
+    if sw.start == "positions":
+        return np.array(sw.positions, dtype=np.float64).reshape(n, 2)
+    rng = np.random.default_rng(seed)
+    return np.asarray(sw.box_center) + (rng.random((n, 2)) - 0.5) * np.asarray(sw.box_size)
+
+
+class WorldCore:
+    """Ground truth of one simulated swarm.
+
+    Args:
+        scenario: The validated scenario (its ``scenario.n`` is the number of robots).
+        swarm: The swarm name.
+        seed: Seed of the start positions and of the sensor model.
+    """
+
+    def __init__(self, scenario: Scenario, swarm: str, seed: int) -> None:
+        self.scenario = scenario
+        self.keys = Keys(swarm)
+        self.seed = seed
+        self.n = scenario.n
+        self.sr = float(scenario.swarm.sr)
+        self.dt = float(scenario.scenario.dt)
+        self.v_max = float(scenario.control.v_max)
+        self.watchdog = float(scenario.runtime.watchdog)
+        self.remove_dead = scenario.runtime.dead_body == "remove"
+        self.obstacles = np.array([(*o.center, o.radius) for o in scenario.obstacles],
+                                  dtype=np.float64).reshape(-1, 3)
+        self.target = (None if scenario.target is None
+                       else np.array(scenario.target.position, dtype=np.float64))
+        self.sensor = SensorModel(**scenario.sensor.as_dict())
+        self._rng = np.random.default_rng([seed, 0x5E5])  # sensor stream, apart from the start
+        self.lock = threading.RLock()
+        self.pos = start_positions(scenario, seed, self.n)
+        self.vel = np.zeros((self.n, 2))
+        self.cmd_vel = np.zeros((self.n, 2))
+        self.cmd_at = np.full(self.n, -math.inf)
+        self.status = np.full(self.n, WAITING, dtype=np.int8)
+        self.tick = 0
+        self._info = self._make_info().encode()
+        self._index = self._make_index()
+
+    # ----------------------------------------------------------------------------- queries
+    @property
+    def t(self) -> float:
+        """World time, s: ``tick * dt``."""
+        return self.tick * self.dt
+
+    def present(self) -> NDArray[np.bool_]:
+        """Shape ``(n,)``: bodies that exist for sensing and state."""
+        if self.remove_dead:
+            return self.status != GONE
+        return np.ones(self.n, dtype=bool)
+
+    def _make_index(self) -> SpatialIndex:
+        return SpatialIndex(self.pos.copy(), self.present())
+
+    def _make_info(self) -> WorldInfo:
+        target = None if self.target is None else (float(self.target[0]), float(self.target[1]))
+        return WorldInfo(swarm=self.keys.swarm, scenario=self.scenario.to_toml(), sr=self.sr,
+                         tick=self.dt, speed_limit=self.v_max, ids=tuple(range(self.n)),
+                         obstacles=self.obstacles, target=target)
+
+    def info_bytes(self) -> bytes:
+        """The encoded ``WorldInfo`` (constant for the run)."""
+        return self._info
+
+    def state(self) -> WorldState:
+        """The current ground truth (present bodies only)."""
+        with self.lock:
+            keep = self.present()
+            return WorldState(t=self.t, tick=self.tick, ids=np.flatnonzero(keep),
+                              pos=self.pos[keep].copy(), vel=self.vel[keep].copy(),
+                              alive=(self.status != GONE)[keep])
+
+    def census(self) -> dict[str, int]:
+        """How many robots are waiting, alive and gone."""
+        with self.lock:
+            return {"waiting": int((self.status == WAITING).sum()),
+                    "alive": int((self.status == ALIVE).sum()),
+                    "gone": int((self.status == GONE).sum())}
+
+    # ------------------------------------------------------------------------------- input
+    def _known(self, robot_id: int) -> int:
+        if robot_id >= self.n:
+            raise ProtocolError("unknown-robot", f"robot {robot_id} is not in this world "
+                                                 f"(ids 0..{self.n - 1})")
+        return robot_id
+
+    def handle_command(self, key: str, payload: bytes, now: float) -> Command:
+        """Takes a ``Command`` put on ``tfa/<swarm>/cmd/<id>`` as the robot's latest.
+
+        Raises:
+            ProtocolError: bad-key, any decode reason, id-mismatch or unknown-robot.
+        """
+        key_id = self.keys.robot_id_of(key, "cmd")
+        cmd = Command.decode(payload)
+        if cmd.id != key_id:
+            raise ProtocolError("id-mismatch", f"command for robot {cmd.id} on key {key}")
+        i = self._known(key_id)
+        with self.lock:
+            self.cmd_vel[i] = cmd.vel
+            self.cmd_at[i] = now
+        return cmd
+
+    def handle_sense(self, key: str, payload: bytes | None) -> tuple[SenseRequest, SenseReply]:
+        """Answers a sense query on ``tfa/<swarm>/sense/<id>``.
+
+        Raises:
+            ProtocolError: bad-key, any decode reason, id-mismatch or unknown-robot.
+        """
+        key_id = self.keys.robot_id_of(key, "sense")
+        req = SenseRequest.decode(payload if payload is not None else b"")
+        if req.id != key_id:
+            raise ProtocolError("id-mismatch", f"sense request of robot {req.id} on key {key}")
+        i = self._known(key_id)
+        with self.lock:
+            index, t = self._index, self.t
+            nb, ob, tg = sense_one(index, i, self.sr, self.obstacles, self.target)
+            nb, ob, tg = self.sensor.apply(self._rng, nb, ob, tg)
+        target = None if tg is None else (float(tg[0]), float(tg[1]))
+        return req, SenseReply(id=i, seq=req.seq, t=t, neighbours=nb, obstacles=ob,
+                               target=target)
+
+    def set_liveliness(self, key: str, present: bool) -> int:
+        """Marks a robot alive (its token appeared) or gone (it vanished); returns its id.
+
+        Raises:
+            ProtocolError: bad-key or unknown-robot.
+        """
+        i = self._known(self.keys.robot_id_of(key, "alive"))
+        with self.lock:
+            self.status[i] = ALIVE if present else GONE
+            if not present:
+                self.cmd_vel[i] = 0.0
+                self.cmd_at[i] = -math.inf
+                self.vel[i] = 0.0
+                self._index = self._make_index()
+        return i
+
+    # ----------------------------------------------------------------------------- physics
+    def step(self, now: float) -> None:
+        """One physics tick at monotonic time ``now``: move, then rebuild the index."""
+        with self.lock:
+            self.vel = physics.applied_velocity(self.cmd_vel, now - self.cmd_at,
+                                                self.status != GONE, self.v_max, self.watchdog)
+            self.pos = physics.advance(self.pos, self.vel, self.dt)
+            self.tick += 1
+            self._index = self._make_index()

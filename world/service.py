@@ -1,0 +1,228 @@
+"""The Zenoh shell of the world: declares the keys of ``protocol/README.md`` over a WorldCore.
+
+Rules:
+1. Thin: every decision about a message is ``world.core``'s; this module only moves bytes
+   between Zenoh and the core, counts, logs and keeps time.
+2. One queryable on ``Keys.sense_all`` answers every robot (the id is parsed from the key);
+   a rejected query gets ``reply_err("<reason>: <detail>")``. Nothing a peer sends can raise out
+   of a callback: unexpected errors are counted as ``internal`` and logged.
+3. Zenoh callbacks run on Zenoh's threads; the core's lock guards the shared state. The physics
+   loop runs on its own thread, ticks scheduled at ``t0 + k * dt`` on the monotonic clock (late
+   ticks run at once and are counted, so world time never drifts from the wall).
+4. ``SenseExchange`` is put on ``Keys.served(id)`` only while a subscriber matches that key
+   (one publisher per robot, its matching listener keeps a flag).
+5. ``WorldService`` is a context manager: leaving it stops the loop and closes the session.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+import traceback
+from typing import Any, TextIO
+
+import zenoh
+
+from deploy.scenario import Scenario
+from protocol.errors import ProtocolError
+from protocol.messages import SenseExchange
+from world.core import WorldCore
+from world.counters import Counters, encode_stats
+
+
+class WorldService:
+    """A running world: a Zenoh session, its declarations, and the physics thread.
+
+    Args:
+        scenario: The validated scenario.
+        swarm: The swarm name (second chunk of every key).
+        seed: Seed of start positions and sensor model.
+        conf: The zenoh session config (``deploy.zenoh_config``).
+        status_every: Seconds between status log lines; 0 disables them.
+        log: Where log lines go (stderr by default).
+    """
+
+    def __init__(self, scenario: Scenario, swarm: str, seed: int, conf: zenoh.Config,
+                 status_every: float = 5.0, log: TextIO | None = None) -> None:
+        self.core = WorldCore(scenario, swarm, seed)
+        self.keys = self.core.keys
+        self.log = log or sys.stderr
+        self.counters = Counters(self.log)
+        self._conf = conf
+        self._status_every = status_every
+        self._state_period = 1.0 / float(scenario.runtime.state_rate_hz)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="world-physics", daemon=True)
+        self._session: zenoh.Session | None = None
+        self._held: list[Any] = []          # declarations kept alive (tokens undeclare on GC)
+        self._served: list[zenoh.Publisher] = []
+        self._matched: list[bool] = []
+        self._state_pub: zenoh.Publisher | None = None
+        self._late = 0
+        self._started = time.monotonic()
+
+    # ------------------------------------------------------------------------- lifecycle
+    def __enter__(self) -> WorldService:
+        self._session = zenoh.open(self._conf)
+        try:
+            self._declare(self._session)
+        except BaseException:
+            self._session.close()
+            raise
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(10)
+        if self._session is not None:
+            self._held.clear()
+            self._session.close()
+            self._session = None
+
+    def stop(self) -> None:
+        """Asks the physics loop to end (safe from a signal handler)."""
+        self._stop.set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Blocks until ``stop`` was called (or ``timeout``); returns True if stopped."""
+        return self._stop.wait(timeout)
+
+    def _declare(self, s: zenoh.Session) -> None:
+        k = self.keys
+        self._state_pub = s.declare_publisher(k.state)
+        for i in range(self.core.n):
+            pub = s.declare_publisher(k.served(i))
+            self._served.append(pub)
+            self._matched.append(False)
+            self._held.append(pub.declare_matching_listener(self._on_matching(i)))
+            # matching_status is a MatchingStatus object in zenoh-python 1.10 (a bool in the stubs)
+            status = pub.matching_status
+            self._matched[i] = self._matched[i] or bool(getattr(status, "matching", status))
+        self._held += [
+            s.declare_subscriber(k.cmd_all, self._guard("cmd", self._on_cmd)),
+            s.liveliness().declare_subscriber(k.alive_all, self._guard("alive", self._on_alive),
+                                              history=True),
+            s.declare_queryable(k.sense_all, self._guard("sense", self._on_sense)),
+            s.declare_queryable(k.info, self._guard("info", self._on_info)),
+            s.declare_queryable(k.stats, self._guard("stats", self._on_stats)),
+            s.liveliness().declare_token(k.world_alive),
+        ]
+
+    # ------------------------------------------------------------------------- callbacks
+    def _guard(self, channel: str, fn: Any) -> Any:
+        """Wraps a callback so that nothing escapes into Zenoh's thread."""
+        def run(item: Any) -> None:
+            try:
+                fn(item)
+            except Exception as exc:  # the world never crashes on input
+                self.counters.reject(channel, ProtocolError("internal", repr(exc)))
+                traceback.print_exc(file=self.log)
+        return run
+
+    def _on_matching(self, i: int) -> Any:
+        def update(status: zenoh.MatchingStatus) -> None:
+            self._matched[i] = bool(status.matching)
+        return update
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        try:
+            self.core.handle_command(key, sample.payload.to_bytes(), time.monotonic())
+        except ProtocolError as exc:
+            self.counters.reject("cmd", exc, key)
+            return
+        self.counters.count("commands")
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        present = sample.kind == zenoh.SampleKind.PUT
+        try:
+            i = self.core.set_liveliness(key, present)
+        except ProtocolError as exc:
+            self.counters.reject("alive", exc, key)
+            return
+        self.counters.count("tokens_up" if present else "tokens_down")
+        if not present:
+            print(f"world: robot {i} is gone (liveliness token vanished)", file=self.log,
+                  flush=True)
+
+    def _on_sense(self, query: zenoh.Query) -> None:
+        key = str(query.key_expr)
+        payload = query.payload
+        try:
+            req, reply = self.core.handle_sense(key, None if payload is None
+                                                else payload.to_bytes())
+        except ProtocolError as exc:
+            self.counters.reject("sense", exc, key)
+            query.reply_err(str(exc).encode())
+            return
+        query.reply(self.keys.sense(reply.id), reply.encode())
+        self.counters.count("served")
+        if self._matched[reply.id]:
+            self._served[reply.id].put(SenseExchange(request=req, reply=reply).encode())
+            self.counters.count("exchanges_published")
+
+    def _on_info(self, query: zenoh.Query) -> None:
+        query.reply(self.keys.info, self.core.info_bytes())
+
+    def _on_stats(self, query: zenoh.Query) -> None:
+        query.reply(self.keys.stats, encode_stats(self.counters.snapshot(), self.extra_stats()))
+
+    def extra_stats(self) -> dict[str, Any]:
+        """Stats beyond the counters: time, tick, census, late ticks, matched recorders."""
+        with self.core.lock:
+            t, tick = self.core.t, self.core.tick
+        return {"t": t, "tick": tick, "n": self.core.n, **self.core.census(),
+                "late_ticks": self._late, "served_matched": sum(self._matched)}
+
+    # --------------------------------------------------------------------------- physics
+    def _publish_state(self) -> None:
+        assert self._state_pub is not None
+        self._state_pub.put(self.core.state().encode())
+        self.counters.count("states")
+
+    def _loop(self) -> None:
+        try:
+            self._run_loop()
+        except Exception:  # a bug, not input: log it and stop the service visibly
+            traceback.print_exc(file=self.log)
+            print("world: physics loop failed; stopping", file=self.log, flush=True)
+            self._stop.set()
+
+    def _run_loop(self) -> None:
+        dt = self.core.dt
+        t0 = time.monotonic()
+        next_state = 0.0
+        next_status = t0 + self._status_every
+        k = 0
+        self._publish_state()
+        next_state += self._state_period
+        while not self._stop.is_set():
+            k += 1
+            wait = t0 + k * dt - time.monotonic()
+            if wait > 0:
+                if self._stop.wait(wait):
+                    break
+            else:
+                self._late += 1
+            now = time.monotonic()
+            self.core.step(now)
+            if self.core.t >= next_state - 1e-9:
+                self._publish_state()
+                while next_state <= self.core.t + 1e-9:
+                    next_state += self._state_period
+            if self._status_every > 0 and now >= next_status:
+                next_status += self._status_every
+                print(f"world: status {self.status_line()}", file=self.log, flush=True)
+
+    def status_line(self) -> str:
+        """``t=.. tick=.. alive=a waiting=w gone=g late_ticks=..; traffic...; rejected...``."""
+        e = self.extra_stats()
+        return (f"t={e['t']:.2f} tick={e['tick']} alive={e['alive']} waiting={e['waiting']} "
+                f"gone={e['gone']} late_ticks={e['late_ticks']} "
+                f"recorders={e['served_matched']}; {self.counters.summary()}")
