@@ -1,0 +1,298 @@
+"""The vectorised batch simulator: n robots under the TFA law, one physics tick at a time.
+
+Rules:
+1. It owns the ground truth of a batch run (positions, velocities, time) and single-integrator
+   kinematics: p += v·dt with v held for the tick (zero-order hold), clamped to control.v_max.
+2. The law is ``agents.controller.decide_batch`` with ``scenario.params()`` (period = dt), the
+   very code the agent processes run; candidates come from ``world.neighbour_search`` (exact,
+   SR-limited), obstacles and target from ``world.sensing``, so a robot here senses what the
+   world service would tell it.
+3. Every random draw (start box, which robots re-decide under ``batch.update_fraction``) comes
+   from ``np.random.default_rng(seed)``: same scenario and seed, same run, bit for bit. It reads
+   no clock (except the benchmark timer the caller may hand in) and does no I/O but the optional
+   progress bar of ``simulate``.
+4. It does not know Zenoh, MCAP or the command line.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from agents.controller import Decision, Params, decide_batch
+from protocol.errors import ConfigError, SimulationError
+from protocol.messages import SenseReply, WorldState
+from world.neighbour_search import SearchStats, exact_decisions
+from world.sensing import SpatialIndex, obstacle_points, sense_one
+
+if TYPE_CHECKING:
+    from deploy.scenario import Scenario
+
+
+def start_positions(scenario: Scenario, rng: np.random.Generator, n: int) -> NDArray[np.float64]:
+    """The start positions of ``n`` robots, shape ``(n, 2)``, world frame.
+
+    ``swarm.start = "box"``: uniform in ``box_center ± box_size/2`` from ``rng``;
+    ``"positions"``: as given in the file (``n`` must equal their number).
+
+    Raises:
+        ConfigError: when ``n`` does not match the file's positions.
+    """
+    sw = scenario.swarm
+    if sw.start == "positions":
+        pos = np.array(sw.positions, dtype=np.float64).reshape(-1, 2)
+        if len(pos) != n:
+            raise ConfigError(f"{scenario.source}: swarm.start = 'positions' lists {len(pos)} "
+                              f"robots, so n cannot be {n}")
+        return pos
+    center = np.asarray(sw.box_center, dtype=np.float64)
+    half = 0.5 * np.asarray(sw.box_size, dtype=np.float64)
+    return rng.uniform(center - half, center + half, size=(n, 2))
+
+
+class BatchSim:
+    """A batch run of a scenario.
+
+    Args:
+        scenario: The validated scenario.
+        seed: Seed of every random draw of this run.
+        n: Number of robots; defaults to ``scenario.n``.
+
+    Attributes:
+        t: Simulated time, s (``tick · dt``).
+        tick: Physics ticks done.
+        positions: Shape ``(n, 2)``, world frame, units.
+        velocities: Shape ``(n, 2)``, the velocity applied during the last tick, units/s.
+        ids: Shape ``(n,)``, robot ids ``0..n-1``.
+        obstacles: Shape ``(m, 3)``: ``cx, cy, r`` per disc.
+        target: Shape ``(2,)``, the flocking target, or None.
+        k0: The first K of the exact neighbour search (a tuning knob, not a result).
+        last_stats: Counters of the last ``decide_all`` (``world.neighbour_search.SearchStats``).
+    """
+
+    def __init__(self, scenario: Scenario, seed: int, n: int | None = None) -> None:
+        n = scenario.n if n is None else n
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+            raise ConfigError(f"n must be a positive integer, got {n!r}")
+        self.scenario = scenario
+        self.seed = int(seed)
+        self.params: Params = scenario.params()
+        self.dt = float(scenario.scenario.dt)
+        self.sr = float(scenario.swarm.sr)
+        self.v_max = float(scenario.control.v_max)
+        self.update_fraction = float(scenario.batch.update_fraction)
+        self.rng = np.random.default_rng(self.seed)
+        self.positions = start_positions(scenario, self.rng, int(n))
+        self.velocities = np.zeros_like(self.positions)
+        self.ids = np.arange(int(n), dtype=np.int64)
+        self.obstacles = np.array([[*o.center, o.radius] for o in scenario.obstacles],
+                                  dtype=np.float64).reshape(-1, 3)
+        self.target = (None if scenario.target is None
+                       else np.asarray(scenario.target.position, dtype=np.float64))
+        self.t = 0.0
+        self.tick = 0
+        self.k0 = 8
+        self.last_stats = SearchStats()
+        self.clock: Callable[[], float] | None = None
+        self._index: tuple[int, SpatialIndex] | None = None
+
+    @property
+    def n(self) -> int:
+        return len(self.positions)
+
+    # -- sensing -------------------------------------------------------------------------------
+
+    def sense(self, i: int) -> SenseReply:
+        """What robot ``i`` senses now (``world.sensing.sense_one``), as a reply with seq = tick."""
+        if self._index is None or self._index[0] != self.tick:
+            self._index = (self.tick, SpatialIndex(self.positions))
+        nb, ob, tg = sense_one(self._index[1], int(i), self.sr, self.obstacles, self.target)
+        return SenseReply(id=int(self.ids[i]), seq=self.tick, t=self.t, neighbours=nb,
+                          obstacles=ob,
+                          target=None if tg is None else (float(tg[0]), float(tg[1])))
+
+    # -- the law -------------------------------------------------------------------------------
+
+    def _decide_rows(self, rows: NDArray[np.intp]) -> tuple[Decision, NDArray[np.intp],
+                                                            NDArray[np.intp]]:
+        pos = self.positions
+        if len(self.obstacles):
+            obs_pts, obs_ok = obstacle_points(pos, self.obstacles, self.sr)
+        else:
+            obs_pts, obs_ok = np.zeros((len(pos), 0, 2)), np.zeros((len(pos), 0), bool)
+        rel_target = None if self.target is None else self.target[None, :] - pos
+
+        def decide(sub: NDArray[np.intp], rel: NDArray[np.float64],
+                   valid: NDArray[np.bool_]) -> Decision:
+            tgt = None if rel_target is None else rel_target[sub]
+            return decide_batch(rel, valid, obs_pts[sub], obs_ok[sub], tgt, self.params)
+
+        stats = SearchStats()
+        clock = self.clock or (lambda: 0.0)
+        t0 = clock()
+        tree = cKDTree(pos)
+        build = clock() - t0
+        out = exact_decisions(pos, rows, self.sr, decide, k0=self.k0, tree=tree, stats=stats,
+                              clock=self.clock)
+        if stats.seconds is not None:
+            stats.seconds["index"] = build
+        self.last_stats = stats
+        return out
+
+    def decide_all(self) -> Decision:
+        """The TFA law for every robot now, with exact SR-limited neighbour selection.
+
+        Returns:
+            A ``Decision`` of shape ``(n, ...)``. Here the candidates of each robot are the
+            whole swarm, so ``i1``/``i2`` are robot indices (= ids) of s1 and s2, -1 when s1 is
+            the virtual flocking point or a neighbour is absent.
+        """
+        dec, s1, s2 = self._decide_rows(np.arange(self.n))
+        return Decision(velocity=dec.velocity, goal=dec.goal, i1=s1, i2=s2)
+
+    # -- physics -------------------------------------------------------------------------------
+
+    def clamp(self, velocities: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Velocities, shape ``(n, 2)``, scaled down to the speed limit ``control.v_max``."""
+        vel = np.asarray(velocities, dtype=np.float64)
+        norm = np.hypot(vel[:, 0], vel[:, 1])
+        return vel * np.minimum(1.0, self.v_max / np.where(norm > 0, norm, 1.0))[:, None]
+
+    def step(self, velocities: NDArray[np.float64] | None = None) -> None:
+        """One physics tick of dt.
+
+        Args:
+            velocities: Shape ``(n, 2)``, units/s: external commands, held for the tick and
+                clamped to ``control.v_max``. When None the law decides: every robot, or with
+                ``batch.update_fraction`` < 1 a random subset (seeded) while the others keep
+                their last velocity.
+
+        Raises:
+            SimulationError: on non-finite commands or positions.
+        """
+        n = self.n
+        if velocities is not None:
+            vel = np.asarray(velocities, dtype=np.float64)
+            if vel.shape != (n, 2):
+                raise SimulationError(f"velocities must have shape ({n}, 2), got {vel.shape}")
+            if not np.isfinite(vel).all():
+                raise SimulationError(f"tick {self.tick}: non-finite velocity command")
+            vel = self.clamp(vel)
+        else:
+            if self.update_fraction < 1.0:
+                rows = np.flatnonzero(self.rng.random(n) < self.update_fraction)
+            else:
+                rows = np.arange(n)
+            vel = self.velocities.copy()
+            if rows.size:
+                vel[rows] = self._decide_rows(rows)[0].velocity
+        new = self.positions + vel * self.dt
+        if not np.isfinite(new).all():
+            bad = int(np.flatnonzero(~np.isfinite(new).all(axis=1))[0])
+            raise SimulationError(f"tick {self.tick}: robot {bad} position became non-finite")
+        self.positions = new
+        self.velocities = vel
+        self.tick += 1
+        self.t = self.tick * self.dt
+
+    def state(self) -> WorldState:
+        """Ground truth now, as the world service would publish it (every robot alive)."""
+        return WorldState(t=self.t, tick=self.tick, ids=self.ids.astype(np.uint32),
+                          pos=self.positions.copy(), vel=self.velocities.copy(),
+                          alive=np.ones(self.n, dtype=bool))
+
+
+@dataclass(frozen=True)
+class Run:
+    """A recorded batch run.
+
+    Attributes:
+        scenario: The scenario it ran.
+        seed: Its seed.
+        times: Shape ``(T,)``, s, the recorded instants (tick 0 first, the last tick last).
+        positions: Shape ``(T, n, 2)``, world frame, units.
+        velocities: Shape ``(T, n, 2)``, units/s, the velocity applied in the tick ending there.
+    """
+
+    scenario: Scenario
+    seed: int
+    times: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    velocities: NDArray[np.float64]
+
+
+def tick_count(scenario: Scenario, duration: float | None = None) -> int:
+    """Ticks of a run: ``round(duration / dt)`` (duration defaults to ``scenario.duration``)."""
+    dur = float(scenario.scenario.duration if duration is None else duration)
+    if not (math.isfinite(dur) and dur > 0):
+        raise ConfigError(f"duration must be a finite number > 0, got {duration!r}")
+    return max(1, round(dur / float(scenario.scenario.dt)))
+
+
+def simulate(scenario: Scenario, seed: int, *, n: int | None = None,
+             duration: float | None = None, record_every: int = 1, progress: bool = False,
+             on_state: Callable[[WorldState], None] | None = None,
+             keep_history: bool = True) -> Run:
+    """Runs a scenario in the batch simulator.
+
+    Args:
+        scenario: The scenario.
+        seed: Seed of every random draw.
+        n: Number of robots (default ``scenario.n``).
+        duration: Simulated seconds (default ``scenario.duration``); ``round(duration/dt)`` ticks.
+        record_every: Record tick 0, every ``record_every``-th tick, and always the last tick.
+        progress: Show a rich progress bar on stderr.
+        on_state: Called with the ``WorldState`` of each recorded tick, in order.
+        keep_history: Keep every recorded state in the returned ``Run``; with False (huge runs
+            streamed through ``on_state``) it holds only the last state.
+
+    Returns:
+        The ``Run``.
+    """
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise ConfigError(f"record_every must be an integer >= 1, got {record_every!r}")
+    ticks = tick_count(scenario, duration)
+    sim = BatchSim(scenario, seed, n)
+    times: list[float] = []
+    pos: list[NDArray[np.float64]] = []
+    vel: list[NDArray[np.float64]] = []
+
+    def record() -> None:
+        if keep_history:
+            times.append(sim.t)
+            pos.append(sim.positions.copy())
+            vel.append(sim.velocities.copy())
+        if on_state is not None:
+            on_state(sim.state())
+
+    bar = None
+    if progress:
+        from rich.console import Console
+        from rich.progress import Progress
+
+        bar = Progress(console=Console(stderr=True), transient=True)
+    try:
+        task = None
+        if bar is not None:
+            bar.start()
+            task = bar.add_task(f"{scenario.name} n={sim.n}", total=ticks)
+        record()
+        for k in range(1, ticks + 1):
+            sim.step()
+            if k % record_every == 0 or k == ticks:
+                record()
+            if bar is not None and task is not None and (k % 16 == 0 or k == ticks):
+                bar.update(task, completed=k)
+    finally:
+        if bar is not None:
+            bar.stop()
+    if not keep_history:
+        times, pos, vel = [sim.t], [sim.positions.copy()], [sim.velocities.copy()]
+    return Run(scenario=scenario, seed=int(seed), times=np.asarray(times, dtype=np.float64),
+               positions=np.stack(pos), velocities=np.stack(vel))
