@@ -6,7 +6,9 @@ Rules:
 
 The rule: s1 is the sensed robot nearest to the robot; s2 is the one (other than s1) that
 minimises the path length robot → s2 → s1, i.e. |p_j| + |p_j − p_s1|. The paper allows any
-choice among ties; we take the lowest index, in both forms below, so they always agree.
+choice among ties; we take the lowest index, in both forms below, so they always agree as long
+as candidates are listed in increasing body index (the world lists sensed robots that way, and
+the batch simulator must present its candidate sets in that order too).
 
 Two forms:
 * ``select_pair(points)``: one robot, exact, with the pruning bound: since the path length is at

@@ -68,10 +68,14 @@ def test_batch_with_padding_and_masks(sets, data):
 
 @given(real_points.filter(lambda p: len(p) >= 2), st.integers(2, 12))
 def test_certified_cut_is_exact(points, k):
-    """Selecting among the k nearest is exact whenever prune_certified says so."""
+    """Selecting among the k nearest is exact whenever prune_certified says so.
+
+    The cut is listed in increasing body index, as every caller must list candidates: ties are
+    broken by the position in the candidate list.
+    """
     dist = np.hypot(points[:, 0], points[:, 1])
     order = np.argsort(dist, kind="stable")
-    cut = order[:k]
+    cut = np.sort(order[:k])
     cut_radius = dist[order[k]] if len(points) > k else np.inf
     i1, i2 = select_pairs(points[cut][None], np.ones((1, len(cut)), bool))
     total = pair_total(points[cut][None], i1, i2)[0]
