@@ -1,0 +1,220 @@
+"""The agent shell: one robot as its own process, on its own clock, over Zenoh.
+
+Rules:
+1. Owns the loop of one robot: ask the world what the robot senses (a query on
+   ``Keys.sense(id)``), run the pure law (``agents.controller.decide``), publish a ``Command``
+   with the same seq. The law itself lives in ``agents.controller``; this module only moves data.
+2. Its rate, phase and jitter are its own (``agents.timing.Schedule`` seeded with (seed, id));
+   ticks are scheduled on the monotonic clock and never synchronised with other robots.
+3. When the world does not answer (timeout, error, world gone) it holds still: it publishes a
+   zero command and keeps trying, and resumes as soon as replies come back.
+4. Light: imports only numpy, msgpack, zenoh and our pure modules; no scipy, no rich, no mcap.
+5. Knows nothing of other robots, of the world's physics or of recordings.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import TracebackType
+
+import numpy as np
+import zenoh
+
+from agents.controller import Observation, Params, decide
+from agents.timing import Schedule, TickLog
+from deploy.scenario import Scenario, parse
+from protocol.errors import LaunchError, ProtocolError
+from protocol.keys import Keys, check_robot_id
+from protocol.messages import Command, SenseReply, SenseRequest, WorldInfo
+
+#: Sense timeout as a fraction of the agent's period when none is given.
+DEFAULT_TIMEOUT_FRACTION = 0.5
+#: Seconds between WorldInfo queries while waiting for the world to appear.
+INFO_RETRY = 0.5
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    """How to run one agent.
+
+    Attributes:
+        robot_id: The robot this process drives.
+        swarm: The swarm name (second chunk of every key).
+        seed: Run seed; with the id it draws the agent's rate, phase and jitter.
+        scenario: Control parameters from a local scenario; None reads them from the world's
+            ``WorldInfo.scenario``.
+        sense_timeout: Seconds to wait for a sense reply; None means half the agent's period.
+    """
+
+    robot_id: int
+    swarm: str = "default"
+    seed: int = 0
+    scenario: Scenario | None = None
+    sense_timeout: float | None = None
+
+    def __post_init__(self) -> None:
+        check_robot_id(self.robot_id)
+        Keys(self.swarm)
+        if self.sense_timeout is not None and not self.sense_timeout > 0:
+            raise ValueError(f"sense timeout must be > 0 s, got {self.sense_timeout!r}")
+
+
+def observation_of(reply: SenseReply) -> Observation:
+    """The controller's view of a sense reply (both are in the robot's compass frame)."""
+    target = None if reply.target is None else np.asarray(reply.target, dtype=np.float64)
+    return Observation(neighbours=reply.neighbours, obstacles=reply.obstacles, target=target)
+
+
+class Agent:
+    """One robot's process-side loop; a context manager owning the Zenoh session.
+
+    Args:
+        options: What to run.
+        config: The Zenoh config (a client of the world's router, normally).
+        say: Where status lines go (``READY agent id=<id>`` and hold/resume notices).
+
+    Raises:
+        LaunchError: on ``__enter__`` when the session cannot be opened.
+    """
+
+    def __init__(self, options: AgentOptions, config: zenoh.Config,
+                 say: Callable[[str], None] = print) -> None:
+        self.options = options
+        self.keys = Keys(options.swarm)
+        self._config = config
+        self._say = say
+        self._session: zenoh.Session | None = None
+        self._token: zenoh.LivelinessToken | None = None  # kept: undeclared when collected
+        self._publisher: zenoh.Publisher | None = None
+        self.log: TickLog | None = None
+        self.schedule: Schedule | None = None
+        self.params: Params | None = None
+        self.ready = False
+        self.holding = False
+
+    def __enter__(self) -> Agent:
+        try:
+            self._session = zenoh.open(self._config)
+        except Exception as exc:  # zenoh raises ZError with the cause
+            raise LaunchError(f"agent {self.options.robot_id}: cannot open a zenoh session: "
+                              f"{exc}") from None
+        rid = self.options.robot_id
+        self._publisher = self._session.declare_publisher(self.keys.cmd(rid))
+        self._token = self._session.liveliness().declare_token(self.keys.alive(rid))
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Undeclares the token and closes the session; safe to call twice."""
+        if self._token is not None:
+            self._token.undeclare()
+            self._token = None
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+
+    def _require(self) -> zenoh.Session:
+        if self._session is None:
+            raise LaunchError("agent used outside its 'with' block")
+        return self._session
+
+    def scenario_from_world(self, stop: threading.Event) -> Scenario | None:
+        """Queries ``Keys.info`` until the world answers with a valid ``WorldInfo``.
+
+        Returns:
+            The world's scenario, or None when ``stop`` was set first.
+
+        Raises:
+            ConfigError: when the world's scenario text is not a valid scenario.
+        """
+        session = self._require()
+        while not stop.is_set():
+            for reply in session.get(self.keys.info, timeout=1.0):
+                if reply.ok is None:
+                    continue
+                try:
+                    info = WorldInfo.decode(reply.ok.payload.to_bytes())
+                except ProtocolError:
+                    continue
+                return parse(info.scenario, f"WorldInfo of swarm {info.swarm!r}")
+            stop.wait(INFO_RETRY)
+        return None
+
+    def _sense(self, querier: zenoh.Querier, seq: int, now: float) -> SenseReply | None:
+        rid = self.options.robot_id
+        request = SenseRequest(id=rid, seq=seq, t=now).encode()
+        for reply in querier.get(payload=request):
+            if reply.ok is None:
+                continue
+            try:
+                sensed = SenseReply.decode(reply.ok.payload.to_bytes())
+            except ProtocolError:
+                continue
+            if sensed.id == rid and sensed.seq == seq:
+                return sensed
+        return None
+
+    def run(self, stop: threading.Event) -> TickLog | None:
+        """Runs the loop until ``stop`` is set.
+
+        Returns:
+            The per-tick timing, or None when stopped before the parameters were known.
+        """
+        session = self._require()
+        opts = self.options
+        scenario = opts.scenario or self.scenario_from_world(stop)
+        if scenario is None:
+            return None
+        rt = scenario.runtime
+        self.schedule = sched = Schedule.draw(rt.agent_rate_hz, rt.rate_spread, rt.jitter,
+                                              opts.seed, opts.robot_id, time.monotonic())
+        self.params = params = scenario.params(period=sched.period)
+        self.log = log = TickLog(period=sched.period)
+        timeout = opts.sense_timeout or DEFAULT_TIMEOUT_FRACTION * sched.period
+        querier = session.declare_querier(self.keys.sense(opts.robot_id), timeout=timeout)
+        publisher = self._publisher
+        assert publisher is not None
+        k = seq = 0
+        try:
+            while True:
+                due = sched.due(k)
+                wait = due - time.monotonic()
+                if stop.wait(wait) if wait > 0 else stop.is_set():
+                    break
+                seq += 1
+                started = time.monotonic()
+                sensed = self._sense(querier, seq, started)
+                if sensed is None:
+                    vel = (0.0, 0.0)
+                else:
+                    out = decide(observation_of(sensed), params)
+                    vel = (float(out[0]), float(out[1]))
+                publisher.put(Command(id=opts.robot_id, seq=seq, t=time.monotonic(),
+                                      vel=vel).encode())
+                commanded = time.monotonic()
+                log.add(due, started, commanded, sensed is not None)
+                self._note(sensed is not None)
+                nxt = sched.next_index(k + 1, time.monotonic())
+                log.skipped += nxt - (k + 1)
+                k = nxt
+        finally:
+            querier.undeclare()
+        return log
+
+    def _note(self, answered: bool) -> None:
+        rid = self.options.robot_id
+        if answered and not self.ready:
+            self.ready = True
+            self._say(f"READY agent id={rid}")
+        if answered and self.holding:
+            self.holding = False
+            self._say(f"agent id={rid}: world answers again, resuming")
+        elif not answered and not self.holding:
+            self.holding = True
+            self._say(f"agent id={rid}: no sense reply, holding still")

@@ -1,0 +1,166 @@
+"""An agent's own clock: when each tick is due, and how well the ticks kept time.
+
+Rules:
+1. Deterministic: every draw (rate, initial phase, per-tick jitter) comes from one generator
+   seeded with ``(seed, robot_id)``, so a run's schedule is reproducible; the wall clock is never
+   read here (times come in as arguments, seconds on a monotonic clock).
+2. No drift: tick ``k`` is due at ``start + phase + k * period + jitter_k``, computed from ``k``,
+   never by adding periods to the previous wake-up.
+3. Knows nothing of Zenoh, the world or the control law; ``agents.process`` is the only user.
+
+Definitions used in every timing report:
+
+* lateness: how long after its due time a tick started (the scheduler's wake-up delay), s.
+* latency: sense-to-command, from sending the sense query to publishing the command, s.
+* on time: the tick got a sense reply and its command was out within ``ON_TIME_FRACTION`` of a
+  period after the tick was due (lateness + latency). Skipped ticks (the loop fell more than a
+  period behind) and ticks without a reply are not on time.
+"""
+
+from __future__ import annotations
+
+import math
+from array import array
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+#: A tick is on time when its command leaves within this fraction of a period of its due time.
+ON_TIME_FRACTION = 0.25
+
+
+@dataclass
+class Schedule:
+    """The tick times of one agent.
+
+    Args:
+        rate_hz: The agent's own rate (already spread), Hz.
+        jitter: Per-tick jitter as a fraction of the period; tick k is delayed by
+            ``U[0, jitter) * period``.
+        start: Monotonic time (s) the schedule counts from.
+        phase: Initial offset in ``[0, period)``, s.
+        rng: The generator that draws the per-tick jitter.
+    """
+
+    rate_hz: float
+    jitter: float
+    start: float
+    phase: float
+    rng: np.random.Generator = field(repr=False)
+
+    @classmethod
+    def draw(cls, base_rate_hz: float, rate_spread: float, jitter: float, seed: int,
+             robot_id: int, start: float) -> Schedule:
+        """Draws an agent's rate and phase.
+
+        Args:
+            base_rate_hz: The scenario's ``runtime.agent_rate_hz``.
+            rate_spread: Relative spread: the rate is ``base * (1 + U[-spread, spread])``.
+            jitter: Fraction of the period, in ``[0, 1)``.
+            seed: The run seed.
+            robot_id: The robot id; with the seed it picks the generator.
+            start: Monotonic time (s) to count from.
+
+        Raises:
+            ValueError: for a non-positive rate or a spread or jitter outside ``[0, 1)``.
+        """
+        if not (math.isfinite(base_rate_hz) and base_rate_hz > 0):
+            raise ValueError(f"agent rate must be > 0 Hz, got {base_rate_hz!r}")
+        if not 0 <= rate_spread < 1 or not 0 <= jitter < 1:
+            raise ValueError("rate_spread and jitter must be in [0, 1)")
+        rng = np.random.default_rng([int(seed), int(robot_id)])
+        rate = base_rate_hz * (1.0 + rate_spread * (2.0 * rng.random() - 1.0))
+        phase = rng.random() / rate
+        return cls(rate_hz=rate, jitter=jitter, start=start, phase=phase, rng=rng)
+
+    @property
+    def period(self) -> float:
+        """The control period, s."""
+        return 1.0 / self.rate_hz
+
+    def nominal(self, k: int) -> float:
+        """Due time of tick ``k`` without jitter, s (monotonic)."""
+        return self.start + self.phase + k * self.period
+
+    def due(self, k: int) -> float:
+        """Due time of tick ``k`` with a fresh jitter draw, s (monotonic); call once per tick."""
+        return self.nominal(k) + self.jitter * self.period * float(self.rng.random())
+
+    def next_index(self, k: int, now: float) -> int:
+        """The first tick index ``>= k`` whose nominal time is not already a period past."""
+        if now - self.nominal(k) <= self.period:
+            return k
+        return max(k, math.floor((now - self.start - self.phase) / self.period))
+
+
+@dataclass
+class TickLog:
+    """Per-tick timing of one agent, kept in compact arrays.
+
+    Attributes:
+        period: The agent's period, s.
+        due: Due time of each tick, s (monotonic, comparable across processes of one host).
+        lateness: Start minus due time, s.
+        latency: Sense-to-command time, s (NaN when the world did not answer).
+        skipped: Ticks dropped because the loop fell more than a period behind.
+    """
+
+    period: float
+    due: array = field(default_factory=lambda: array("d"))
+    lateness: array = field(default_factory=lambda: array("d"))
+    latency: array = field(default_factory=lambda: array("d"))
+    skipped: int = 0
+
+    def add(self, due: float, started: float, commanded: float, answered: bool) -> None:
+        """Logs one tick (times in s, monotonic)."""
+        self.due.append(due)
+        self.lateness.append(max(0.0, started - due))
+        self.latency.append(commanded - started if answered else math.nan)
+
+    def summary(self, since: float = -math.inf, until: float = math.inf,
+                raw: bool = False) -> dict[str, Any]:
+        """Summary of the ticks due in ``[since, until)``.
+
+        Args:
+            since: Monotonic time (s) of the first tick to count.
+            until: Monotonic time (s) past the last tick to count.
+            raw: Also return the per-tick arrays (ms), for pooling across agents.
+
+        Returns:
+            A JSON-ready dict: counts, ``latency_ms``/``lateness_ms`` p50/p99/max, ``on_time``
+            fraction, ``period_s``.
+        """
+        due = np.frombuffer(self.due, dtype=np.float64) if self.due else np.zeros(0)
+        late = np.frombuffer(self.lateness, dtype=np.float64) if self.lateness else np.zeros(0)
+        lat = np.frombuffer(self.latency, dtype=np.float64) if self.latency else np.zeros(0)
+        sel = (due >= since) & (due < until)
+        due, late, lat = due[sel], late[sel], lat[sel]
+        answered = np.isfinite(lat)
+        on_time = answered & (late + np.where(answered, lat, 0.0)
+                              <= ON_TIME_FRACTION * self.period)
+        skipped = self.skipped if math.isinf(since) and math.isinf(until) else 0
+        total = len(due) + skipped
+        out: dict[str, Any] = {
+            "period_s": self.period,
+            "ticks": len(due),
+            "answered": int(answered.sum()),
+            "skipped": int(skipped),
+            "on_time": float(on_time.sum() / total) if total else math.nan,
+            "latency_ms": percentiles(lat[answered] * 1e3),
+            "lateness_ms": percentiles(late * 1e3),
+        }
+        if raw:
+            out["raw"] = {"due_s": due.tolist(), "lateness_ms": (late * 1e3).tolist(),
+                          "latency_ms": [None if not math.isfinite(x) else x * 1e3
+                                         for x in lat.tolist()]}
+        return out
+
+
+def percentiles(values: np.ndarray) -> dict[str, float]:
+    """``{"p50", "p99", "max"}`` of a 1-D array (NaN for an empty one)."""
+    vals = np.asarray(values, dtype=np.float64)
+    if vals.size == 0:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+    p50, p99 = np.percentile(vals, [50.0, 99.0])
+    return {"p50": float(p50), "p99": float(p99), "max": float(vals.max())}

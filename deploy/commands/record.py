@@ -1,0 +1,52 @@
+"""``tfa record``: record every message of a swarm to MCAP (thin shell over ``deploy.recorder``).
+
+Prints ``READY record out=<path>`` once subscribed; finalises the file on SIGINT or SIGTERM and
+exits 0, printing ``FINAL record out=<path> messages=<count>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from deploy.zenoh_config import add_zenoh_arguments, config_from_args
+
+HELP = "record every message of a swarm to MCAP"
+EXAMPLE = "  tfa record --out run.mcap --swarm default --connect tcp/127.0.0.1:7447"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, required=True, metavar="FILE",
+                        help="the MCAP file to write (overwritten)")
+    parser.add_argument("--swarm", default="default", help="swarm name (default: default)")
+    add_zenoh_arguments(parser, "client")
+
+
+def run(args: argparse.Namespace) -> int:
+    from deploy.recorder import Recorder
+    from protocol.errors import ConfigError
+    from protocol.keys import check_swarm
+
+    try:
+        check_swarm(args.swarm)
+    except Exception as exc:
+        raise ConfigError(f"--swarm: {exc}") from None
+    if not args.out.parent.is_dir():
+        raise ConfigError(f"--out {args.out}: folder {args.out.parent} does not exist")
+    stop = threading.Event()
+
+    def handler(_signum: int, _frame: object) -> None:
+        threading.Thread(target=stop.set, daemon=True).start()  # Event locks are not reentrant
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    with Recorder(args.out, args.swarm, config_from_args(args)) as rec:
+        print(f"READY record out={args.out}", flush=True)
+        stop.wait()
+    for error in rec.errors:
+        print(f"tfa record: warning: {error}", file=sys.stderr)
+    print(f"FINAL record out={args.out} messages={rec.written}", flush=True)
+    return 0
