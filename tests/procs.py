@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+_SIGINT = signal.SIGINT  # inside ``Proc`` the name ``signal`` is the method below
 
 
 def free_port() -> int:
@@ -99,7 +100,7 @@ class Proc:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(self.popen.pid, sig)
 
-    def stop(self, timeout: float = 20.0, sig: int = signal.SIGINT) -> int:
+    def stop(self, timeout: float = 20.0, sig: int = _SIGINT) -> int:
         """SIGINT to the group, wait; returns the exit code (SIGKILL and -9 on a hang)."""
         if self.popen.poll() is None:
             self.signal(sig)
