@@ -109,16 +109,22 @@ class Proc:
             except subprocess.TimeoutExpired:
                 self.signal(signal.SIGKILL)
                 self.popen.wait(5)
-                self._reader.join(2)
+                self._finish(2)
                 return -9
-        self._reader.join(5)
+        self._finish(5)
         return self.popen.returncode
 
     def wait(self, timeout: float) -> int:
         """Waits for the process to exit by itself; returns its exit code."""
         code = self.popen.wait(timeout)
-        self._reader.join(5)
+        self._finish(5)
         return code
+
+    def _finish(self, timeout: float) -> None:
+        """Joins the reader and closes the pipe (an open pipe is a ResourceWarning, an error)."""
+        self._reader.join(timeout)
+        if not self._reader.is_alive() and self.popen.stdout is not None:
+            self.popen.stdout.close()
 
     def __enter__(self) -> Proc:
         return self
