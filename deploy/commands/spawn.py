@@ -1,0 +1,109 @@
+"""``tfa spawn``: a world, N agents and a recorder from a scenario, each its own process.
+
+Thin shell over ``deploy.launcher`` (processes) and ``deploy.spawn_status`` (what is shown).
+Exit status: 0 when every process stopped with code 0, 1 otherwise, 2 when start-up failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from pathlib import Path
+
+HELP = "start a world, N agents and a recorder from a scenario (the main job)"
+EXAMPLE = ("  tfa spawn                                  # flock20: 20 robots, obstacles\n"
+           "  tfa spawn flock20 --duration 30 --record run.mcap\n"
+           "  tfa spawn fig5 --n 10 --seed 3 --port 7500")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", nargs="?", default="flock20",
+                        help="scenario name or .toml path (default: flock20)")
+    parser.add_argument("--n", type=int, default=None, help="number of robots")
+    parser.add_argument("--duration", type=float, default=None, metavar="SECONDS",
+                        help="stop after this long (default: the scenario's duration)")
+    parser.add_argument("--record", type=Path, default=None, metavar="FILE",
+                        help="record everything to this MCAP file")
+    parser.add_argument("--seed", type=int, default=None, help="run seed")
+    parser.add_argument("--port", type=int, default=7447, help="world router port on 127.0.0.1")
+    parser.add_argument("--swarm", default="default", help="swarm name (default: default)")
+    parser.add_argument("--logs", type=Path, default=None, metavar="DIR",
+                        help="keep every agent's output in DIR (default: a temporary folder, "
+                             "kept only if something failed)")
+    parser.add_argument("--startup-timeout", type=float, default=None, metavar="SECONDS",
+                        help="seconds for everything to be ready (default: 30 + 0.4 per robot)")
+
+
+def _interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def run(args: argparse.Namespace) -> int:
+    from deploy.launcher import Launcher, SwarmSpec
+    from deploy.spawn_status import SwarmMonitor, table
+    from protocol.errors import ConfigError
+
+    if args.n is not None and args.n < 1:
+        raise ConfigError(f"--n must be >= 1, got {args.n}")
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError(f"--duration must be > 0, got {args.duration}")
+    if not 0 < args.port < 65536:
+        raise ConfigError(f"--port must be in 1..65535, got {args.port}")
+    if args.logs is not None:
+        args.logs.mkdir(parents=True, exist_ok=True)
+    spec = SwarmSpec(scenario=args.scenario, n=args.n, seed=args.seed, port=args.port,
+                     swarm=args.swarm, record=args.record, log_dir=args.logs,
+                     startup_timeout=args.startup_timeout)
+    signal.signal(signal.SIGTERM, _interrupt)
+    tty = sys.stdout.isatty()
+    launcher = Launcher(spec)
+    duration = float(args.duration or launcher.scenario.scenario.duration)
+    print(f"spawn: starting {launcher.scenario.name}: world on {spec.endpoint}, "
+          f"{launcher.n} agents" + (f", recording to {args.record}" if args.record else ""),
+          flush=True)
+    failed: list[str] = []
+    with launcher:
+        assert launcher.session is not None
+        print(f"READY spawn n={launcher.n} port={spec.port}", flush=True)
+        monitor = SwarmMonitor(launcher.session, launcher.keys, launcher.scenario,
+                               lambda: len(launcher.alive))
+        end = time.monotonic() + duration
+        title = f"tfa spawn {launcher.scenario.name} ({launcher.n} robots)"
+        try:
+            if tty:
+                from rich.live import Live
+                with Live(table(monitor.snapshot(), title), refresh_per_second=2) as live:
+                    while time.monotonic() < end and not failed:
+                        time.sleep(min(0.5, max(0.0, end - time.monotonic())))
+                        live.update(table(monitor.snapshot(), title))
+                        failed = [p.name for p in launcher.exited()]
+            else:
+                next_line = time.monotonic() + 1.0
+                while time.monotonic() < end and not failed:
+                    time.sleep(min(0.5, max(0.0, end - time.monotonic())))
+                    if time.monotonic() >= next_line:
+                        print(f"spawn: {monitor.snapshot().line()}", flush=True)
+                        next_line += 1.0
+                    failed = [p.name for p in launcher.exited()]
+        except KeyboardInterrupt:
+            print("spawn: interrupted, stopping", flush=True)
+        monitor.close()
+        if failed:
+            print(f"spawn: {', '.join(failed)} exited early; stopping everything", flush=True)
+        print("spawn: stopping", flush=True)
+    codes = launcher.exit_codes
+    bad = {name: code for name, code in codes.items() if code != 0}
+    print(f"spawn: stopped {len(codes)} processes; "
+          + ("all exited with code 0" if not bad else
+             "non-zero exits: " + ", ".join(f"{k}={v}" for k, v in sorted(bad.items()))),
+          flush=True)
+    for part in launcher.parts:
+        if part.name in bad:
+            print(f"--- last output of {part.name}:\n{part.last_output()}", file=sys.stderr)
+    if bad and launcher.log_dir.exists():
+        print(f"spawn: agent logs kept in {launcher.log_dir}", file=sys.stderr)
+    if args.record:
+        print(f"spawn: recording written to {args.record}", flush=True)
+    return 0 if not bad else 1

@@ -1,0 +1,358 @@
+"""Starts and stops the processes of one swarm: a world, an optional recorder, N agents.
+
+Rules:
+1. Each part is its own OS process in its own process group (``start_new_session``), started
+   as ``python -m deploy.cli <command> ...`` with the launcher's interpreter.
+2. Readiness comes from signals, never sleeps: the world's ``READY world`` line, then the
+   launcher's own Zenoh client sees the world's liveliness token, the recorder's ``READY record``
+   line, and one ``Keys.alive(id)`` token per agent; all within a start-up timeout.
+3. All or nothing: if any part fails to start (bad scenario, port in use, a process exits
+   early, the timeout passes), everything already started is stopped and ``LaunchError`` names
+   what failed, with its last lines of output.
+4. Stopping: SIGINT to every process group (agents, then world, then recorder, so the recording
+   sees the tokens vanish), a bounded wait, SIGKILL as the fallback; every exit code is kept.
+5. Knows nothing of the control law; it only starts, watches and stops processes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import zenoh
+
+from deploy.scenario import Scenario, load
+from deploy.zenoh_config import session_config
+from protocol.errors import LaunchError, TfaError
+from protocol.keys import Keys
+
+#: Lines of output kept per process for error messages.
+TAIL = 40
+
+
+@dataclass(frozen=True)
+class SwarmSpec:
+    """What to launch.
+
+    Attributes:
+        scenario: Scenario name or ``.toml`` path.
+        n: Number of robots (None: the scenario's).
+        seed: Run seed (None: the scenario's); agents get it too.
+        port: TCP port of the world's router on 127.0.0.1.
+        swarm: Swarm name.
+        record: MCAP file for a recorder, or None for no recorder.
+        timing_dir: Folder for each agent's ``--timing`` JSON, or None.
+        log_dir: Folder for each process's output; None uses a temporary folder, removed after a
+            clean stop.
+        startup_timeout: Seconds for everything to be ready; None scales with n (30 + 0.4·n).
+        stop_timeout: Seconds each process gets to exit after SIGINT before SIGKILL.
+        agent_args: Extra arguments of every ``tfa agent``.
+        env: Extra environment of every process.
+    """
+
+    scenario: str = "flock20"
+    n: int | None = None
+    seed: int | None = None
+    port: int = 7447
+    swarm: str = "default"
+    record: Path | None = None
+    timing_dir: Path | None = None
+    log_dir: Path | None = None
+    startup_timeout: float | None = None
+    stop_timeout: float = 15.0
+    agent_args: tuple[str, ...] = ()
+    env: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def endpoint(self) -> str:
+        return f"tcp/127.0.0.1:{self.port}"
+
+
+@dataclass
+class Part:
+    """One launched process.
+
+    Attributes:
+        name: ``world``, ``recorder`` or ``agent <id>``.
+        popen: The process.
+        log: The file its output goes to (agents), or None when read through a pipe.
+        tail: Its last lines (pipe-read parts).
+        exit_code: Set once it has exited; -9 when it had to be killed.
+    """
+
+    name: str
+    popen: subprocess.Popen[str]
+    log: Path | None = None
+    tail: deque[str] = field(default_factory=lambda: deque(maxlen=TAIL))
+    exit_code: int | None = None
+    killed: bool = False
+    ready_lines: list[str] = field(default_factory=list)
+    _lines: threading.Condition = field(default_factory=threading.Condition)
+    _reader: threading.Thread | None = None
+
+    def last_output(self) -> str:
+        """The process's last lines of output."""
+        if self.log is not None:
+            try:
+                lines = self.log.read_text(encoding="utf-8", errors="replace").splitlines()
+            except OSError:
+                return "(no output)"
+            return "\n".join(lines[-TAIL:]) or "(no output)"
+        with self._lines:
+            return "\n".join(self.tail) or "(no output)"
+
+    def start_reader(self) -> None:
+        def read() -> None:
+            assert self.popen.stdout is not None
+            for line in self.popen.stdout:
+                with self._lines:
+                    self.tail.append(line.rstrip("\n"))
+                    if line.startswith("READY"):
+                        self.ready_lines.append(line.rstrip("\n"))
+                    self._lines.notify_all()
+            with self._lines:
+                self._lines.notify_all()
+        self._reader = threading.Thread(target=read, name=f"read {self.name}", daemon=True)
+        self._reader.start()
+
+    def wait_line(self, prefix: str, deadline: float) -> None:
+        """Blocks until a line starting with ``prefix`` is read; LaunchError otherwise."""
+        with self._lines:
+            while not any(line.startswith(prefix) for line in self.ready_lines):
+                if self.popen.poll() is not None and not (self._reader and
+                                                          self._reader.is_alive()):
+                    raise LaunchError(f"{self.name} exited with code {self.popen.returncode} "
+                                      f"before it was ready; its last output:\n"
+                                      f"{self._tail_text()}")
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise LaunchError(f"{self.name} was not ready in time (no '{prefix}' line); "
+                                      f"its last output:\n{self._tail_text()}")
+                self._lines.wait(min(left, 0.2))
+
+    def _tail_text(self) -> str:
+        return "\n".join(self.tail) or "(no output)"
+
+
+def port_free(port: int) -> bool:
+    """True if nothing listens on 127.0.0.1:``port`` (a bind test; a race is still caught later)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+class Launcher:
+    """Runs a swarm for the duration of a ``with`` block.
+
+    Args:
+        spec: What to launch.
+
+    Attributes:
+        scenario: The validated scenario (with ``n`` and ``seed`` applied).
+        session: The launcher's own Zenoh client (for status), open inside the block.
+        parts: Every process started, world first.
+    """
+
+    def __init__(self, spec: SwarmSpec) -> None:
+        self.spec = spec
+        self.keys = Keys(spec.swarm)
+        overrides = [] if spec.n is None else [f"scenario.n={spec.n}"]
+        if spec.seed is not None:
+            overrides.append(f"scenario.seed={spec.seed}")
+        self.scenario: Scenario = load(spec.scenario, overrides)
+        self.n = self.scenario.n
+        self.seed = int(self.scenario.scenario.seed)
+        self.session: zenoh.Session | None = None
+        self.parts: list[Part] = []
+        self.alive: set[int] = set()
+        self.world_alive = False
+        self._cond = threading.Condition()
+        self._held: list[Any] = []
+        self._own_logs = spec.log_dir is None
+        self.log_dir = Path(tempfile.mkdtemp(prefix="tfa-spawn-")) if spec.log_dir is None \
+            else Path(spec.log_dir)
+        self.exit_codes: dict[str, int] = {}
+
+    # ------------------------------------------------------------------ lifecycle
+    def __enter__(self) -> Launcher:
+        try:
+            self.start()
+        except BaseException as exc:
+            self.stop()
+            if isinstance(exc, TfaError | KeyboardInterrupt):
+                raise
+            raise LaunchError(f"start-up failed: {type(exc).__name__}: {exc}") from exc
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.stop()
+
+    def _deadline(self) -> float:
+        timeout = self.spec.startup_timeout
+        return time.monotonic() + (30.0 + 0.4 * self.n if timeout is None else timeout)
+
+    def _env(self) -> dict[str, str]:
+        return {**os.environ, "PYTHONUNBUFFERED": "1", **dict(self.spec.env)}
+
+    def _spawn(self, name: str, args: list[str], log: Path | None = None) -> Part:
+        cmd = [sys.executable, "-m", "deploy.cli", *args]
+        if log is None:
+            popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, text=True, bufsize=1,
+                                     start_new_session=True, env=self._env())
+            part = Part(name, popen)
+            part.start_reader()
+        else:
+            with open(log, "w", encoding="utf-8") as out:
+                popen = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
+                                         stdin=subprocess.DEVNULL, text=True,
+                                         start_new_session=True, env=self._env())
+            part = Part(name, popen, log=log)
+        self.parts.append(part)
+        return part
+
+    def start(self) -> None:
+        """Starts every part and waits until all are ready (see the module rules)."""
+        spec = self.spec
+        if not port_free(spec.port):
+            raise LaunchError(f"port {spec.port} on 127.0.0.1 is already in use; pick another "
+                              f"with --port")
+        if spec.record is not None and not Path(spec.record).parent.is_dir():
+            raise LaunchError(f"--record {spec.record}: folder does not exist")
+        deadline = self._deadline()
+        ep = spec.endpoint
+        world = self._spawn("world", ["world", spec.scenario, "--swarm", spec.swarm,
+                                      "--n", str(self.n), "--seed", str(self.seed),
+                                      "--set", f"scenario.seed={self.seed}",
+                                      "--listen", ep])
+        world.wait_line("READY world", deadline)
+        self._open_session()
+        self._wait(lambda: self.world_alive, deadline, "the world's liveliness token")
+        if spec.record is not None:
+            rec = self._spawn("recorder", ["record", "--out", str(spec.record),
+                                           "--swarm", spec.swarm, "--connect", ep])
+            rec.wait_line("READY record", deadline)
+        for i in range(self.n):
+            args = ["agent", "--id", str(i), "--swarm", spec.swarm, "--seed", str(self.seed),
+                    "--connect", ep, *spec.agent_args]
+            if spec.timing_dir is not None:
+                args += ["--timing", str(Path(spec.timing_dir) / f"agent-{i}.json")]
+            self._spawn(f"agent {i}", args, log=self.log_dir / f"agent-{i}.log")
+            self._check_exits()
+        self._wait(lambda: len(self.alive) >= self.n, deadline,
+                   lambda: f"{self.n - len(self.alive)} of {self.n} agent tokens")
+
+    def _open_session(self) -> None:
+        conf = session_config("client", connect=[self.spec.endpoint])
+        try:
+            self.session = zenoh.open(conf)
+        except Exception as exc:
+            raise LaunchError(f"cannot connect to the world at {self.spec.endpoint}: "
+                              f"{exc}") from None
+        live = self.session.liveliness()
+        self._held.append(live.declare_subscriber(self.keys.alive_all, self._on_alive,
+                                                  history=True))
+        self._held.append(live.declare_subscriber(self.keys.world_alive, self._on_world,
+                                                  history=True))
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        try:
+            rid = self.keys.robot_id_of(str(sample.key_expr), "alive")
+        except TfaError:
+            return
+        with self._cond:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.alive.add(rid)
+            else:
+                self.alive.discard(rid)
+            self._cond.notify_all()
+
+    def _on_world(self, sample: zenoh.Sample) -> None:
+        with self._cond:
+            self.world_alive = sample.kind == zenoh.SampleKind.PUT
+            self._cond.notify_all()
+
+    def _check_exits(self) -> None:
+        for part in self.parts:
+            if part.popen.poll() is not None:
+                raise LaunchError(f"{part.name} exited with code {part.popen.returncode} "
+                                  f"during start-up; its last output:\n{part.last_output()}")
+
+    def _wait(self, ready: Any, deadline: float, what: Any) -> None:
+        with self._cond:
+            while not ready():
+                self._cond.release()
+                try:
+                    self._check_exits()
+                finally:
+                    self._cond.acquire()
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    label = what() if callable(what) else what
+                    raise LaunchError(f"start-up timed out waiting for {label}")
+                self._cond.wait(min(left, 0.2))
+
+    def exited(self) -> list[Part]:
+        """Parts that have exited on their own (while the swarm should be running)."""
+        return [p for p in self.parts if p.popen.poll() is not None]
+
+    # ------------------------------------------------------------------ stopping
+    def stop(self) -> dict[str, int]:
+        """Stops everything (see the module rules); returns exit codes by part name."""
+        agents = [p for p in self.parts if p.name.startswith("agent")]
+        others = [p for p in self.parts if p.name == "world"]
+        recorder = [p for p in self.parts if p.name == "recorder"]
+        for group in (agents, others, recorder):
+            self._stop_group(group)
+        if self.session is not None:
+            for item in self._held:
+                item.undeclare()
+            self._held.clear()
+            self.session.close()
+            self.session = None
+        for part in self.parts:
+            if part.exit_code is not None:
+                self.exit_codes[part.name] = part.exit_code
+        clean = all(code == 0 for code in self.exit_codes.values())
+        if self._own_logs and clean and self.log_dir.exists():
+            shutil.rmtree(self.log_dir, ignore_errors=True)
+        return dict(self.exit_codes)
+
+    def _stop_group(self, parts: list[Part]) -> None:
+        live = [p for p in parts if p.exit_code is None]
+        for part in live:
+            if part.popen.poll() is None:
+                _killpg(part.popen.pid, signal.SIGINT)
+        deadline = time.monotonic() + self.spec.stop_timeout
+        for part in live:
+            try:
+                part.popen.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _killpg(part.popen.pid, signal.SIGKILL)
+                part.popen.wait(5)
+                part.killed = True
+            part.exit_code = -9 if part.killed else part.popen.returncode
+            if part._reader is not None:
+                part._reader.join(5)
+
+
+def _killpg(pgid: int, sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, sig)
