@@ -7,8 +7,19 @@ Rules:
 2. The scenario goes in as MCAP metadata ``scenario`` (``toml``, ``name``, ``seed``); the run
    as metadata ``run`` (``source``: ``sim`` or ``spawn``, ``swarm``, ``protocol_version``).
 3. Writers are context managers and always ``finish()`` the file; chunks are small (64 KiB by
-   default) and flushed every ``flush_every`` seconds so a crash loses little.
+   default), and the open chunk is closed and flushed to disk on the first write after
+   ``flush_every`` seconds, so a crash (SIGKILL) loses at most that much; ``tfa recover``
+   rebuilds the summary of such a file.
 4. Readers raise ``RecordingError`` for a missing, empty or foreign file, never a traceback.
+5. Foxglove scene. Once the scenario is known (``scenario(...)``), every ``world_state`` written
+   also yields a ``foxglove.SceneUpdate`` (protobuf, schema from foxglove-sdk) on topic
+   ``/scene`` (``deploy.foxglove_scene``), at most ``scene_rate_hz`` (10) per second of log
+   time, and none for a state of more than ``MAX_SCENE_ROBOTS`` (5000) robots. The msgpack
+   channels are untouched; ``iter_messages`` yields only msgpack (protocol) channels. A scene
+   that cannot be drawn (unparsable scenario, undecodable state) is skipped, never an error:
+   the raw recording comes first. ``scene=False`` turns it off.
+6. Live view. ``serve_live(port)`` also sends every ``world_state`` written (scene + state) to
+   a Foxglove WebSocket server on localhost (``deploy.foxglove_live``).
 """
 
 from __future__ import annotations
@@ -24,8 +35,9 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from protocol.errors import RecordingError
-from protocol.messages import PROTOCOL_VERSION
+from deploy.scenario import parse
+from protocol.errors import ConfigError, ProtocolError, RecordingError
+from protocol.messages import PROTOCOL_VERSION, WorldState
 
 MESSAGE_ENCODING = "msgpack"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -58,10 +70,13 @@ class McapRecorder:
         chunk_size: Chunk size in bytes; small chunks lose less on a crash.
         flush_every: Seconds between forced flushes of the open chunk to disk.
         compression: ``"zstd"``, ``"lz4"`` or ``"none"``.
+        scene: Also write the Foxglove ``/scene`` channel (rule 5).
+        scene_rate_hz: Largest rate of scene updates, per second of log time.
     """
 
     def __init__(self, path: str | Path, chunk_size: int = 64 * 1024, flush_every: float = 0.5,
-                 compression: str = "zstd") -> None:
+                 compression: str = "zstd", scene: bool = True,
+                 scene_rate_hz: float = 10.0) -> None:
         self.path = Path(path)
         self._chunk_size = chunk_size
         self._flush_every = flush_every
@@ -72,6 +87,15 @@ class McapRecorder:
         self._channels: dict[tuple[str, str], int] = {}
         self._last_flush = time.monotonic()
         self.count = 0
+        self._scene_on = scene
+        self._scene_period_ns = int(1e9 / scene_rate_hz) if scene_rate_hz > 0 else 0
+        self._scene_scenario: Any = None
+        self._scene_last: int | None = None
+        self._scene_channel: int | None = None
+        self._live: Any = None
+        #: Scene updates written, and why scenes are off (None while they are on).
+        self.scene_count = 0
+        self.scene_off: str | None = None if scene else "disabled"
 
     def __enter__(self) -> McapRecorder:
         try:
@@ -89,6 +113,9 @@ class McapRecorder:
 
     def close(self) -> None:
         """Finishes the file (summary, footer) and closes it; safe to call twice."""
+        if self._live is not None:
+            live, self._live = self._live, None
+            live.close()
         if self._writer is not None:
             self._writer.finish()
             self._writer = None
@@ -109,6 +136,27 @@ class McapRecorder:
         """Adds the ``scenario`` metadata record."""
         self.metadata("scenario", {"toml": toml_text, "name": name,
                                    "seed": "" if seed is None else str(seed)})
+        if self._scene_on or self._live is not None:
+            try:
+                self._scene_scenario = parse(toml_text, f"scenario of {self.path}")
+            except ConfigError as exc:
+                self._scene_scenario = None
+                self.scene_off = f"scenario does not parse: {exc}"
+            if self._live is not None and self._scene_scenario is not None:
+                self._live.set_scenario(self._scene_scenario)
+
+    def serve_live(self, port: int | None, host: str = "127.0.0.1") -> None:
+        """Also serves every ``world_state`` written over the Foxglove WebSocket (rule 6).
+
+        Args:
+            port: TCP port on ``host``; None does nothing (so ``serve_live(args.live)`` is the
+                whole wiring of a ``--live`` flag), 0 lets the OS choose.
+            host: Interface to bind, localhost by default.
+        """
+        if port is None or self._live is not None:
+            return
+        from deploy.foxglove_live import LiveScene
+        self._live = LiveScene(port=port, host=host, scenario=self._scene_scenario).open()
 
     def run_info(self, source: str, swarm: str, **extra: Any) -> None:
         """Adds the ``run`` metadata record."""
@@ -143,10 +191,51 @@ class McapRecorder:
                                     log_time if publish_time is None else publish_time,
                                     sequence=self.count & 0xFFFFFFFF)
         self.count += 1
+        if tfa_type == "world_state" and (self._scene_scenario is not None
+                                          or self._live is not None):
+            self._derived(data, log_time)
         now = time.monotonic()
         if now - self._last_flush >= self._flush_every and self._stream is not None:
-            self._stream.flush()
+            self.flush()
             self._last_flush = now
+
+    def flush(self) -> None:
+        """Closes the open chunk and flushes the file, so a crash now loses nothing written."""
+        writer = self._require()
+        if hasattr(writer, "flush"):  # mcap >= 1.2: finishes the open chunk too
+            writer.flush()
+        if self._stream is not None:
+            self._stream.flush()
+
+    def _derived(self, data: bytes, log_time: int) -> None:
+        """The scene (rule 5) and the live view (rule 6) of one world_state."""
+        try:
+            state = WorldState.decode(data)
+        except ProtocolError:
+            return
+        if self._live is not None:
+            self._live.publish(state, log_time)
+        due = self._scene_last is None or log_time - self._scene_last >= self._scene_period_ns
+        if not (self._scene_on and self.scene_off is None and due
+                and self._scene_scenario is not None):
+            return
+        from deploy.foxglove_scene import encode_scene
+        payload = encode_scene(state, self._scene_scenario, log_time)
+        self._scene_last = log_time
+        if payload is None:
+            return
+        if self._scene_channel is None:
+            self._scene_channel = self._scene_channel_id()
+        self._require().add_message(self._scene_channel, log_time, payload, log_time,
+                                    sequence=self.scene_count & 0xFFFFFFFF)
+        self.scene_count += 1
+
+    def _scene_channel_id(self) -> int:
+        from deploy import foxglove_scene as fs
+        writer = self._require()
+        sid = writer.register_schema(fs.SCHEMA_NAME, fs.SCHEMA_ENCODING, fs.schema_data())
+        return writer.register_channel(fs.SCENE_TOPIC, fs.SCHEMA_ENCODING, sid,
+                                       metadata={"derived_from": "world_state"})
 
 
 def _open(path: str | Path) -> IO[bytes]:
@@ -174,7 +263,10 @@ def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
 
 def iter_messages(path: str | Path,
                   types: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
-    """Yields the messages of a recording in log-time order.
+    """Yields the protocol messages of a recording in log-time order.
+
+    Only channels with message encoding ``msgpack`` are protocol traffic; derived channels
+    (the Foxglove ``/scene``) are skipped.
 
     Args:
         path: The MCAP file.
@@ -187,6 +279,8 @@ def iter_messages(path: str | Path,
     with _open(path) as stream:
         try:
             for _schema, channel, message in make_reader(stream).iter_messages(log_time_order=True):
+                if channel.message_encoding != MESSAGE_ENCODING:
+                    continue
                 kind = channel.metadata.get("tfa_type", "")
                 if wanted is not None and kind not in wanted:
                     continue

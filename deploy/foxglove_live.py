@@ -1,0 +1,150 @@
+"""Live view: WorldStates served over the Foxglove WebSocket protocol on localhost.
+
+Rules:
+1. It owns one foxglove-sdk WebSocket server (its own ``foxglove.Context``, so two servers in
+   a process never mix channels) with two channels: ``/scene`` (``foxglove.SceneUpdate``,
+   protobuf, drawn by ``deploy.foxglove_scene``, at most ``scene_rate_hz`` per second of log
+   time) and ``/world_state`` (JSON: t, tick, ids, pos, vel, alive).
+2. It must not know where states come from: ``tfa sim``, ``tfa spawn`` or a replay call
+   ``publish(state)``; ``McapRecorder.serve_live(port)`` forwards every state it records.
+3. It binds 127.0.0.1 by default and is a context manager; ``close()`` stops the server.
+4. Without a scenario it serves states only (a scene needs SR, d_u and obstacles).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from types import TracebackType
+from typing import Any
+
+import foxglove
+from foxglove import messages as fm
+
+from deploy import foxglove_scene as fs
+from deploy.scenario import Scenario
+from protocol.errors import LaunchError
+from protocol.messages import WorldState
+
+STATE_TOPIC = "/world_state"
+STATE_SCHEMA: dict[str, Any] = {
+    "title": "tfa.WorldState",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "world time, s"},
+        "tick": {"type": "integer"},
+        "ids": {"type": "array", "items": {"type": "integer"}},
+        "pos": {"type": "array", "items": {"type": "array", "items": {"type": "number"}},
+                "description": "world frame positions (x east, y north), units"},
+        "vel": {"type": "array", "items": {"type": "array", "items": {"type": "number"}},
+                "description": "applied velocities, units/s"},
+        "alive": {"type": "array", "items": {"type": "boolean"}},
+    },
+}
+
+
+def add_live_argument(parser: argparse.ArgumentParser) -> None:
+    """Adds ``--live [PORT]`` (default port 8765 when given without a value)."""
+    parser.add_argument("--live", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+                        help="serve the scene live to Foxglove on ws://127.0.0.1:PORT "
+                             "(default 8765)")
+
+
+def state_json(state: WorldState) -> dict[str, Any]:
+    """The JSON form of a WorldState served on ``/world_state``."""
+    return {"t": float(state.t), "tick": int(state.tick),
+            "ids": [int(i) for i in state.ids], "pos": state.pos.tolist(),
+            "vel": state.vel.tolist(), "alive": [bool(a) for a in state.alive]}
+
+
+class LiveScene:
+    """A Foxglove WebSocket server of world states.
+
+    Args:
+        port: TCP port; 0 lets the OS choose (read ``port`` after ``open``).
+        host: Interface to bind.
+        scenario: For the scene; None serves ``/world_state`` only until ``set_scenario``.
+        scene_rate_hz: Largest rate of scene updates, per second of log time.
+    """
+
+    def __init__(self, port: int = 8765, host: str = "127.0.0.1",
+                 scenario: Scenario | None = None, scene_rate_hz: float = 10.0) -> None:
+        self._want_port = port
+        self._host = host
+        self._scenario = scenario
+        self._period_ns = int(1e9 / scene_rate_hz) if scene_rate_hz > 0 else 0
+        self._last_scene: int | None = None
+        self._server: Any = None
+        self._context: Any = None
+        self._scene: Any = None
+        self._state: Any = None
+        self.sent = 0
+
+    @property
+    def port(self) -> int:
+        """The port the server listens on (after ``open``)."""
+        if self._server is None:
+            raise LaunchError("the live server is not open")
+        return int(self._server.port)
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self._host}:{self.port}"
+
+    def open(self) -> LiveScene:
+        """Starts the server; raises LaunchError if the port cannot be bound."""
+        if self._server is not None:
+            return self
+        self._context = foxglove.Context()
+        schema = fm.SceneUpdate.get_schema()
+        self._scene = foxglove.Channel(fs.SCENE_TOPIC, schema=schema,
+                                       message_encoding=fs.SCHEMA_ENCODING,
+                                       context=self._context)
+        self._state = foxglove.Channel(STATE_TOPIC, schema=STATE_SCHEMA, context=self._context)
+        try:
+            self._server = foxglove.start_server(name="tfa-swarm", host=self._host,
+                                                 port=self._want_port, context=self._context)
+        except Exception as exc:  # the SDK raises its own error type with the OS reason
+            raise LaunchError(f"cannot serve Foxglove on {self._host}:{self._want_port}: "
+                              f"{exc}") from None
+        return self
+
+    def set_scenario(self, scenario: Scenario) -> None:
+        """Sets (or replaces) the scenario the scene is drawn from."""
+        self._scenario = scenario
+
+    def publish(self, state: WorldState, log_time: int | None = None) -> None:
+        """Serves one state (and, at most ``scene_rate_hz``, its scene).
+
+        Args:
+            state: The world state.
+            log_time: Nanoseconds; defaults to the wall clock.
+        """
+        if self._server is None:
+            raise LaunchError("the live server is not open")
+        stamp = time.time_ns() if log_time is None else int(log_time)
+        self._state.log(state_json(state), log_time=stamp)
+        due = self._last_scene is None or stamp - self._last_scene >= self._period_ns
+        if self._scenario is not None and due:
+            payload = fs.encode_scene(state, self._scenario, stamp)
+            self._last_scene = stamp
+            if payload is not None:
+                self._scene.log(payload, log_time=stamp)
+        self.sent += 1
+
+    def close(self) -> None:
+        """Stops the server; safe to call twice."""
+        if self._server is not None:
+            server, self._server = self._server, None
+            server.stop()
+        for channel in (self._scene, self._state):
+            if channel is not None:
+                channel.close()
+        self._scene = self._state = self._context = None
+
+    def __enter__(self) -> LiveScene:
+        return self.open()
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()

@@ -1,0 +1,224 @@
+"""The Foxglove scene of every recording, read back with the plain mcap reader, and the live view.
+
+The scene channel is decoded with the protobuf classes built from the FileDescriptorSet stored
+in the file (not with the SDK that wrote it); the neighbour lines are checked against an
+independent per-robot selection with ``agents.neighbours.select_pair``.
+"""
+
+from __future__ import annotations
+
+import base64
+import itertools
+import json
+import math
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.reader import make_reader
+from websockets.sync.client import connect
+
+from agents.neighbours import select_pair
+from deploy import foxglove_scene as fs
+from deploy.foxglove_live import STATE_TOPIC, LiveScene
+from deploy.recording import McapRecorder, iter_messages
+from deploy.scenario import load
+from protocol.messages import WorldState
+
+STATE_KEY = "tfa/t1/world/state"
+
+
+def _states(n: int, frames: int, dt: float, seed: int) -> list[WorldState]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(frames):
+        pos = rng.uniform(-30.0, 30.0, (n, 2))
+        vel = rng.normal(size=(n, 2))
+        alive = np.ones(n, bool)
+        alive[0] = False
+        out.append(WorldState(t=k * dt, tick=k, ids=np.arange(n) + 100, pos=pos, vel=vel,
+                              alive=alive))
+    return out
+
+
+def _message_class(schema_name: str, fds_bytes: bytes):
+    fds = descriptor_pb2.FileDescriptorSet.FromString(fds_bytes)
+    pool = descriptor_pool.DescriptorPool()
+    for file in fds.file:
+        pool.Add(file)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
+
+
+def _expected_edges(pos: np.ndarray, sr: float, target: np.ndarray) -> set[tuple[int, int]]:
+    """Per robot, the flocking selection (SA_d toward the target) done the slow way."""
+    edges: set[tuple[int, int]] = set()
+    for i in range(len(pos)):
+        rel = pos - pos[i]
+        near = [j for j in range(len(pos)) if j != i and math.hypot(*rel[j]) <= sr]
+        u = (target - pos[i]) / np.linalg.norm(target - pos[i])
+        ahead = [j for j in near if float(rel[j] @ u) > 0.0]
+        if len(ahead) == 1:
+            edges.add(tuple(sorted((i, ahead[0]))))
+        elif len(ahead) >= 2:
+            a, b = select_pair(rel[ahead])
+            s1, s2 = ahead[a], ahead[b]
+            edges |= {tuple(sorted(p)) for p in ((i, s1), (i, s2), (s1, s2))}
+    return edges
+
+
+def _record(path: Path, states: list[WorldState], dt: float, scenario_toml: str | None,
+            **kwargs: object) -> McapRecorder:
+    with McapRecorder(path, **kwargs) as rec:  # type: ignore[arg-type]
+        if scenario_toml is not None:
+            rec.scenario(scenario_toml, "flock20", 1)
+        for k, st in enumerate(states):
+            rec.write(STATE_KEY, "world_state", st.encode(), log_time=round(k * dt * 1e9))
+    return rec
+
+
+def test_scene_channel_decodes_with_its_declared_schema(tmp_path: Path) -> None:
+    scen = load("flock20")
+    dt = 0.04  # 25 Hz of states: the scene must come at most every 0.1 s
+    states = _states(30, 26, dt, seed=3)
+    path = tmp_path / "run.mcap"
+    rec = _record(path, states, dt, scen.to_toml())
+    assert rec.scene_off is None
+
+    scenes: list[tuple[int, bytes]] = []
+    raw: list[bytes] = []
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            if channel.topic == fs.SCENE_TOPIC:
+                assert channel.message_encoding == "protobuf"
+                assert schema is not None and schema.name == "foxglove.SceneUpdate"
+                assert schema.encoding == "protobuf"
+                cls = _message_class(schema.name, schema.data)
+                scenes.append((message.log_time, message.data))
+            else:
+                assert channel.message_encoding == "msgpack"
+                assert channel.metadata["tfa_type"] == "world_state"
+                raw.append(message.data)
+    # The msgpack channel is exactly what was written.
+    assert raw == [st.encode() for st in states]
+    # Rate limit: 1 s of log time at 25 Hz gives scenes at 0, 0.12, 0.24, ... (>= 0.1 s apart).
+    times = [t for t, _ in scenes]
+    assert len(times) == rec.scene_count and 7 <= len(times) <= 11
+    assert all(b - a >= 100_000_000 for a, b in itertools.pairwise(times))
+
+    by_time = {round(k * dt * 1e9): st for k, st in enumerate(states)}
+    target = np.asarray(scen.target.position)
+    for log_time, data in scenes:
+        st = by_time[log_time]
+        update = cls.FromString(data)
+        ents = {e.id: e for e in update.entities}
+        assert set(ents) == {"robots", "neighbours", "obstacles", "target"}
+        robots = ents["robots"]
+        assert robots.frame_id == fs.FRAME_ID
+        assert robots.timestamp.seconds * 10**9 + robots.timestamp.nanos == log_time
+        assert len(robots.arrows) == len(st.ids)
+        for arrow, p, v, alive in zip(robots.arrows, st.pos, st.vel, st.alive, strict=True):
+            q = arrow.pose.orientation
+            yaw = 2.0 * math.atan2(q.z, q.w)
+            heading = np.array([math.cos(yaw), math.sin(yaw)])
+            assert heading @ (v / np.linalg.norm(v)) == pytest.approx(1.0, abs=1e-9)
+            # Centred on the robot: the pose is half an arrow behind it.
+            length = arrow.shaft_length + arrow.head_length
+            start = np.array([arrow.pose.position.x, arrow.pose.position.y])
+            assert start + 0.5 * length * heading == pytest.approx(p, abs=1e-9)
+            assert (arrow.color.b > arrow.color.r) == bool(alive)  # dead robots are grey
+        cyl = ents["obstacles"].cylinders
+        assert [(c.pose.position.x, c.pose.position.y, c.size.x / 2) for c in cyl] == [
+            (*o.center, o.radius) for o in scen.obstacles]
+        sphere = ents["target"].spheres[0]
+        assert (sphere.pose.position.x, sphere.pose.position.y) == tuple(target)
+        (line,) = ents["neighbours"].lines
+        assert line.type == 2  # LINE_LIST
+        pts = np.array([(p.x, p.y) for p in line.points])
+        np.testing.assert_array_equal(pts, st.pos)
+        idx = list(line.indices)
+        got = {tuple(sorted(idx[k:k + 2])) for k in range(0, len(idx), 2)}
+        assert len(got) == len(idx) // 2  # no edge twice
+        assert got == _expected_edges(st.pos, scen.swarm.sr, target)
+
+
+def test_no_scene_without_scenario_when_off_or_above_the_cap(tmp_path: Path) -> None:
+    scen = load("flock20")
+    small = _states(5, 3, 0.2, seed=1)
+    for name, states, toml, kwargs in [
+        ("noscen.mcap", small, None, {}),
+        ("off.mcap", small, scen.to_toml(), {"scene": False}),
+        ("big.mcap", _states(fs.MAX_SCENE_ROBOTS + 1, 1, 0.2, seed=2), scen.to_toml(), {}),
+    ]:
+        rec = _record(tmp_path / name, states, 0.2, toml, **kwargs)
+        assert rec.scene_count == 0, name
+        with open(tmp_path / name, "rb") as stream:
+            topics = {c.topic for c in make_reader(stream).get_summary().channels.values()}
+        assert fs.SCENE_TOPIC not in topics, name
+        assert len(list(iter_messages(tmp_path / name))) == len(states)
+
+
+def test_broken_scenario_keeps_the_raw_recording(tmp_path: Path) -> None:
+    states = _states(4, 3, 0.2, seed=1)
+    rec = _record(tmp_path / "x.mcap", states, 0.2, "[scenario]\nname = 1\n")
+    assert rec.scene_count == 0 and rec.scene_off is not None and "does not parse" in rec.scene_off
+    assert [m.data for m in iter_messages(tmp_path / "x.mcap")] == [s.encode() for s in states]
+
+
+def test_iter_messages_skips_the_scene_channel(tmp_path: Path) -> None:
+    states = _states(6, 5, 0.2, seed=4)
+    rec = _record(tmp_path / "r.mcap", states, 0.2, load("flock20").to_toml())
+    assert rec.scene_count == 5
+    got = list(iter_messages(tmp_path / "r.mcap"))
+    assert [m.tfa_type for m in got] == ["world_state"] * 5
+
+
+def _recv_json(ws, op: str) -> dict:
+    while True:
+        frame = ws.recv(timeout=10)
+        if isinstance(frame, str):
+            msg = json.loads(frame)
+            if msg.get("op") == op:
+                return msg
+
+
+def test_live_server_advertises_and_sends_scene_and_state() -> None:
+    scen = load("flock20")
+    states = _states(12, 1, 0.1, seed=5)
+    with LiveScene(port=0, scenario=scen, scene_rate_hz=1e9) as live, \
+            connect(live.url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+        _recv_json(ws, "serverInfo")
+        channels = {}
+        while set(channels) != {fs.SCENE_TOPIC, STATE_TOPIC}:
+            for ch in _recv_json(ws, "advertise")["channels"]:
+                channels[ch["topic"]] = ch
+        scene_ch, state_ch = channels[fs.SCENE_TOPIC], channels[STATE_TOPIC]
+        assert scene_ch["encoding"] == "protobuf"
+        assert scene_ch["schemaName"] == "foxglove.SceneUpdate"
+        assert state_ch["encoding"] == "json"
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": 1, "channelId": scene_ch["id"]}, {"id": 2, "channelId": state_ch["id"]}]}))
+        cls = _message_class("foxglove.SceneUpdate", base64.b64decode(scene_ch["schema"]))
+        got: dict[int, bytes] = {}
+        stamp = 1_000_000_000
+        while len(got) < 2:  # the server sends only once it has processed the subscription
+            live.publish(states[0], log_time=stamp)
+            stamp += 1
+            frame = ws.recv(timeout=10)
+            while isinstance(frame, bytes) and frame[0] == 1:
+                sub_id, _t = struct.unpack_from("<IQ", frame, 1)
+                got[sub_id] = frame[13:]
+                try:
+                    frame = ws.recv(timeout=0.05)
+                except TimeoutError:
+                    break
+        update = cls.FromString(got[1])
+        robots = next(e for e in update.entities if e.id == "robots")
+        assert len(robots.arrows) == 12
+        state = json.loads(got[2])
+        assert state["ids"] == states[0].ids.tolist()
+        np.testing.assert_array_equal(np.array(state["pos"]), states[0].pos)
+        assert state["alive"] == states[0].alive.tolist()
+        assert live.sent >= 1
