@@ -12,6 +12,7 @@ import itertools
 import json
 import math
 import struct
+import time
 from pathlib import Path
 
 import numpy as np
@@ -203,17 +204,20 @@ def test_live_server_advertises_and_sends_scene_and_state() -> None:
         cls = _message_class("foxglove.SceneUpdate", base64.b64decode(scene_ch["schema"]))
         got: dict[int, bytes] = {}
         stamp = 1_000_000_000
-        while len(got) < 2:  # the server sends only once it has processed the subscription
+        deadline = time.monotonic() + 20.0
+        # The server sends only once it has processed the subscription: publish until both
+        # subscriptions have delivered a message.
+        while len(got) < 2:
+            assert time.monotonic() < deadline, f"only got subscriptions {sorted(got)}"
             live.publish(states[0], log_time=stamp)
             stamp += 1
-            frame = ws.recv(timeout=10)
-            while isinstance(frame, bytes) and frame[0] == 1:
+            try:
+                frame = ws.recv(timeout=0.05)
+            except TimeoutError:
+                continue
+            if isinstance(frame, bytes) and frame[0] == 1:  # opcode 1: message data
                 sub_id, _t = struct.unpack_from("<IQ", frame, 1)
                 got[sub_id] = frame[13:]
-                try:
-                    frame = ws.recv(timeout=0.05)
-                except TimeoutError:
-                    break
         update = cls.FromString(got[1])
         robots = next(e for e in update.entities if e.id == "robots")
         assert len(robots.arrows) == 12
