@@ -1,8 +1,9 @@
 """The vectorised batch simulator: n robots under the TFA law, one physics tick at a time.
 
 Rules:
-1. It owns the ground truth of a batch run (positions, velocities, time) and single-integrator
-   kinematics: p += v·dt with v held for the tick (zero-order hold), clamped to control.v_max.
+1. It owns the ground truth of a batch run (positions, velocities, time). Kinematics are the
+   world service's (``world.physics``): p += v·dt, v held for the tick (zero-order hold),
+   clamped to control.v_max.
 2. The law is ``agents.controller.decide_batch`` with ``scenario.params()`` (period = dt), the
    very code the agent processes run; candidates come from ``world.neighbour_search`` (exact,
    SR-limited), obstacles and target from ``world.sensing``, so a robot here senses what the
@@ -29,6 +30,7 @@ from agents.controller import Decision, Params, decide_batch
 from protocol.errors import ConfigError, SimulationError
 from protocol.messages import SenseReply, WorldState
 from world.neighbour_search import SearchStats, exact_decisions
+from world.physics import advance, clamp_speed
 from world.sensing import SpatialIndex, obstacle_points, sense_one
 
 if TYPE_CHECKING:
@@ -72,7 +74,8 @@ class BatchSim:
         ids: Shape ``(n,)``, robot ids ``0..n-1``.
         obstacles: Shape ``(m, 3)``: ``cx, cy, r`` per disc.
         target: Shape ``(2,)``, the flocking target, or None.
-        k0: The first K of the exact neighbour search (a tuning knob, not a result).
+        k0: The first K of the exact neighbour search, a speed knob that never changes a result;
+            None (default) means everyone when n <= 64, else 8.
         last_stats: Counters of the last ``decide_all`` (``world.neighbour_search.SearchStats``).
     """
 
@@ -97,7 +100,7 @@ class BatchSim:
                        else np.asarray(scenario.target.position, dtype=np.float64))
         self.t = 0.0
         self.tick = 0
-        self.k0 = 8
+        self.k0: int | None = None
         self.last_stats = SearchStats()
         self.clock: Callable[[], float] | None = None
         self._index: tuple[int, SpatialIndex] | None = None
@@ -138,7 +141,8 @@ class BatchSim:
         t0 = clock()
         tree = cKDTree(pos)
         build = clock() - t0
-        out = exact_decisions(pos, rows, self.sr, decide, k0=self.k0, tree=tree, stats=stats,
+        k0 = self.k0 if self.k0 is not None else (len(pos) - 1 if len(pos) <= 64 else 8)
+        out = exact_decisions(pos, rows, self.sr, decide, k0=k0, tree=tree, stats=stats,
                               clock=self.clock)
         if stats.seconds is not None:
             stats.seconds["index"] = build
@@ -157,12 +161,6 @@ class BatchSim:
         return Decision(velocity=dec.velocity, goal=dec.goal, i1=s1, i2=s2)
 
     # -- physics -------------------------------------------------------------------------------
-
-    def clamp(self, velocities: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Velocities, shape ``(n, 2)``, scaled down to the speed limit ``control.v_max``."""
-        vel = np.asarray(velocities, dtype=np.float64)
-        norm = np.hypot(vel[:, 0], vel[:, 1])
-        return vel * np.minimum(1.0, self.v_max / np.where(norm > 0, norm, 1.0))[:, None]
 
     def step(self, velocities: NDArray[np.float64] | None = None) -> None:
         """One physics tick of dt.
@@ -183,7 +181,7 @@ class BatchSim:
                 raise SimulationError(f"velocities must have shape ({n}, 2), got {vel.shape}")
             if not np.isfinite(vel).all():
                 raise SimulationError(f"tick {self.tick}: non-finite velocity command")
-            vel = self.clamp(vel)
+            vel = clamp_speed(vel, self.v_max)
         else:
             if self.update_fraction < 1.0:
                 rows = np.flatnonzero(self.rng.random(n) < self.update_fraction)
@@ -192,7 +190,7 @@ class BatchSim:
             vel = self.velocities.copy()
             if rows.size:
                 vel[rows] = self._decide_rows(rows)[0].velocity
-        new = self.positions + vel * self.dt
+        new = advance(self.positions, vel, self.dt)
         if not np.isfinite(new).all():
             bad = int(np.flatnonzero(~np.isfinite(new).all(axis=1))[0])
             raise SimulationError(f"tick {self.tick}: robot {bad} position became non-finite")

@@ -1,0 +1,164 @@
+"""world.batch / world.neighbour_search: the batch selection is the exact full-SR selection.
+
+Every robot's (s1, s2) from ``BatchSim.decide_all`` must equal ``agents.neighbours.select_pair``
+applied to that robot's full sensed set (``BatchSim.sense``), filtered to SA_d in flocking, and its
+velocity must equal ``agents.controller.decide`` on that same reply.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agents.controller import Observation, decide
+from agents.neighbours import select_pair
+from deploy.scenario import parse
+from world.batch import BatchSim
+
+
+def scenario_text(positions: np.ndarray, *, mode: str = "aggregate", sr: float = 20.0,
+                  d_u: float = 5.0, target: tuple[float, float] = (100.0, 30.0),
+                  obstacles: tuple[tuple[float, float, float], ...] = ()) -> str:
+    pts = ", ".join(f"[{float(x)!r}, {float(y)!r}]" for x, y in positions)
+    text = f"""
+[scenario]
+name = "t"
+mode = "{mode}"
+n = {len(positions)}
+duration = 1.0
+dt = 0.1
+[swarm]
+sr = {sr!r}
+d_u = {d_u!r}
+start = "positions"
+box_size = [1.0, 1.0]
+positions = [{pts}]
+[target]
+position = [{target[0]!r}, {target[1]!r}]
+"""
+    for cx, cy, r in obstacles:
+        text += f"[[obstacles]]\ncenter = [{cx!r}, {cy!r}]\nradius = {r!r}\n"
+    return text
+
+
+def make_sim(positions: np.ndarray, **kw: object) -> BatchSim:
+    return BatchSim(parse(scenario_text(np.asarray(positions, float), **kw)), seed=0)
+
+
+def reference(sim: BatchSim, i: int) -> tuple[int, int]:
+    """(s1, s2) robot ids by the scalar rule on the full sensed set; -1 virtual/absent."""
+    reply = sim.sense(i)
+    nb = reply.neighbours
+    ids = np.array([j for j in range(sim.n) if j != i
+                    and np.hypot(*(sim.positions[j] - sim.positions[i])) <= sim.sr])
+    assert len(ids) == len(nb)
+    np.testing.assert_array_equal(sim.positions[ids] - sim.positions[i] if len(ids) else nb, nb)
+    if sim.params.mode == "flock":
+        tdist = np.hypot(*reply.target)
+        u = np.asarray(reply.target) / (tdist if tdist > 0 else 1.0)
+        ahead = np.einsum("kd,d->k", nb, u) > 0.0 if len(nb) else np.zeros(0, bool)
+        nb, ids = nb[ahead], ids[ahead]
+        if len(nb) == 1:
+            return -1, int(ids[0])
+    pair = select_pair(nb)
+    if pair is None:
+        return -1, -1
+    return int(ids[pair[0]]), int(ids[pair[1]])
+
+
+def check_all(sim: BatchSim) -> None:
+    dec = sim.decide_all()
+    for i in range(sim.n):
+        assert (int(dec.i1[i]), int(dec.i2[i])) == reference(sim, i), f"robot {i}"
+        reply = sim.sense(i)
+        obs = Observation(neighbours=reply.neighbours, obstacles=reply.obstacles,
+                          target=None if reply.target is None else np.asarray(reply.target))
+        np.testing.assert_allclose(dec.velocity[i], decide(obs, sim.params), rtol=1e-12,
+                                   atol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["aggregate", "flock"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("k0", [1, 8])
+def test_random_swarms_match_full_sr_selection(mode: str, seed: int, k0: int) -> None:
+    rng = np.random.default_rng(seed)
+    # 300 robots in a 60 x 60 box with SR = 12: ~37 robots within SR each, so K = 8 is a cut.
+    sim = make_sim(rng.uniform(0, 60, (300, 2)), mode=mode, sr=12.0, target=(30.0, 200.0),
+                   obstacles=((20.0, 20.0, 3.0),))
+    sim.k0 = k0
+    check_all(sim)
+    if k0 == 1:
+        assert sim.last_stats.rounds > 1  # the cut bit: some robots were redone with larger K
+
+
+def test_adversarial_s2_far_down_the_distance_order() -> None:
+    # Robot 0 at the origin, s1 = robot 1 at (1, 0). Ten robots at distance 1.5 on the far side
+    # (path 1.5 + ~2.5 = ~4) come before the winner, robot 12 at (1.9, 0.2) (path ~2.85).
+    angles = np.linspace(2.3, 4.0, 10)
+    far = np.c_[1.5 * np.cos(angles), 1.5 * np.sin(angles)]
+    pts = np.vstack([[0.0, 0.0], [1.0, 0.0], far, [1.9, 0.2], [30.0, 30.0]])
+    sim = make_sim(pts, sr=10.0, d_u=2.0)
+    sim.k0 = 2
+    dec = sim.decide_all()
+    assert (dec.i1[0], dec.i2[0]) == (1, 12)
+    assert sim.last_stats.rounds >= 3  # K = 2, 4, 8 could not certify; 16 did
+    check_all(sim)
+
+
+def test_adversarial_flock_s2_behind_many_robots() -> None:
+    # Flocking east: many robots close behind (x < 0, not in SA_d) and the only ones ahead
+    # farther out; with K = 4 the SA_d set is empty, which must not be taken as "none ahead".
+    behind = np.c_[-np.linspace(0.5, 1.5, 12), np.linspace(-1, 1, 12)]
+    pts = np.vstack([[0.0, 0.0], behind, [4.0, 0.5], [5.0, -1.0]])
+    sim = make_sim(pts, mode="flock", sr=10.0, d_u=2.0, target=(100.0, 0.0))
+    sim.k0 = 4
+    dec = sim.decide_all()
+    assert (dec.i1[0], dec.i2[0]) == (13, 14)
+    check_all(sim)
+
+
+def test_lone_robot_ahead_gets_the_virtual_s1() -> None:
+    behind = np.c_[-np.linspace(0.5, 1.5, 10), np.linspace(-1, 1, 10)]
+    pts = np.vstack([[0.0, 0.0], behind, [6.0, 0.0]])
+    sim = make_sim(pts, mode="flock", sr=10.0, d_u=2.0, target=(100.0, 0.0))
+    sim.k0 = 2
+    dec = sim.decide_all()
+    assert (dec.i1[0], dec.i2[0]) == (-1, 11)
+    check_all(sim)
+
+
+def test_sr_boundary_is_inclusive_and_exact_ties_take_lowest_index() -> None:
+    # Robots exactly at SR (on the axes) are sensed; 1 and 2 tie for s1 (distance 3); 2, 3 and
+    # 4 tie for s2 (paths 3 + 6 = 4 + 5 = 9, exact in floating point); the lowest index wins.
+    pts = [[0.0, 0.0], [3.0, 0.0], [-3.0, 0.0], [0.0, 4.0], [0.0, -4.0], [10.0, 0.0],
+           [0.0, -10.0], [10.000001, 5.0]]
+    sim = make_sim(pts, sr=10.0, d_u=2.0)
+    sim.k0 = 1
+    assert len(sim.sense(0).neighbours) == 6
+    dec = sim.decide_all()
+    assert dec.i1[0] == 1 and dec.i2[0] == 2
+    check_all(sim)
+
+
+def test_coincident_robots_are_handled() -> None:
+    pts = np.vstack([np.zeros((12, 2)), [[1.0, 0.0], [0.0, 1.0]]])
+    sim = make_sim(pts, sr=5.0, d_u=2.0)
+    sim.k0 = 2
+    check_all(sim)
+
+
+coords = st.floats(-30.0, 30.0, allow_nan=False, allow_infinity=False)
+grid = st.integers(-8, 8).map(float)  # exact ties and exact SR distances
+
+
+@settings(max_examples=60, deadline=None)
+@given(pts=st.lists(st.tuples(st.one_of(coords, grid), st.one_of(coords, grid)),
+                    min_size=1, max_size=40),
+       mode=st.sampled_from(["aggregate", "flock"]), sr=st.sampled_from([4.0, 8.0, 25.0]),
+       k0=st.integers(1, 8))
+def test_property_batch_equals_scalar_selection(pts, mode, sr, k0) -> None:
+    sim = make_sim(np.array(pts), mode=mode, sr=sr, d_u=2.0, target=(7.0, 3.0))
+    sim.k0 = k0
+    check_all(sim)
