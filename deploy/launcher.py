@@ -150,6 +150,7 @@ class Part:
 def port_free(port: int) -> bool:
     """True if nothing listens on 127.0.0.1:``port`` (a bind test; a race is still caught later)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # TIME_WAIT is no listener
         try:
             sock.bind(("127.0.0.1", port))
         except OSError:

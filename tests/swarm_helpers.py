@@ -1,0 +1,110 @@
+"""Helpers of the process-runtime tests (agent, recorder, spawn): real Zenoh sessions that watch.
+
+Rules:
+1. A ``Watch`` is a real Zenoh session (client or router) that keeps what it receives; tests
+   block on ``wait(predicate)``, woken by each arrival, never by sleeping.
+2. ``leftovers(marker)`` lists live processes whose command line holds ``marker`` (the unique
+   endpoint of a test), to prove teardown left nothing behind.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from deploy.zenoh_config import session_config
+from protocol import Command, WorldState
+
+
+class Watch:
+    """A Zenoh session recording commands, world states and liveliness events.
+
+    Args:
+        mode: ``client`` (connects to ``endpoint``) or ``router`` (listens on it).
+        endpoint: The loopback endpoint.
+    """
+
+    def __init__(self, mode: str, endpoint: str) -> None:
+        conf = (session_config("router", listen=[endpoint]) if mode == "router"
+                else session_config("client", connect=[endpoint]))
+        self.session = zenoh.open(conf)
+        self.cond = threading.Condition()
+        self.commands: list[Command] = []
+        self.states: list[WorldState] = []
+        self.liveliness: list[tuple[str, str]] = []
+        self._held: list[Any] = []
+
+    def follow(self, swarm_prefix: str) -> Watch:
+        """Subscribes to ``<prefix>/cmd/*``, ``<prefix>/world/state`` and liveliness ``/**``."""
+        s = self.session
+        self._held += [
+            s.declare_subscriber(f"{swarm_prefix}/cmd/*", self._on_cmd),
+            s.declare_subscriber(f"{swarm_prefix}/world/state", self._on_state),
+            s.liveliness().declare_subscriber(f"{swarm_prefix}/**", self._on_live, history=True),
+        ]
+        return self
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        cmd = Command.decode(sample.payload.to_bytes())
+        with self.cond:
+            self.commands.append(cmd)
+            self.cond.notify_all()
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        state = WorldState.decode(sample.payload.to_bytes())
+        with self.cond:
+            self.states.append(state)
+            self.cond.notify_all()
+
+    def _on_live(self, sample: zenoh.Sample) -> None:
+        kind = "put" if sample.kind == zenoh.SampleKind.PUT else "delete"
+        with self.cond:
+            self.liveliness.append((str(sample.key_expr), kind))
+            self.cond.notify_all()
+
+    def wait(self, predicate: Callable[[], Any], timeout: float, what: str) -> Any:
+        """Blocks until ``predicate()`` is truthy (checked on each arrival); returns its value."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                value = predicate()
+                if value:
+                    return value
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"timed out after {timeout}s waiting for {what}")
+                self.cond.wait(min(left, 0.5))
+
+    def close(self) -> None:
+        for item in self._held:
+            item.undeclare()
+        self._held.clear()
+        self.session.close()
+
+    def __enter__(self) -> Watch:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def leftovers(marker: str) -> list[str]:
+    """Command lines of live processes (not zombies) that contain ``marker``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if marker in cmdline and state != "Z":
+            found.append(f"{entry.name}: {cmdline}")
+    return found
