@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "agent": "run one robot as its own process: sense, decide (TFA), command",
     "spawn": "start a world, N agents and a recorder from a scenario (the main job)",
     "record": "record every message of a swarm to MCAP",
+    "recover": "rebuild an MCAP recording cut off by a crash (keeps every complete record)",
 }
 
 
