@@ -88,7 +88,7 @@ def test_flocking_reaches_the_target_without_touching_obstacles(name: str, seed:
 
 @pytest.mark.parametrize(("edit", "needle"), [
     (("v_max = 1.0", "v_max = 1.0\nspeed = 3"), "unknown key control.speed"),
-    (("d_u = 2.0\n", ""), "missing required key swarm.d_u"),
+    (("\nd_u = 2.0\n", "\n"), "missing required key swarm.d_u"),
     (("\nn = 20", "\nn = -4"), "scenario.n must be >= 1"),
     (("dt = 0.1 ", 'dt = "fast" '), "scenario.dt must be a number"),
 ])

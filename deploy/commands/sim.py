@@ -1,0 +1,90 @@
+"""``tfa sim``: run a scenario in the batch simulator and record it to MCAP.
+
+Rules:
+1. A thin shell over ``world.batch.simulate``: it parses flags, loads the scenario, streams each
+   recorded ``WorldState`` into ``deploy.recording.McapRecorder`` and prints one summary line.
+2. ``--n`` and ``--duration`` become ``scenario.n`` / ``scenario.duration`` overrides, so they are
+   checked like the file and the recorded scenario is the one that ran.
+3. Bad input raises ``ConfigError`` (printed by the CLI without a traceback, exit 2).
+4. The progress bar goes to stderr, only on a TTY and without ``--quiet``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from deploy.recording import McapRecorder
+from deploy.scenario import load
+from protocol.errors import ConfigError
+from protocol.keys import Keys
+from protocol.messages import WorldState
+from world.batch import simulate, tick_count
+
+HELP = "run a scenario in the vectorised batch simulator and record it to MCAP"
+EXAMPLE = ("  tfa sim fig9b --seed 3 --out fig9b.mcap\n"
+           "  tfa sim flock20 --n 100000 --duration 5 --record-every 10 --out big.mcap\n"
+           "  tfa sim fig5 --set swarm.d_u=4 --set control.v_max=2 --out fig5.mcap")
+SWARM = "sim"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", help="scenario name (e.g. fig9b) or path to a .toml file")
+    parser.add_argument("--out", required=True, metavar="RUN.mcap", help="MCAP file to write")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="seed of every random draw (default: the scenario's seed)")
+    parser.add_argument("--n", type=int, default=None, help="number of robots (scenario.n)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="simulated seconds (scenario.duration)")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        dest="overrides", help="override a scenario value (repeatable)")
+    parser.add_argument("--record-every", type=int, default=1, metavar="K",
+                        help="record every K-th tick (and always the first and last)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _overrides(args: argparse.Namespace) -> list[str]:
+    extra = list(args.overrides)
+    if args.n is not None:
+        extra.append(f"scenario.n={args.n}")
+    if args.duration is not None:
+        if not np.isfinite(args.duration):
+            raise ConfigError(f"--duration must be a finite number > 0, got {args.duration}")
+        extra.append(f"scenario.duration={args.duration!r}")
+    return extra
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.record_every < 1:
+        raise ConfigError(f"--record-every must be >= 1, got {args.record_every}")
+    scen = load(args.scenario, _overrides(args))
+    seed = int(scen.scenario.seed if args.seed is None else args.seed)
+    if not 0 <= seed < 2**63:
+        raise ConfigError(f"--seed must be a non-negative integer, got {seed}")
+    topic = Keys(SWARM).state
+    ticks = tick_count(scen)
+    progress = not args.quiet and sys.stderr.isatty()
+    started = time.perf_counter()
+    last: list[WorldState] = []
+    with McapRecorder(args.out) as rec:
+        rec.scenario(scen.to_toml(), scen.name, seed)
+        rec.run_info("sim", SWARM, n=scen.n, dt=scen.scenario.dt, ticks=ticks,
+                     record_every=args.record_every)
+
+        def write(state: WorldState) -> None:
+            rec.write(topic, "world_state", state.encode(), round(state.t * 1e9))
+            last[:] = [state]
+
+        simulate(scen, seed, record_every=args.record_every, progress=progress,
+                 on_state=write, keep_history=False)
+        written = rec.count
+    wall = time.perf_counter() - started
+    final = last[0]
+    centroid = final.pos.mean(axis=0)
+    print(f"tfa sim: {scen.name} seed={seed} n={scen.n} ticks={ticks} t={final.t:.2f}s "
+          f"states={written} centroid=({centroid[0]:.2f}, {centroid[1]:.2f}) "
+          f"wall={wall:.2f}s ({scen.n * ticks / max(wall, 1e-9):.3g} robot-steps/s) -> {args.out}")
+    return 0
