@@ -7,7 +7,7 @@ Rules:
 3. Logging is rate-limited: at most one line per reason per ``log_every`` seconds, carrying
    how many rejections that line stands for; nothing is lost from the counts.
 4. The stats reply (``tfa/<swarm>/world/stats``) is one msgpack map, see ``encode_stats``.
-   No Zenoh here; the clock is ``time.monotonic`` only for the log rate limit.
+   No Zenoh here; the clock (``time.monotonic`` unless given) only paces the log.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from typing import Any, TextIO
 
 import msgpack
@@ -32,9 +33,12 @@ class Counters:
     Args:
         log: Where rejection lines go (stderr by default).
         log_every: Seconds between two log lines of the same reason.
+        clock: Monotonic seconds (for the rate limit only).
     """
 
-    def __init__(self, log: TextIO | None = None, log_every: float = 1.0) -> None:
+    def __init__(self, log: TextIO | None = None, log_every: float = 1.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self._clock = clock
         self._lock = threading.Lock()
         self._rejected: Counter[str] = Counter()
         self._traffic: Counter[str] = Counter()
@@ -56,7 +60,7 @@ class Counters:
             error: The rejection.
             key: The key expression it came on, for the log line.
         """
-        now = time.monotonic()
+        now = self._clock()
         name = f"{channel}/{error.reason}"
         with self._lock:
             self._rejected[name] += 1
