@@ -1,0 +1,396 @@
+"""``tfa reproduce [FIG...] --out DIR [--seeds K] [--quick]``: the paper's experiments and checks.
+
+Rules:
+1. A shell over ``world.batch`` (runs), ``world.metrics`` (measures) and ``deploy.plots``
+   (figures). It writes ``DIR/<fig>.png`` per figure and ``DIR/checks.md``; the check functions
+   (``check_fig3``, ``check_small_swarms``, ``check_fig6``, ``check_flocking``) are the same ones
+   ``tests/test_reproduction.py`` runs, sized down.
+2. Many seeds of one scenario run as one ensemble (``simulate_many``): every seed is its own
+   swarm (its robots sense only each other), stepped with the very law and integration of
+   ``world.batch.BatchSim``. It is bit-for-bit the loop of independent ``simulate`` runs; each
+   ensemble checks that on its first seed and falls back to the loop if it ever differs.
+3. Seeds are 0..K-1 (plus ``--seed-base``): same command, same checks.md, bit for bit.
+4. Checks never bend to pass: a failing check is written as FAIL with its measured value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import shlex
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.controller import decide_batch
+from deploy import plots
+from deploy.scenario import Scenario, load
+from protocol.errors import ConfigError, SimulationError
+from world import metrics
+from world.batch import BatchSim, simulate, tick_count
+from world.sensing import obstacle_points
+
+HELP = "run the paper's experiments: a PNG per figure and a table of checks"
+EXAMPLE = ("  tfa reproduce --out repro\n  tfa reproduce fig3 fig6 --out repro --seeds 200\n"
+           "  tfa reproduce --out repro --quick")
+
+FIGURES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig9a", "fig9b", "fig10a", "fig10b")
+FLOCKING = ("fig7", "fig9a", "fig9b", "fig10a", "fig10b")
+FIG3_STARTS = ("fig3a", "fig3b", "fig3c", "fig3d")
+FIG3_BAND = 0.02     # the check's ±2% of d_u
+FIG3_END = 10.0      # s: the "end" over which the oscillation amplitude is measured
+SMALL_SHARE = 0.95   # one aggregation in at least this share of seeds
+
+Tick = Callable[[int], None]
+
+
+@dataclass(frozen=True)
+class Check:
+    """One row of checks.md.
+
+    Attributes:
+        figure: The paper figure it belongs to.
+        claim: What the paper claims, as checked.
+        measured: The measured values, in words.
+        passed: Whether the claim holds.
+        command: The command that reproduces it.
+    """
+
+    figure: str
+    claim: str
+    measured: str
+    passed: bool
+    command: str
+
+
+# -- runs ------------------------------------------------------------------------------------
+
+
+def _ensemble(scenario: Scenario, seeds: Sequence[int], n: int | None,
+              duration: float | None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    sims = [BatchSim(scenario, int(s), n) for s in seeds]
+    first = sims[0]
+    pos = np.stack([s.positions for s in sims])              # (S, n, 2)
+    S, N = pos.shape[:2]
+    params, dt, sr = first.params, first.dt, first.sr
+    obstacles, target = first.obstacles, first.target
+    not_self = ~np.eye(N, dtype=bool)
+    ticks = tick_count(scenario, duration)
+    history = np.empty((ticks + 1, S, N, 2))
+    history[0] = pos
+    for k in range(1, ticks + 1):
+        flat = pos.reshape(S * N, 2)
+        rel = pos[:, None, :, :] - pos[:, :, None, :]         # [s, i, j] = p_j - p_i
+        valid = (np.hypot(rel[..., 0], rel[..., 1]) <= sr) & not_self
+        if len(obstacles):
+            obs_pts, obs_ok = obstacle_points(flat, obstacles, sr)
+        else:
+            obs_pts, obs_ok = np.zeros((S * N, 0, 2)), np.zeros((S * N, 0), bool)
+        tgt = None if target is None else target[None, :] - flat
+        dec = decide_batch(rel.reshape(S * N, N, 2), valid.reshape(S * N, N), obs_pts, obs_ok,
+                           tgt, params)
+        new = flat + dec.velocity * dt
+        if not np.isfinite(new).all():
+            raise SimulationError(f"{scenario.name}: tick {k - 1}: a position became non-finite")
+        pos = new.reshape(S, N, 2)
+        history[k] = pos
+    times = np.arange(ticks + 1) * dt
+    return times, np.moveaxis(history, 1, 0)
+
+
+@dataclass(frozen=True)
+class Ensemble:
+    """Runs of one scenario for many seeds.
+
+    Attributes:
+        times: Shape ``(T,)``, s.
+        positions: Shape ``(S, T, n, 2)``, units, one run per seed.
+        looped: True when the runs were made one by one with ``simulate`` (the ensemble was
+            not applicable, or differed from ``simulate`` on the first seed).
+    """
+
+    times: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    looped: bool
+
+    @property
+    def note(self) -> str:
+        return " (ran seed by seed: the ensemble differed from simulate)" if self.looped else ""
+
+
+def simulate_many(scenario: Scenario, seeds: Sequence[int], *, n: int | None = None,
+                  duration: float | None = None) -> Ensemble:
+    """Independent runs of one scenario for many seeds, as one vectorised ensemble.
+
+    Equal, bit for bit, to ``world.batch.simulate(scenario, seed, n=n, duration=duration)`` for
+    each seed (checked on the first seed; on a mismatch, or with ``batch.update_fraction`` < 1,
+    it loops over ``simulate`` instead).
+    """
+    if not seeds:
+        raise ConfigError("simulate_many needs at least one seed")
+    if scenario.batch.update_fraction >= 1.0:
+        times, pos = _ensemble(scenario, seeds, n, duration)
+        ref = simulate(scenario, int(seeds[0]), n=n, duration=duration)
+        if np.array_equal(ref.times, times) and np.array_equal(ref.positions, pos[0]):
+            return Ensemble(times, pos, looped=False)
+    runs = [simulate(scenario, int(s), n=n, duration=duration) for s in seeds]
+    return Ensemble(runs[0].times, np.stack([r.positions for r in runs]),
+                    looped=scenario.batch.update_fraction >= 1.0)
+
+
+# -- checks ----------------------------------------------------------------------------------
+
+
+def _side_stats(times: NDArray[np.float64], pos: NDArray[np.float64],
+                d_u: float) -> tuple[float | None, float]:
+    """(time the three sides enter ±2% for good, or None; max |side - d_u|/d_u at the end)."""
+    err = np.abs(plots.side_lengths(pos) - d_u).max(axis=1) / d_u
+    reached = metrics.time_to_converge(times, err <= FIG3_BAND, FIG3_END)
+    return reached, float(err[times >= times[-1] - FIG3_END].max())
+
+
+def fig3_runs(progress: Tick | None = None) -> dict[str, list[tuple[str, NDArray[np.float64],
+                                                                         NDArray[np.float64]]]]:
+    """Fig. 3's four starts under both speed models: model -> [(start, times, positions)]."""
+    out: dict[str, list[tuple[str, NDArray[np.float64], NDArray[np.float64]]]] = {}
+    for model in ("constant", "proportional"):
+        out[model] = []
+        for name in FIG3_STARTS:
+            sc = load(name, [f'control.speed_model="{model}"'])
+            run = simulate(sc, int(sc.scenario.seed))
+            out[model].append((name, run.times, run.positions))
+            if progress:
+                progress(1)
+    return out
+
+
+def check_fig3(runs: dict[str, list[tuple[str, NDArray[np.float64], NDArray[np.float64]]]],
+               d_u: float) -> list[Check]:
+    """Constant speed: sides reach d_u ± 2% from all four starts; proportional: tighter."""
+    checks = []
+    for (name, t, pc), (_, tp, pp) in zip(runs["constant"], runs["proportional"], strict=True):
+        reach_c, amp_c = _side_stats(t, pc, d_u)
+        reach_p, amp_p = _side_stats(tp, pp, d_u)
+        checks.append(Check(
+            figure="fig3", claim=f"{name}: sides reach d_u ± 2% (constant speed) and settle "
+                                 f"tighter with proportional speed",
+            measured=(f"constant: within ±2% from t={_t(reach_c)}, end amplitude "
+                      f"{amp_c:.3%} of d_u; proportional: from t={_t(reach_p)}, end amplitude "
+                      f"{amp_p:.3%}"),
+            passed=reach_c is not None and amp_c <= FIG3_BAND and amp_p < amp_c,
+            command="tfa reproduce fig3 --out DIR"))
+    return checks
+
+
+def _t(value: float | None) -> str:
+    return "never" if value is None else f"{value:.1f} s"
+
+
+def check_small_swarms(seeds: Sequence[int], settings: Sequence[str] = ("fig4", "fig5"),
+                       sizes: Sequence[int] = (3, 4, 5),
+                       progress: Tick | None = None) -> list[Check]:
+    """n = 3, 4, 5 under the fig4 and fig5 settings: one aggregation in >= 95% of seeds."""
+    checks = []
+    for name in settings:
+        sc = load(name)
+        for n in sizes:
+            ens = simulate_many(sc, seeds, n=n)
+            counts = [metrics.count_aggregations(p[-1], 2.0 * sc.swarm.d_u)
+                      for p in ens.positions]
+            share = float(np.mean(np.array(counts) == 1))
+            bad = [int(s) for s, c in zip(seeds, counts, strict=True) if c != 1]
+            checks.append(Check(
+                figure=name, claim=f"n={n} ({name} settings): one aggregation in ≥ 95% of seeds",
+                measured=(f"{share:.0%} of {len(seeds)} seeds"
+                          + (f"; not one: seeds {bad[:8]}" if bad else "") + ens.note),
+                passed=share >= SMALL_SHARE,
+                command=f"tfa reproduce {name} --out DIR --seeds {len(seeds)}"))
+            if progress:
+                progress(len(seeds))
+    return checks
+
+
+def fig6_counts(seeds: Sequence[int], progress: Tick | None = None) -> list[int]:
+    """Final number of aggregations of fig6 (n = 10) for each seed."""
+    sc = load("fig6")
+    ens = simulate_many(sc, seeds)
+    if progress:
+        progress(len(seeds))
+    return [metrics.count_aggregations(p[-1], 2.0 * sc.swarm.d_u) for p in ens.positions]
+
+
+def check_fig6(seeds: Sequence[int], counts: Sequence[int], n: int = 10) -> Check:
+    """The number of aggregations lies in 1..floor(n/3) for every seed."""
+    hist = collections.Counter(counts)
+    ok = all(1 <= c <= n // 3 for c in counts)
+    return Check(figure="fig6", claim=f"n={n}: aggregations always in 1..{n // 3}",
+                 measured=(f"histogram over {len(seeds)} seeds: "
+                           + ", ".join(f"{k}: {hist[k]}" for k in sorted(hist))),
+                 passed=ok, command=f"tfa reproduce fig6 --out DIR --seeds {len(seeds)}")
+
+
+def check_flocking(name: str, seeds: Sequence[int],
+                   progress: Tick | None = None) -> Check:
+    """The swarm's centroid reaches the target, and no robot ever enters a disc."""
+    sc = load(name)
+    geo = plots.Geometry.of(sc)
+    ens = simulate_many(sc, seeds)
+    times, pos = ens.times, ens.positions
+    if progress:
+        progress(len(seeds))
+    if geo.target is None:
+        raise ConfigError(f"{name} has no [target]; it is not a flocking scenario")
+    reach_t, final_d = [], []
+    for p in pos:
+        dist = np.hypot(*(p.mean(axis=1) - geo.target).T)
+        inside = np.flatnonzero(dist <= geo.reach_radius)
+        reach_t.append(float(times[inside[0]]) if len(inside) else None)
+        final_d.append(float(dist[-1]))
+    clearance = metrics.min_obstacle_clearance(pos, geo.obstacles)
+    reached = [t for t in reach_t if t is not None]
+    missed = [int(s) for s, t in zip(seeds, reach_t, strict=True) if t is None]
+    clear = "no obstacles" if not len(geo.obstacles) else f"min clearance {clearance:.3f}"
+    return Check(
+        figure=name, claim=(f"{name}: centroid within {geo.reach_radius:g} of the target, "
+                            f"no obstacle penetration"),
+        measured=(f"reached in {len(reached)}/{len(seeds)} seeds"
+                  + (f" (latest at {max(reached):.1f} s)" if reached else "")
+                  + (f", missed: seeds {missed[:8]}" if missed else "")
+                  + f"; final centroid distance ≤ {max(final_d):.2f}; {clear}" + ens.note),
+        passed=not missed and clearance > 0.0,
+        command=f"tfa reproduce {name} --out DIR --flock-seeds {len(seeds)}")
+
+
+# -- figures ---------------------------------------------------------------------------------
+
+
+def run_trace(name: str, seed: int | None = None, label: str | None = None) -> plots.Trace:
+    """One run of a shipped scenario (its own seed by default) as a figure trace."""
+    from deploy.commands.report import subtitle, summarise
+
+    sc = load(name)
+    seed = int(sc.scenario.seed) if seed is None else int(seed)
+    run = simulate(sc, seed)
+    summary, c = summarise(run.times, run.positions, sc)
+    return plots.Trace(label=label or f"{name} (seed {seed})", times=run.times,
+                       positions=run.positions, geometry=plots.Geometry.of(sc), curves=c,
+                       subtitle=subtitle(summary))
+
+
+def write_checks(out: Path, checks: Sequence[Check], argv: str) -> Path:
+    """Writes ``checks.md``: the table of checks with measured values and commands."""
+    lines = ["# Reproduction checks", "", f"Produced by `{argv}`.", "",
+             "| figure | claim | measured | result | reproduce |",
+             "|---|---|---|---|---|"]
+    for c in checks:
+        cells = [c.figure, c.claim, c.measured, "PASS" if c.passed else "**FAIL**",
+                 f"`{c.command.replace('DIR', str(out))}`"]
+        lines.append("| " + " | ".join(x.replace("|", "\\|") for x in cells) + " |")
+    passed = sum(c.passed for c in checks)
+    lines += ["", f"{passed}/{len(checks)} checks pass.", "",
+              "Aggregations: connected components of robots within 2·d_u of each other, at the "
+              "last tick. Fig. 3 amplitude: max |side − d_u| / d_u over the last "
+              f"{FIG3_END:g} s. Flocking: the centroid of the swarm within the scenario's "
+              "target.reach_radius at some tick; clearance: distance to the nearest disc surface "
+              "over every tick and robot (> 0: no penetration).", ""]
+    path = out / "checks.md"
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path
+
+
+# -- command line ----------------------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("figures", nargs="*", metavar="FIG",
+                        help=f"figures to reproduce (default all: {' '.join(FIGURES)})")
+    parser.add_argument("--out", required=True, metavar="DIR", help="folder for PNGs, checks.md")
+    parser.add_argument("--seeds", type=int, default=None,
+                        help="seeds per statistical check (n=3..5, n=10); default 100")
+    parser.add_argument("--flock-seeds", type=int, default=None,
+                        help="seeds per flocking scenario; default 10")
+    parser.add_argument("--seed-base", type=int, default=0, help="first seed (default 0)")
+    parser.add_argument("--quick", action="store_true",
+                        help="fewer seeds (20 statistical, 3 flocking) for a fast look")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _plan(figs: Sequence[str], k: int, kf: int) -> int:
+    units = 0
+    for fig in figs:
+        units += {"fig3": 8, "fig4": 3 * k + 1, "fig5": 3 * k + 1, "fig6": k + 2}.get(fig, kf + 1)
+    return units
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    figs = list(dict.fromkeys(args.figures or FIGURES))
+    unknown = [f for f in figs if f not in FIGURES]
+    if unknown:
+        raise ConfigError(f"unknown figure {unknown[0]!r}; choose from {', '.join(FIGURES)}")
+    k = args.seeds if args.seeds is not None else (20 if args.quick else 100)
+    kf = args.flock_seeds if args.flock_seeds is not None else (3 if args.quick else 10)
+    if k < 1 or kf < 1:
+        raise ConfigError("--seeds and --flock-seeds must be >= 1")
+    if args.seed_base < 0:
+        raise ConfigError("--seed-base must be >= 0")
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot create --out {out}: {exc.strerror}") from None
+    seeds = list(range(args.seed_base, args.seed_base + k))
+    fseeds = list(range(args.seed_base, args.seed_base + kf))
+    console = Console(stderr=True)
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                   TimeElapsedColumn(), console=console,
+                   disable=args.quiet or not console.is_terminal)
+    checks: list[Check] = []
+    with bar:
+        task = bar.add_task("reproduce", total=_plan(figs, k, kf))
+
+        def tick(units: int) -> None:
+            bar.advance(task, units)
+
+        for fig in figs:
+            bar.update(task, description=f"reproduce {fig}")
+            if fig == "fig3":
+                runs = fig3_runs(tick)
+                d_u = float(load("fig3a").swarm.d_u)
+                checks += check_fig3(runs, d_u)
+                rows = [(model, panels) for model, panels in runs.items()]
+                plots.save(plots.fig3_figure(rows, d_u, FIG3_BAND), out / "fig3.png")
+            elif fig in ("fig4", "fig5"):
+                checks += check_small_swarms(seeds, (fig,), progress=tick)
+                plots.save(plots.report_figure([run_trace(fig)]), out / f"{fig}.png")
+                tick(1)
+            elif fig == "fig6":
+                counts = fig6_counts(seeds, tick)
+                checks.append(check_fig6(seeds, counts))
+                one = next((s for s, c in zip(seeds, counts, strict=True) if c == 1), seeds[0])
+                most = seeds[int(np.argmax(counts))]
+                traces = [run_trace("fig6", one, f"fig6 seed {one}: "
+                                    f"{counts[seeds.index(one)]} aggregation(s)")]
+                if most != one:
+                    traces.append(run_trace("fig6", most, f"fig6 seed {most}: "
+                                            f"{max(counts)} aggregations"))
+                plots.save(plots.trajectory_figure(traces), out / "fig6.png")
+                tick(2)
+            else:
+                checks.append(check_flocking(fig, fseeds, tick))
+                plots.save(plots.report_figure([run_trace(fig)]), out / f"{fig}.png")
+                tick(1)
+    argv = "tfa reproduce " + shlex.join(sys.argv[2:]) if len(sys.argv) > 2 else "tfa reproduce"
+    path = write_checks(out, checks, argv)
+    passed = sum(c.passed for c in checks)
+    for c in checks:
+        mark = "[green]PASS[/]" if c.passed else "[red]FAIL[/]"
+        Console().print(f"{mark} {c.claim}: {c.measured}", highlight=False)
+    print(f"{passed}/{len(checks)} checks pass; wrote {path} and {len(figs)} PNG(s) in {out}")
+    return 0 if passed == len(checks) else 1
