@@ -247,6 +247,7 @@ def test_remove_mode_seed_n_flags_and_sigterm(tmp_path: Path) -> None:
         scen = parse(SCENARIO.format(dead_body="remove"), overrides=["scenario.n=5"])
         np.testing.assert_array_equal(first.pos, BatchSim(scen, 3).positions)
         assert port.info().ids == (0, 1, 2, 3, 4)
+        assert parse(port.info().scenario).scenario.seed == 3  # the run's seed, in WorldInfo
         rid = 4
         _kill_token_holder(port, ep, rid)
         state = wait_state(port, lambda s: rid not in s.ids, f"robot {rid} removed from state")

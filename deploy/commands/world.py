@@ -50,10 +50,10 @@ def run(args: argparse.Namespace) -> int:
     overrides = list(args.overrides)
     if args.n is not None:
         overrides.append(f"scenario.n={args.n}")
+    if args.seed is not None:  # so that WorldInfo's scenario text names the run's seed
+        overrides.append(f"scenario.seed={args.seed}")
     scen = scenarios.load(args.scenario, overrides)
-    seed = int(scen.scenario.seed if args.seed is None else args.seed)
-    if not 0 <= seed < 2**32:
-        raise ConfigError(f"--seed must be in [0, 2**32), got {seed}")
+    seed = int(scen.scenario.seed)
     if args.status_every < 0:
         raise ConfigError(f"--status-every must be >= 0, got {args.status_every}")
     conf = config_from_args(args)
