@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "spawn": "start a world, N agents and a recorder from a scenario (the main job)",
     "record": "record every message of a swarm to MCAP",
     "recover": "rebuild an MCAP recording cut off by a crash (keeps every complete record)",
+    "replay": "re-publish a recording over Zenoh at the recorded pace",
 }
 
 
