@@ -240,6 +240,28 @@ def test_vanished_token_stops_body_which_stays_sensed(world: tuple[Proc, str],
     assert "robot 3 is gone" in world[0].output
 
 
+def test_real_agent_is_tracked_and_its_body_stops_when_killed(world: tuple[Proc, str],
+                                                              port: ZenohPort) -> None:
+    """A real ``tfa agent`` process: it is seen alive and commanding; SIGKILL makes it gone."""
+    rid = 1
+    before = stats(port)
+    with Proc(["agent", "--id", str(rid), "--swarm", SWARM, "--connect", world[1]]) as agent:
+        agent.wait_for(rf"^READY agent id={rid}$")
+        deadline = port.advance(0.0).t + 10.0
+        while (now := stats(port))["traffic"].get("commands", 0) <= \
+                before["traffic"].get("commands", 0) + 5:
+            assert port.advance(0.05).t < deadline, now
+        assert now["alive"] == before["alive"] + 1
+        agent.signal(signal.SIGKILL)
+        assert agent.stop() == -signal.SIGKILL
+    state = wait_state(port, lambda s: not s.alive[row_of(s, rid)], f"agent {rid} gone")
+    r = row_of(state, rid)
+    assert not state.vel[r].any()
+    later = port.advance(0.1)
+    np.testing.assert_array_equal(later.pos[row_of(later, rid)], state.pos[r])
+    assert stats(port)["gone"] == before["gone"] + 1
+
+
 def test_remove_mode_seed_n_flags_and_sigterm(tmp_path: Path) -> None:
     proc, ep = start_world(tmp_path, "remove", ("--n", "5", "--seed", "3"))
     with proc, ZenohPort(session_config("client", connect=[ep]), SWARM, timeout=5) as port:
@@ -267,7 +289,7 @@ def test_exit_prints_counters(world: tuple[Proc, str]) -> None:
     final = final_stats(proc)
     assert final["rejected"]["cmd/id-mismatch"] == 1
     assert final["rejected"]["sense/unknown-robot"] == 1
-    assert final["gone"] == 1
+    assert final["gone"] == 2  # the token holder and the real agent
     assert "world: final t=" in proc.output
 
 

@@ -13,6 +13,7 @@ import argparse
 import json
 import signal
 import sys
+import threading
 from types import FrameType
 
 from deploy import scenario as scenarios
@@ -60,7 +61,9 @@ def run(args: argparse.Namespace) -> int:
     listen = args.listen or ([DEFAULT_ENDPOINT] if args.mode == "router" else [])
     with WorldService(scen, args.swarm, seed, conf, status_every=args.status_every) as world:
         def on_signal(signum: int, frame: FrameType | None) -> None:
-            world.stop()
+            # Not world.stop() here: the handler runs on the main thread, which may be inside
+            # the Event's (non-reentrant) lock in world.wait(); a helper thread sets it.
+            threading.Thread(target=world.stop, daemon=True).start()
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
         print(f"READY world swarm={args.swarm} n={scen.n} listen={','.join(listen) or '-'}",
