@@ -352,6 +352,8 @@ class Launcher:
             part.exit_code = -9 if part.killed else part.popen.returncode
             if part._reader is not None:
                 part._reader.join(5)
+            if part.popen.stdout is not None:
+                part.popen.stdout.close()
 
 
 def _killpg(pgid: int, sig: int) -> None:

@@ -1,0 +1,92 @@
+"""``tfa spawn`` and ``deploy.launcher``: real processes on free loopback ports.
+
+Convergence of ten agent processes (fig5 with n = 10) is judged on the recorded WorldState;
+start-up failures must leave nothing running (checked in /proc by the test's unique endpoint).
+"""
+
+from __future__ import annotations
+
+import signal
+import socket
+from pathlib import Path
+
+import pytest
+
+from deploy.launcher import Launcher, SwarmSpec
+from deploy.recording import iter_messages, read_metadata
+from protocol import WorldState
+from protocol.errors import ConfigError, LaunchError
+from tests.procs import Proc, free_port
+from tests.swarm_helpers import leftovers
+from world.metrics import frame_metrics
+
+pytestmark = pytest.mark.integration
+
+
+def test_ten_agent_processes_converge_in_fig5(tmp_path: Path) -> None:
+    port = free_port()
+    out = tmp_path / "fig5.mcap"
+    with Proc(["spawn", "fig5", "--n", "10", "--seed", "1", "--duration", "20",
+               "--record", str(out), "--port", str(port)]) as spawn:
+        spawn.wait_for(r"READY spawn n=10", timeout=60)
+        assert spawn.wait(90) == 0, spawn.output
+    assert "stopped 12 processes; all exited with code 0" in spawn.output
+    assert leftovers(f"127.0.0.1:{port}") == []
+    states = [WorldState.decode(m.data) for m in iter_messages(out, ["world_state"])]
+    running = [s for s in states if len(s.ids) == 10 and s.alive.all()]
+    first, last = states[0], running[-1]  # agents stop first: later states show them gone
+    assert last.t >= 15.0
+    start = frame_metrics(first.pos, sr=20.0, d_u=5.0)
+    end = frame_metrics(last.pos, sr=20.0, d_u=5.0)
+    assert start.edges_within < 0.5
+    assert end.edges_within >= 0.9, end
+    assert end.neighbour_error < 0.15, end
+    assert read_metadata(out)["scenario"]["seed"] == "1"
+
+
+def test_spawn_fails_cleanly_when_the_port_is_in_use() -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.listen()
+        port = sock.getsockname()[1]
+        with Proc(["spawn", "fig5", "--n", "2", "--port", str(port)]) as spawn:
+            assert spawn.wait(30) == 2
+        assert f"port {port}" in spawn.output and "already in use" in spawn.output
+        assert "Traceback" not in spawn.output
+        assert leftovers(f"127.0.0.1:{port}") == []
+
+
+def test_launch_is_all_or_nothing_when_an_agent_exits_early(tmp_path: Path) -> None:
+    port = free_port()
+    missing = tmp_path / "missing.toml"
+    launcher = Launcher(SwarmSpec(scenario="fig5", n=3, port=port, startup_timeout=60,
+                                  record=tmp_path / "never.mcap",
+                                  agent_args=("--scenario", str(missing))))
+    with pytest.raises(LaunchError) as err, launcher:
+        pytest.fail("the launch should have failed")
+    message = str(err.value)
+    assert "agent" in message and "exited with code 2" in message
+    assert "does not exist" in message  # the agent's own last output
+    assert all(p.popen.poll() is not None for p in launcher.parts)
+    assert launcher.exit_codes["world"] == 0 and launcher.exit_codes["recorder"] == 0
+    assert leftovers(f"127.0.0.1:{port}") == []
+
+
+def test_ctrl_c_stops_every_process_cleanly() -> None:
+    port = free_port()
+    with Proc(["spawn", "fig5", "--n", "3", "--duration", "600", "--port", str(port)]) as spawn:
+        spawn.wait_for(r"READY spawn n=3", timeout=60)
+        assert len(leftovers(f"127.0.0.1:{port}")) == 4  # world + 3 agents
+        spawn.wait_for(r"alive=3/3")
+        spawn.signal(signal.SIGINT)
+        assert spawn.wait(60) == 0, spawn.output
+    assert "interrupted" in spawn.output
+    assert "stopped 4 processes; all exited with code 0" in spawn.output
+    assert leftovers(f"127.0.0.1:{port}") == []
+
+
+def test_launcher_rejects_a_bad_scenario_before_starting_anything(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[scenario]\nname = 'x'\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match="missing required"):
+        Launcher(SwarmSpec(scenario=str(bad), port=free_port()))
