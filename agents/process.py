@@ -201,7 +201,8 @@ class Agent:
                 log.add(due, started, commanded, sensed is not None)
                 self._note(sensed is not None)
                 nxt = sched.next_index(k + 1, time.monotonic())
-                log.skipped += nxt - (k + 1)
+                for j in range(k + 1, nxt):
+                    log.skip(sched.nominal(j))
                 k = nxt
         finally:
             querier.undeclare()

@@ -101,22 +101,30 @@ class TickLog:
     Attributes:
         period: The agent's period, s.
         due: Due time of each tick, s (monotonic, comparable across processes of one host).
-        lateness: Start minus due time, s.
-        latency: Sense-to-command time, s (NaN when the world did not answer).
-        skipped: Ticks dropped because the loop fell more than a period behind.
+        lateness: Start minus due time, s (NaN for a skipped tick).
+        latency: Sense-to-command time, s (NaN when the world did not answer or when skipped).
+        ran: 1 for a tick that ran, 0 for one skipped because the loop fell a period behind.
     """
 
     period: float
     due: array = field(default_factory=lambda: array("d"))
     lateness: array = field(default_factory=lambda: array("d"))
     latency: array = field(default_factory=lambda: array("d"))
-    skipped: int = 0
+    ran: array = field(default_factory=lambda: array("b"))
 
     def add(self, due: float, started: float, commanded: float, answered: bool) -> None:
-        """Logs one tick (times in s, monotonic)."""
+        """Logs one tick that ran (times in s, monotonic)."""
         self.due.append(due)
         self.lateness.append(max(0.0, started - due))
         self.latency.append(commanded - started if answered else math.nan)
+        self.ran.append(1)
+
+    def skip(self, due: float) -> None:
+        """Logs one tick that was skipped (due at ``due``, s)."""
+        self.due.append(due)
+        self.lateness.append(math.nan)
+        self.latency.append(math.nan)
+        self.ran.append(0)
 
     def summary(self, since: float = -math.inf, until: float = math.inf,
                 raw: bool = False) -> dict[str, Any]:
@@ -125,36 +133,49 @@ class TickLog:
         Args:
             since: Monotonic time (s) of the first tick to count.
             until: Monotonic time (s) past the last tick to count.
-            raw: Also return the per-tick arrays (ms), for pooling across agents.
+            raw: Also return the per-tick arrays (ms; None where NaN), for pooling agents.
 
         Returns:
-            A JSON-ready dict: counts, ``latency_ms``/``lateness_ms`` p50/p99/max, ``on_time``
-            fraction, ``period_s``.
+            A JSON-ready dict: counts (``ticks`` includes skipped ones), ``latency_ms`` and
+            ``lateness_ms`` p50/p99/max, ``on_time`` fraction, ``period_s``.
         """
-        due = np.frombuffer(self.due, dtype=np.float64) if self.due else np.zeros(0)
-        late = np.frombuffer(self.lateness, dtype=np.float64) if self.lateness else np.zeros(0)
-        lat = np.frombuffer(self.latency, dtype=np.float64) if self.latency else np.zeros(0)
+        due = np.array(self.due, dtype=np.float64)
+        late = np.array(self.lateness, dtype=np.float64)
+        lat = np.array(self.latency, dtype=np.float64)
+        ran = np.array(self.ran, dtype=bool)
         sel = (due >= since) & (due < until)
-        due, late, lat = due[sel], late[sel], lat[sel]
-        answered = np.isfinite(lat)
-        on_time = answered & (late + np.where(answered, lat, 0.0)
-                              <= ON_TIME_FRACTION * self.period)
-        skipped = self.skipped if math.isinf(since) and math.isinf(until) else 0
-        total = len(due) + skipped
+        due, late, lat, ran = due[sel], late[sel], lat[sel], ran[sel]
         out: dict[str, Any] = {
             "period_s": self.period,
             "ticks": len(due),
-            "answered": int(answered.sum()),
-            "skipped": int(skipped),
-            "on_time": float(on_time.sum() / total) if total else math.nan,
-            "latency_ms": percentiles(lat[answered] * 1e3),
-            "lateness_ms": percentiles(late * 1e3),
+            "answered": int(np.isfinite(lat).sum()),
+            "skipped": int((~ran).sum()),
+            "on_time": on_time_fraction(late, lat, self.period),
+            "latency_ms": percentiles(lat[np.isfinite(lat)] * 1e3),
+            "lateness_ms": percentiles(late[ran] * 1e3),
         }
         if raw:
-            out["raw"] = {"due_s": due.tolist(), "lateness_ms": (late * 1e3).tolist(),
-                          "latency_ms": [None if not math.isfinite(x) else x * 1e3
-                                         for x in lat.tolist()]}
+            out["raw"] = {"due_s": due.tolist(), "lateness_ms": _listed(late * 1e3),
+                          "latency_ms": _listed(lat * 1e3)}
         return out
+
+
+def on_time_fraction(lateness: np.ndarray, latency: np.ndarray, period: float) -> float:
+    """Fraction of ticks on time (see the module docstring); NaN entries count as not on time.
+
+    Args:
+        lateness: Shape ``(t,)``, s.
+        latency: Shape ``(t,)``, s; NaN where no command followed a reply.
+        period: The period, s (scalar, or shape ``(t,)``).
+    """
+    if len(lateness) == 0:
+        return math.nan
+    total = np.where(np.isfinite(latency) & np.isfinite(lateness), lateness + latency, np.inf)
+    return float(np.mean(total <= ON_TIME_FRACTION * np.asarray(period)))
+
+
+def _listed(values: np.ndarray) -> list[float | None]:
+    return [x if math.isfinite(x) else None for x in values.tolist()]
 
 
 def percentiles(values: np.ndarray) -> dict[str, float]:

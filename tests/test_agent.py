@@ -66,9 +66,9 @@ def test_tick_log_counts_on_time_late_and_unanswered_ticks() -> None:
     log.add(due=1.0, started=1.001, commanded=1.003, answered=True)          # on time
     log.add(due=1.1, started=1.1 + limit, commanded=1.1 + limit + 0.01, answered=True)  # late
     log.add(due=1.2, started=1.2, commanded=1.25, answered=False)             # no reply
-    log.skipped = 1
+    log.skip(due=1.3)
     out = log.summary()
-    assert out["ticks"] == 3 and out["answered"] == 2 and out["skipped"] == 1
+    assert out["ticks"] == 4 and out["answered"] == 2 and out["skipped"] == 1
     assert out["on_time"] == pytest.approx(1 / 4)
     assert out["latency_ms"]["max"] == pytest.approx(10.0)
     assert out["lateness_ms"]["max"] == pytest.approx(limit * 1e3)
