@@ -266,13 +266,14 @@ def side_lengths(positions: ArrayLike) -> NDArray[np.float64]:
 
 def fig3_figure(rows: Sequence[tuple[str, Sequence[tuple[str, NDArray[np.float64],
                                                          NDArray[np.float64]]]]],
-                d_u: float, band: float) -> Figure:
+                d_u: float, band: float, zoom: float = 10.0) -> Figure:
     """The paper's Fig. 3: side lengths over time, one panel per start, one row per speed model.
 
     Args:
         rows: ``(speed model, [(start label, times (T,), positions (T, 3, 2)), ...])`` per row.
         d_u: Desired side length, units (drawn as a line with the ±``band`` relative band).
         band: Relative half width of the band, e.g. 0.02.
+        zoom: Seconds at the end shown magnified in an inset (the residual oscillation).
     """
     ncol = max(len(r[1]) for r in rows)
     fig = Figure(figsize=(3.3 * ncol, 2.9 * len(rows)), layout="constrained")
@@ -291,9 +292,22 @@ def fig3_figure(rows: Sequence[tuple[str, Sequence[tuple[str, NDArray[np.float64
             ax.grid(True, lw=0.3, alpha=0.5)
             top = float(np.nanmax(sides))
             ax.set_ylim(0, max(top * 1.05, 2.2 * d_u))
+            end = times >= times[-1] - zoom
+            if end.sum() > 1:  # inset: the final oscillation, invisible at full scale
+                dev = float(np.nanmax(np.abs(sides[end] - d_u)))
+                half = max(1.6 * dev, 1e-3 * d_u)
+                ins = ax.inset_axes((0.40, 0.38, 0.56, 0.38))
+                for s in range(3):
+                    ins.plot(times[end], sides[end, s], lw=0.8, color=COLORS[s])
+                ins.axhline(d_u, color="k", lw=0.5, ls="--")
+                ins.set_ylim(d_u - half, d_u + half)
+                ins.tick_params(labelsize=6)
+                ins.ticklabel_format(axis="y", useOffset=False)
+                ins.set_title(f"last {zoom:g} s: ±{dev / d_u:.2%} of d_u", fontsize=7, pad=2)
             if c == 0:
                 ax.set_ylabel("side length (units)")
-        axes[r][0].legend(fontsize=7, loc="upper right")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside upper center", ncols=3, fontsize=8)
     return fig
 
 

@@ -75,6 +75,30 @@ def test_two_far_clusters_are_two_aggregations() -> None:
     assert m.frame_metrics(both, sr=20.0, d_u=4.0).aggregations == 2
 
 
+def test_aggregation_rule_separates_decoupled_groups() -> None:
+    # Two unit triangles (d_u = 3), the second 1.3·d_u above the first's apex: neither selects
+    # across (each robot's s1, s2 are its own triangle), so two aggregations; the 2·d_u
+    # distance rule would have merged them.
+    tri = np.array([[0.0, 0.0], [3.0, 0.0], [1.5, 3.0 * H]])
+    top = tri * np.array([1.0, -1.0]) + np.array([0.0, 2 * 3.0 * H + 1.3 * 3.0])
+    pos = np.concatenate([tri, top])
+    assert m.aggregations(pos, sr=20.0, d_u=3.0) == 2
+    assert m.count_aggregations(pos, link=6.0) == 1
+    assert m.frame_metrics(pos, sr=20.0, d_u=3.0).aggregations == 2
+
+
+def test_aggregation_rule_joins_contacts_and_selected_pairs() -> None:
+    # A rhombus of two triangles touching along a side: one aggregation. A fifth robot 1.5·d_u
+    # from the nearest robot is farther than the contact distance but selects into the group.
+    rhombus = np.array([[0.0, 0.0], [3.0, 0.0], [1.5, 3.0 * H], [1.5, -3.0 * H]])
+    assert m.aggregations(rhombus, sr=20.0, d_u=3.0) == 1
+    straggler = np.concatenate([rhombus, [[7.5, 0.0]]])
+    assert m.count_aggregations(straggler, link=1.1 * 3.0) == 2
+    assert m.aggregations(straggler, sr=20.0, d_u=3.0) == 1
+    alone = np.concatenate([rhombus, [[40.0, 0.0]]])  # beyond SR: nobody to select
+    assert m.aggregations(alone, sr=20.0, d_u=3.0) == 2
+
+
 def test_link_distance_is_inclusive_and_chains() -> None:
     chain = np.array([[0.0, 0.0], [8.0, 0.0], [16.0, 0.0], [24.5, 0.0]])
     assert m.count_aggregations(chain, link=8.0) == 2  # 0-1-2 chained, 3 is 8.5 away

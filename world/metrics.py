@@ -13,10 +13,13 @@ Rules:
      measures the lattice the swarm holds, independent of where the target is (the flocking law
      picks among the half disc toward the target; its pairs are a subset of the same lattice).
    * Neighbour edges: the undirected pairs {i, s1(i)} and {i, s2(i)}, each counted once.
-   * Aggregations: connected components of the graph linking robots at distance <= ``link``,
-     default 2·d_u. Inside a converged aggregation every robot is d_u from its neighbours, so
-     2·d_u links it with room for oscillation; 2·d_u is also TFA's own bound past which a
-     configuration is irregular and robots regroup rather than form triangles.
+   * Aggregations: connected components of the graph whose edges are the neighbour edges
+     (robots coupled by TFA: one selected the other) and every pair closer than ``link``,
+     default 1.1·d_u (robots touching in the lattice, with 10% slack). A plain distance rule
+     at 2·d_u was tried first and rejected: it merges groups that TFA keeps apart (e.g. a
+     triangle 1.3·d_u from a second group, neither selecting the other, is two aggregations
+     to the eye and to the dynamics). Without the lattice contacts, two triangles that touch
+     at d_u but happen to select only within themselves would count as two.
    * Convergence: a frame is *in tolerance* when every robot's two neighbour distances lie
      within ``tol`` (default 5%) of d_u; the time to converge is the first frame time after which
      every frame stays in tolerance for at least ``window`` seconds (default 5 s) and until the
@@ -39,6 +42,8 @@ from agents.neighbours import pair_total, prune_certified, select_pairs
 
 DEFAULT_TOL = 0.05
 DEFAULT_WINDOW = 5.0
+#: Contact distance of the aggregation rule, in units of d_u.
+DEFAULT_LINK = 1.1
 
 
 def _finite(positions: ArrayLike) -> NDArray[np.float64]:
@@ -154,12 +159,14 @@ def edge_fraction_within(positions: ArrayLike, i1: ArrayLike, i2: ArrayLike, d_u
     return float(np.mean(np.abs(length - d_u) <= tol * d_u))
 
 
-def aggregation_labels(positions: ArrayLike, link: float) -> NDArray[np.intp]:
-    """Aggregation of each robot: connected components of the "distance <= link" graph.
+def aggregation_labels(positions: ArrayLike, link: float,
+                       pairs: ArrayLike | None = None) -> NDArray[np.intp]:
+    """Connected components of "distance <= link" plus the extra edges ``pairs``.
 
     Args:
         positions: Shape ``(n, 2)``, finite, units.
         link: Largest distance at which two robots count as linked, units.
+        pairs: Optional shape ``(E, 2)`` row indices of further edges (e.g. ``edge_pairs``).
 
     Returns:
         Shape ``(n,)``: component labels 0..c-1.
@@ -168,16 +175,33 @@ def aggregation_labels(positions: ArrayLike, link: float) -> NDArray[np.intp]:
     n = len(pos)
     if n == 0:
         return np.zeros(0, dtype=np.intp)
-    pairs = cKDTree(pos).query_pairs(link, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    near = cKDTree(pos).query_pairs(link, output_type="ndarray").reshape(-1, 2)
+    extra = np.zeros((0, 2), np.intp) if pairs is None else np.asarray(pairs).reshape(-1, 2)
+    edges = np.concatenate([near, extra]).astype(np.intp)
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
     _, labels = connected_components(graph, directed=False)
     return labels.astype(np.intp)
 
 
-def count_aggregations(positions: ArrayLike, link: float) -> int:
-    """Number of aggregations (see ``aggregation_labels``) among the finite rows."""
+def count_aggregations(positions: ArrayLike, link: float, pairs: ArrayLike | None = None) -> int:
+    """Number of components of ``aggregation_labels`` (rows must be finite)."""
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    return len(np.unique(aggregation_labels(pos, link, pairs))) if len(pos) else 0
+
+
+def aggregations(positions: ArrayLike, sr: float, d_u: float, link: float | None = None) -> int:
+    """Number of aggregations by the rule of this module (neighbour edges + contacts).
+
+    Args:
+        positions: Shape ``(n, 2)``, units; non-finite rows are ignored.
+        sr: Sensing range, units (for the neighbour selection).
+        d_u: Desired side length, units.
+        link: Contact distance, units; None means ``DEFAULT_LINK``·d_u.
+    """
     pos = _finite(positions)
-    return len(np.unique(aggregation_labels(pos, link))) if len(pos) else 0
+    i1, i2 = select_neighbours(pos, sr)
+    return count_aggregations(pos, DEFAULT_LINK * d_u if link is None else link,
+                              edge_pairs(i1, i2))
 
 
 def min_pairwise_distance(positions: ArrayLike) -> float:
@@ -291,7 +315,7 @@ def frame_metrics(positions: ArrayLike, sr: float, d_u: float, obstacles: ArrayL
         obstacles: Shape ``(m, 3)`` discs.
         target: Shape ``(2,)`` or None.
         tol: Relative tolerance of ``edges_within``.
-        link: Aggregation link distance; None means 2·d_u.
+        link: Aggregation contact distance; None means ``DEFAULT_LINK``·d_u.
     """
     pos = _finite(positions)
     i1, i2 = select_neighbours(pos, sr)
@@ -300,7 +324,8 @@ def frame_metrics(positions: ArrayLike, sr: float, d_u: float, obstacles: ArrayL
     return FrameMetrics(
         n=len(pos), neighbour_error=_nanmax(near), mean_side_error=_nanmean(sides),
         max_side_error=_nanmax(sides), edges_within=edge_fraction_within(pos, i1, i2, d_u, tol),
-        aggregations=count_aggregations(pos, 2.0 * d_u if link is None else link),
+        aggregations=count_aggregations(pos, DEFAULT_LINK * d_u if link is None else link,
+                                        edge_pairs(i1, i2)),
         min_distance=min_pairwise_distance(pos),
         min_clearance=min_obstacle_clearance(pos, obstacles),
         target_distance=float("nan") if target is None else centroid_distance(pos, target))

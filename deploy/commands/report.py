@@ -196,7 +196,8 @@ def print_table(summaries: list[dict[str, Any]], names: list[str]) -> None:
     Console().print(table)
     Console().print(f"tol ±{tol:.0%} of d_u; converged = every robot's two neighbour distances "
                     f"within tol for the rest of the run (≥ {win:g} s); aggregations: "
-                    f"components linked at ≤ 2·d_u.", style="dim")
+                    f"components of TFA neighbour pairs and contacts ≤ "
+                    f"{metrics.DEFAULT_LINK:g}·d_u.", style="dim")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

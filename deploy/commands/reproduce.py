@@ -199,7 +199,7 @@ def check_small_swarms(seeds: Sequence[int], settings: Sequence[str] = ("fig4", 
         sc = load(name)
         for n in sizes:
             ens = simulate_many(sc, seeds, n=n)
-            counts = [metrics.count_aggregations(p[-1], 2.0 * sc.swarm.d_u)
+            counts = [metrics.aggregations(p[-1], sc.swarm.sr, sc.swarm.d_u)
                       for p in ens.positions]
             share = float(np.mean(np.array(counts) == 1))
             bad = [int(s) for s, c in zip(seeds, counts, strict=True) if c != 1]
@@ -220,7 +220,7 @@ def fig6_counts(seeds: Sequence[int], progress: Tick | None = None) -> list[int]
     ens = simulate_many(sc, seeds)
     if progress:
         progress(len(seeds))
-    return [metrics.count_aggregations(p[-1], 2.0 * sc.swarm.d_u) for p in ens.positions]
+    return [metrics.aggregations(p[-1], sc.swarm.sr, sc.swarm.d_u) for p in ens.positions]
 
 
 def check_fig6(seeds: Sequence[int], counts: Sequence[int], n: int = 10) -> Check:
@@ -292,8 +292,10 @@ def write_checks(out: Path, checks: Sequence[Check], argv: str) -> Path:
         lines.append("| " + " | ".join(x.replace("|", "\\|") for x in cells) + " |")
     passed = sum(c.passed for c in checks)
     lines += ["", f"{passed}/{len(checks)} checks pass.", "",
-              "Aggregations: connected components of robots within 2·d_u of each other, at the "
-              "last tick. Fig. 3 amplitude: max |side − d_u| / d_u over the last "
+              "Aggregations, at the last tick: connected components of the graph of TFA "
+              "neighbour pairs (one robot selected the other) and of robots closer than "
+              f"{metrics.DEFAULT_LINK:g}·d_u (see world/metrics.py). Fig. 3 amplitude: "
+              "max |side − d_u| / d_u over the last "
               f"{FIG3_END:g} s. Flocking: the centroid of the swarm within the scenario's "
               "target.reach_radius at some tick; clearance: distance to the nearest disc surface "
               "over every tick and robot (> 0: no penetration).", ""]
@@ -365,7 +367,7 @@ def run(args: argparse.Namespace) -> int:
                 d_u = float(load("fig3a").swarm.d_u)
                 checks += check_fig3(runs, d_u)
                 rows = [(model, panels) for model, panels in runs.items()]
-                plots.save(plots.fig3_figure(rows, d_u, FIG3_BAND), out / "fig3.png")
+                plots.save(plots.fig3_figure(rows, d_u, FIG3_BAND, FIG3_END), out / "fig3.png")
             elif fig in ("fig4", "fig5"):
                 checks += check_small_swarms(seeds, (fig,), progress=tick)
                 plots.save(plots.report_figure([run_trace(fig)]), out / f"{fig}.png")
