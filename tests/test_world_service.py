@@ -282,6 +282,31 @@ def test_remove_mode_seed_n_flags_and_sigterm(tmp_path: Path) -> None:
     assert final["gone"] == 1 and final["traffic"]["tokens_down"] == 1
 
 
+def test_snapshot_resumes_bodies(tmp_path: Path) -> None:
+    """A snapshot taken after a body moved restarts a world with every body where it was."""
+    snap = tmp_path / "snap.toml"
+    proc, ep = start_world(tmp_path, "stay", ("--snapshot", str(snap), "--snapshot-every",
+                                              "0.1"))
+    with proc, ZenohPort(session_config("client", connect=[ep]), SWARM, timeout=5) as port:
+        port.command(Command(id=2, seq=1, t=0.0, vel=(0.0, -1.0)))
+        wait_state(port, lambda s: s.vel[2][1] == -1.0, "robot 2 moving")
+        port.command(Command(id=2, seq=2, t=0.0, vel=(0.0, 0.0)))
+        still = wait_state(port, lambda s: not s.vel.any(), "robot 2 stopped")
+        while stats(port)["traffic"].get("snapshots", 0) < 2:  # periodic ones are written
+            port.advance(0.05)
+        assert proc.stop() == 0, proc.output
+    resumed_from = parse(snap.read_text(encoding="utf-8"), str(snap))
+    assert resumed_from.swarm.start == "positions"
+    np.testing.assert_array_equal(np.array(resumed_from.swarm.positions), still.pos)
+    ep2 = endpoint(free_port())
+    with Proc(["world", str(snap), "--swarm", SWARM, "--listen", ep2, "--status-every",
+               "0"]) as again:
+        again.wait_for("^READY world")
+        with ZenohPort(session_config("client", connect=[ep2]), SWARM) as port2:
+            np.testing.assert_array_equal(port2.advance(0.0).pos, still.pos)
+        assert again.stop() == 0
+
+
 def test_exit_prints_counters(world: tuple[Proc, str]) -> None:
     """Runs last in this module: SIGINT, exit 0, final counters agree with what was sent."""
     proc = world[0]

@@ -20,6 +20,7 @@ import sys
 import threading
 import time
 import traceback
+from pathlib import Path
 from typing import Any, TextIO
 
 import zenoh
@@ -29,6 +30,7 @@ from protocol.errors import ProtocolError
 from protocol.messages import SenseExchange
 from world.core import WorldCore
 from world.counters import Counters, encode_stats
+from world.snapshot import snapshot_toml, write_atomic
 
 
 class WorldService:
@@ -41,10 +43,15 @@ class WorldService:
         conf: The zenoh session config (``deploy.zenoh_config``).
         status_every: Seconds between status log lines; 0 disables them.
         log: Where log lines go (stderr by default).
+        snapshot: A file to write snapshots to (``world.snapshot``), or None.
+        snapshot_every: Seconds between snapshots (one more is written on exit); 0 = exit only.
     """
 
     def __init__(self, scenario: Scenario, swarm: str, seed: int, conf: zenoh.Config,
-                 status_every: float = 5.0, log: TextIO | None = None) -> None:
+                 status_every: float = 5.0, log: TextIO | None = None,
+                 snapshot: Path | None = None, snapshot_every: float = 0.0) -> None:
+        self._snapshot = snapshot
+        self._snapshot_every = snapshot_every
         self.core = WorldCore(scenario, swarm, seed)
         self.keys = self.core.keys
         self.log = log or sys.stderr
@@ -77,6 +84,7 @@ class WorldService:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(10)
+        self.write_snapshot()
         if self._session is not None:
             self._held.clear()
             self._session.close()
@@ -199,6 +207,7 @@ class WorldService:
         t0 = time.monotonic()
         next_state = 0.0
         next_status = t0 + self._status_every
+        next_snapshot = t0 + self._snapshot_every
         k = 0
         self._publish_state()
         next_state += self._state_period
@@ -216,9 +225,27 @@ class WorldService:
                 self._publish_state()
                 while next_state <= self.core.t + 1e-9:
                     next_state += self._state_period
+            if self._snapshot_every > 0 and now >= next_snapshot:
+                next_snapshot += self._snapshot_every
+                self.write_snapshot()
             if self._status_every > 0 and now >= next_status:
                 next_status += self._status_every
                 print(f"world: status {self.status_line()}", file=self.log, flush=True)
+
+    def write_snapshot(self) -> None:
+        """Writes the snapshot file now (if one was asked for); a failure is logged, counted."""
+        if self._snapshot is None:
+            return
+        with self.core.lock:
+            text = snapshot_toml(self.core.scenario, self.core.pos, self.core.t, self.core.tick)
+        try:
+            write_atomic(self._snapshot, text)
+        except OSError as exc:
+            self.counters.count("snapshot_errors")
+            print(f"world: cannot write snapshot {self._snapshot}: {exc}", file=self.log,
+                  flush=True)
+            return
+        self.counters.count("snapshots")
 
     def status_line(self) -> str:
         """``t=.. tick=.. alive=a waiting=w gone=g late_ticks=..; traffic...; rejected...``."""

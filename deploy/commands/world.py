@@ -2,9 +2,10 @@
 
 Rules:
 1. A thin shell: flags -> scenario -> ``world.service.WorldService``; nothing else.
-2. Prints exactly one ``READY world swarm=<s> n=<n> listen=<endpoints>`` line on stdout once
+2. ``--snapshot FILE`` writes ``world.snapshot`` files (a scenario that resumes the bodies).
+3. Prints exactly one ``READY world swarm=<s> n=<n> listen=<endpoints>`` line on stdout once
    everything is declared, and ``FINAL world stats=<json>`` when it stops.
-3. SIGINT and SIGTERM stop it cleanly: session closed, final counters printed, exit code 0.
+4. SIGINT and SIGTERM stop it cleanly: session closed, final counters printed, exit code 0.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import json
 import signal
 import sys
 import threading
+from pathlib import Path
 from types import FrameType
 
 from deploy import scenario as scenarios
@@ -38,6 +40,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         dest="overrides", help="override a scenario value (repeatable)")
     parser.add_argument("--status-every", type=float, default=5.0, metavar="SECONDS",
                         help="seconds between status log lines on stderr; 0 = none")
+    parser.add_argument("--snapshot", type=Path, default=None, metavar="FILE",
+                        help="write the bodies' positions as a scenario file (resume with "
+                             "'tfa world FILE'), on exit and every --snapshot-every seconds")
+    parser.add_argument("--snapshot-every", type=float, default=0.0, metavar="SECONDS",
+                        help="seconds between snapshots (default 0: only on exit)")
     add_zenoh_arguments(parser, "router")
 
 
@@ -57,9 +64,14 @@ def run(args: argparse.Namespace) -> int:
     seed = int(scen.scenario.seed)
     if args.status_every < 0:
         raise ConfigError(f"--status-every must be >= 0, got {args.status_every}")
+    if args.snapshot_every < 0 or (args.snapshot_every and args.snapshot is None):
+        raise ConfigError("--snapshot-every needs --snapshot FILE and must be >= 0")
+    if args.snapshot is not None and not args.snapshot.parent.is_dir():
+        raise ConfigError(f"--snapshot {args.snapshot}: folder does not exist")
     conf = config_from_args(args)
     listen = args.listen or ([DEFAULT_ENDPOINT] if args.mode == "router" else [])
-    with WorldService(scen, args.swarm, seed, conf, status_every=args.status_every) as world:
+    with WorldService(scen, args.swarm, seed, conf, status_every=args.status_every,
+                      snapshot=args.snapshot, snapshot_every=args.snapshot_every) as world:
         def on_signal(signum: int, frame: FrameType | None) -> None:
             # Not world.stop() here: the handler runs on the main thread, which may be inside
             # the Event's (non-reentrant) lock in world.wait(); a helper thread sets it.

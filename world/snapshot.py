@@ -1,0 +1,48 @@
+"""World snapshots: the scenario with every body's current position, as a scenario file.
+
+Rules:
+1. A snapshot is a valid scenario TOML (``deploy/scenario.py``): the world's own scenario with
+   ``swarm.start = "positions"`` and ``swarm.positions`` = the positions at the snapshot, so
+   ``tfa world SNAPSHOT.toml`` resumes the bodies where they were. Velocities, commands and
+   liveliness are not kept (agents re-command; the watchdog holds bodies still until then).
+2. Floats are written with ``repr``: positions round-trip bit for bit.
+3. Files are replaced atomically (write a sibling, then rename), so a reader never sees half.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from deploy.scenario import Scenario, to_toml
+
+
+def snapshot_toml(scenario: Scenario, positions: ArrayLike, t: float, tick: int) -> str:
+    """The snapshot text.
+
+    Args:
+        scenario: The running world's scenario.
+        positions: Shape ``(n, 2)``, world frame, units, of every body (present or not).
+        t: World time of the snapshot, s.
+        tick: Physics tick of the snapshot.
+    """
+    raw = copy.deepcopy(scenario.raw)
+    swarm = raw.setdefault("swarm", {})
+    swarm["start"] = "positions"
+    swarm["positions"] = np.asarray(positions, dtype=np.float64).reshape(-1, 2).tolist()
+    return f"# tfa world snapshot at t={t!r} s, tick {tick}\n" + to_toml(raw)
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Writes ``text`` to ``path`` through a temporary sibling and a rename.
+
+    Raises:
+        OSError: when the folder is not writable.
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
