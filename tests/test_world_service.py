@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import signal
+import socket
 import sys
 import threading
 from collections.abc import Callable, Iterator
@@ -323,4 +324,13 @@ def test_user_errors_exit_2_without_traceback() -> None:
         code = proc.wait(30)
     assert code == 2
     assert "no scenario 'no-such-scenario'" in proc.output
+    assert "Traceback" not in proc.output
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        ep = endpoint(busy.getsockname()[1])
+        with Proc(["world", "--listen", ep]) as proc:
+            code = proc.wait(30)
+    assert code == 2, proc.output
+    assert "cannot open the zenoh session" in proc.output
     assert "Traceback" not in proc.output

@@ -26,7 +26,7 @@ from typing import Any, TextIO
 import zenoh
 
 from deploy.scenario import Scenario
-from protocol.errors import ProtocolError
+from protocol.errors import LaunchError, ProtocolError
 from protocol.messages import SenseExchange
 from world.core import WorldCore
 from world.counters import Counters, encode_stats
@@ -71,7 +71,10 @@ class WorldService:
 
     # ------------------------------------------------------------------------- lifecycle
     def __enter__(self) -> WorldService:
-        self._session = zenoh.open(self._conf)
+        try:
+            self._session = zenoh.open(self._conf)
+        except Exception as exc:  # zenoh.ZError: endpoint in use, unreachable router, ...
+            raise LaunchError(f"cannot open the zenoh session: {exc}") from None
         try:
             self._declare(self._session)
         except BaseException:
@@ -252,4 +255,4 @@ class WorldService:
         e = self.extra_stats()
         return (f"t={e['t']:.2f} tick={e['tick']} alive={e['alive']} waiting={e['waiting']} "
                 f"gone={e['gone']} late_ticks={e['late_ticks']} "
-                f"recorders={e['served_matched']}; {self.counters.summary()}")
+                f"served_matched={e['served_matched']}; {self.counters.summary()}")
