@@ -11,10 +11,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from deploy.scenario import parse
-from protocol import Command, ProtocolError, SenseRequest
+from protocol import Command, ProtocolError, SenseReply, SenseRequest
+from protocol.messages import MAX_SENSED
 from world import physics
 from world.batch import BatchSim
-from world.core import WorldCore
+from world.core import WorldCore, nearest_rows
 from world.counters import Counters, decode_stats, encode_stats
 from world.sensor_model import SensorModel
 
@@ -144,3 +145,20 @@ def test_core_step_zero_order_hold_then_watchdog() -> None:
     assert not core.vel.any() and core.tick == 4
     with pytest.raises(ProtocolError, match="id-mismatch"):
         core.handle_command("tfa/s/cmd/1", Command(id=2, seq=1, t=0, vel=(1, 0)).encode(), 0)
+
+
+def test_dense_crowd_reply_keeps_the_nearest_and_stays_valid() -> None:
+    n = MAX_SENSED + 50
+    text = SCEN.replace('start = "positions"\n', '').replace(
+        "positions = [[0.0, 0.0], [3.0, 0.0], [0.0, 4.0]]", "box_size = [3.0, 3.0]").replace(
+        "box_size = [0.0, 0.0]\n", "").replace("n = 3", f"n = {n}").replace(
+        "compass_bias_deg = 90.0", "compass_bias_deg = 0.0")
+    core = WorldCore(parse(text), "s", 0)
+    _, reply = core.handle_sense("tfa/s/sense/0", SenseRequest(id=0, seq=1, t=0.0).encode())
+    assert len(reply.neighbours) == MAX_SENSED
+    rel = np.delete(core.pos, 0, axis=0) - core.pos[0]
+    dist = np.sort(np.hypot(*rel.T))
+    assert np.hypot(*reply.neighbours.T).max() <= dist[MAX_SENSED - 1]
+    SenseReply.decode(reply.encode())  # a valid message
+    assert nearest_rows(np.array([[3.0, 0.0], [1.0, 0.0], [2.0, 0.0]]), 2).tolist() == \
+        [[1.0, 0.0], [2.0, 0.0]]

@@ -27,8 +27,17 @@ from numpy.typing import NDArray
 from deploy.scenario import Scenario
 from protocol.errors import ProtocolError
 from protocol.keys import Keys
-from protocol.messages import Command, SenseReply, SenseRequest, WorldInfo, WorldState
+from protocol.messages import (
+    MAX_OBSTACLES,
+    MAX_SENSED,
+    Command,
+    SenseReply,
+    SenseRequest,
+    WorldInfo,
+    WorldState,
+)
 from world import physics
+from world.batch import BatchSim
 from world.sensing import SpatialIndex, sense_one
 from world.sensor_model import SensorModel
 
@@ -38,26 +47,28 @@ WORLD_REASONS = ("unknown-robot",)
 
 
 def start_positions(scenario: Scenario, seed: int, n: int) -> NDArray[np.float64]:
-    """The start positions of a run, as the batch simulator draws them.
-
-    Uses ``world.batch.BatchSim`` when it exists, so both worlds start alike for one seed;
-    otherwise draws ``box_center + (U[0,1) - 0.5) * box_size`` from ``default_rng(seed)``.
+    """The start positions of a run: exactly those of ``world.batch.BatchSim`` for that seed.
 
     Returns:
         Shape ``(n, 2)``, world frame, units.
     """
-    try:
-        from world import batch
-    except ImportError:
-        batch = None
-    if batch is not None:
-        sim = batch.BatchSim(scenario, seed, n)
-        return np.array(sim.positions, dtype=np.float64).reshape(n, 2)
-    sw = scenario.swarm
-    if sw.start == "positions":
-        return np.array(sw.positions, dtype=np.float64).reshape(n, 2)
-    rng = np.random.default_rng(seed)
-    return np.asarray(sw.box_center) + (rng.random((n, 2)) - 0.5) * np.asarray(sw.box_size)
+    return np.array(BatchSim(scenario, seed, n).positions, dtype=np.float64).reshape(n, 2)
+
+
+def nearest_rows(points: NDArray[np.float64], limit: int) -> NDArray[np.float64]:
+    """The ``limit`` rows nearest the origin, in their original order (all when fewer).
+
+    A reply may hold at most ``MAX_SENSED`` neighbours and ``MAX_OBSTACLES`` obstacle points;
+    in a denser crowd the world keeps the nearest rather than send an invalid message.
+
+    Args:
+        points: Shape ``(k, 2)``, compass frame.
+        limit: Largest number of rows to keep.
+    """
+    if len(points) <= limit:
+        return points
+    keep = np.sort(np.argsort(np.hypot(points[:, 0], points[:, 1]), kind="stable")[:limit])
+    return points[keep]
 
 
 class WorldCore:
@@ -173,6 +184,7 @@ class WorldCore:
             index, t = self._index, self.t
             nb, ob, tg = sense_one(index, i, self.sr, self.obstacles, self.target)
             nb, ob, tg = self.sensor.apply(self._rng, nb, ob, tg)
+        nb, ob = nearest_rows(nb, MAX_SENSED), nearest_rows(ob, MAX_OBSTACLES)
         target = None if tg is None else (float(tg[0]), float(tg[1]))
         return req, SenseReply(id=i, seq=req.seq, t=t, neighbours=nb, obstacles=ob,
                                target=target)
