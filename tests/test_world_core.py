@@ -162,3 +162,20 @@ def test_dense_crowd_reply_keeps_the_nearest_and_stays_valid() -> None:
     SenseReply.decode(reply.encode())  # a valid message
     assert nearest_rows(np.array([[3.0, 0.0], [1.0, 0.0], [2.0, 0.0]]), 2).tolist() == \
         [[1.0, 0.0], [2.0, 0.0]]
+
+
+def test_service_callbacks_never_raise_into_zenoh() -> None:
+    from deploy.zenoh_config import session_config
+    from world.service import WorldService
+
+    log = io.StringIO()
+    svc = WorldService(parse(SCEN), "s", 0, session_config("client"), log=log)
+
+    def boom(_: object) -> None:
+        raise RuntimeError("a bug")
+
+    run = svc._guard("sense", boom)
+    run(object())
+    run(object())  # counted; the traceback is rate-limited with the log line
+    assert svc.counters.snapshot()["rejected"] == {"sense/internal": 2}
+    assert log.getvalue().count("Traceback") == 1

@@ -52,13 +52,16 @@ class Counters:
         with self._lock:
             self._traffic[name] += k
 
-    def reject(self, channel: str, error: ProtocolError, key: str = "") -> None:
+    def reject(self, channel: str, error: ProtocolError, key: str = "") -> bool:
         """Counts one rejected message and logs it unless its reason was logged just now.
 
         Args:
             channel: ``"cmd"`` or ``"sense"`` (what kind of input it was).
             error: The rejection.
             key: The key expression it came on, for the log line.
+
+        Returns:
+            True when this rejection was logged (False: only counted).
         """
         now = self._clock()
         name = f"{channel}/{error.reason}"
@@ -67,12 +70,13 @@ class Counters:
             last = self._last_log.get(name)
             if last is not None and now - last < self._log_every:
                 self._unlogged[name] += 1
-                return
+                return False
             self._last_log[name] = now
             extra, self._unlogged[name] = self._unlogged[name], 0
         more = f" (+{extra} more since last line)" if extra else ""
         print(f"world: rejected {channel} on {key or '?'}: {error}{more}", file=self._log,
               flush=True)
+        return True
 
     def snapshot(self) -> dict[str, Any]:
         """``{"rejected": {"cmd/bad-version": 2, ...}, "traffic": {...}, "rejected_total": k}``."""

@@ -129,8 +129,8 @@ class WorldService:
             try:
                 fn(item)
             except Exception as exc:  # the world never crashes on input
-                self.counters.reject(channel, ProtocolError("internal", repr(exc)))
-                traceback.print_exc(file=self.log)
+                if self.counters.reject(channel, ProtocolError("internal", repr(exc))):
+                    traceback.print_exc(file=self.log)  # rate-limited like the line above
         return run
 
     def _on_matching(self, i: int) -> Any:
