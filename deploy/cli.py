@@ -29,6 +29,7 @@ COMMANDS: dict[str, str] = {
     "record": "record every message of a swarm to MCAP",
     "recover": "rebuild an MCAP recording cut off by a crash (keeps every complete record)",
     "replay": "re-publish a recording over Zenoh at the recorded pace",
+    "audit": "recompute every recorded command with the TFA law and flag robots that deviate",
 }
 
 

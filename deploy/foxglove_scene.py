@@ -7,11 +7,14 @@ Rules:
 2. Messages are the foxglove-sdk's protobuf schemas (``foxglove.messages``): the channel's
    schema is ``foxglove.SceneUpdate`` with encoding ``protobuf`` and the FileDescriptorSet the
    SDK ships, so any MCAP reader can decode it without the SDK.
-3. The neighbour lines are recomputed from ground-truth positions with the law itself
-   (``agents.controller.decide_batch`` on the exact SR-limited candidate sets of
-   ``world.neighbour_search``): the same selection rule as the agents, including flocking's
-   half disc SA_d (a lone robot ahead is linked alone: its s1 is virtual). Sensor noise and
-   dropout are not modelled here: the lines show the selection on the true positions.
+3. The neighbour lines are recomputed from ground-truth positions with the law itself:
+   ``agents.controller.decide_batch`` on each robot's full SR set (a KD-tree ball query,
+   inclusive, candidates in increasing index as ``world.sensing`` lists them), so the selection
+   is the agents' own, including flocking's half disc SA_d (a lone robot ahead is linked alone:
+   its s1 is virtual). Sensor noise and dropout are not modelled: the lines show the selection
+   on the true positions. Rows are decided in blocks of at most ``_BLOCK`` candidate slots.
+   A swarm so dense that its SR sets would hold more than ``MAX_CANDIDATES`` robot pairs in
+   all (estimated from a sample of 64 robots) gets no lines in that update: arrows only.
 4. Everything is drawn in the world frame ``FRAME_ID`` (x east, y north, z up), z = 0.
 """
 
@@ -22,11 +25,11 @@ from dataclasses import dataclass
 import numpy as np
 from foxglove import messages as fm
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
-from agents.controller import Decision, Params, decide_batch
+from agents.controller import Params, decide_batch
 from deploy.scenario import Scenario
 from protocol.messages import WorldState
-from world.neighbour_search import exact_decisions
 from world.sensing import obstacle_points
 
 FRAME_ID = "world"
@@ -35,6 +38,10 @@ SCHEMA_NAME = "foxglove.SceneUpdate"
 SCHEMA_ENCODING = "protobuf"
 #: Robots drawn per update at most; a larger WorldState gets no scene (documented cap).
 MAX_SCENE_ROBOTS = 5000
+#: Largest rows x candidates decided at once (memory bound for dense swarms).
+_BLOCK = 1 << 20
+#: Above this many (robot, sensed robot) pairs a scene has no neighbour lines (rule 3).
+MAX_CANDIDATES = 2_000_000
 
 _ALIVE = fm.Color(r=0.12, g=0.47, b=0.71, a=1.0)
 _DEAD = fm.Color(r=0.55, g=0.55, b=0.55, a=0.8)
@@ -79,6 +86,7 @@ def neighbour_edges(pos: NDArray[np.float64], scenario: Scenario,
     Returns:
         Shape ``(e, 2)``, sorted unique pairs ``(a, b)`` with a < b: each robot with robot s1 and
         s2, and s1 with s2 (the triangle); a flocking robot with a virtual s1 gets only (i, s2).
+        Empty for a swarm above ``MAX_CANDIDATES`` (rule 3).
     """
     pos = np.asarray(pos, dtype=np.float64).reshape(-1, 2)
     n = len(pos)
@@ -90,12 +98,35 @@ def neighbour_edges(pos: NDArray[np.float64], scenario: Scenario,
     obs_pts, obs_ok = obstacle_points(pos, discs, sr)
     target = None if scenario.target is None else np.asarray(scenario.target.position, float)
 
-    def decide(rows: NDArray[np.intp], rel: NDArray[np.float64],
-               valid: NDArray[np.bool_]) -> Decision:
+    tree = cKDTree(pos)
+    bound = float(np.nextafter(sr, np.inf))  # ball queries must include robots at exactly SR
+    sample = np.unique(np.linspace(0, n - 1, 64).astype(np.intp))
+    if tree.query_ball_point(pos[sample], bound, return_length=True).mean() * n > MAX_CANDIDATES:
+        return np.zeros((0, 2), dtype=np.intp)
+    s1 = np.full(n, -1, dtype=np.intp)
+    s2 = np.full(n, -1, dtype=np.intp)
+    hits = tree.query_ball_point(pos, bound, return_sorted=True)
+    lens = np.fromiter(map(len, hits), dtype=np.intp, count=n)
+    width = max(1, int(lens.max()))
+    rows_per_block = max(1, _BLOCK // width)
+    for start in range(0, n, rows_per_block):
+        rows = np.arange(start, min(n, start + rows_per_block))
+        blens = lens[rows]
+        flat = np.concatenate([np.asarray(hits[i], dtype=np.intp) for i in rows])
+        row = np.repeat(np.arange(len(rows)), blens)
+        col = np.arange(len(flat)) - np.repeat(np.cumsum(blens) - blens, blens)
+        idx = np.zeros((len(rows), width), dtype=np.intp)
+        valid = np.zeros((len(rows), width), dtype=bool)
+        idx[row, col] = flat
+        valid[row, col] = True
+        rel = pos[idx] - pos[rows][:, None, :]
+        # Self excluded; the inclusive SR rule on the vectors the law receives.
+        valid &= (idx != rows[:, None]) & (np.hypot(rel[..., 0], rel[..., 1]) <= sr)
         tgt = None if target is None else target[None, :] - pos[rows]
-        return decide_batch(rel, valid, obs_pts[rows], obs_ok[rows], tgt, p)
-
-    _dec, s1, s2 = exact_decisions(pos, np.arange(n), sr, decide)
+        dec = decide_batch(rel, valid, obs_pts[rows], obs_ok[rows], tgt, p)
+        for out, sel in ((s1, dec.i1), (s2, dec.i2)):
+            picked = np.take_along_axis(idx, np.maximum(sel, 0)[:, None], axis=1)[:, 0]
+            out[rows] = np.where(sel >= 0, picked, -1)
     me = np.arange(n)
     pairs = [np.stack([me, s1], 1)[s1 >= 0], np.stack([me, s2], 1)[s2 >= 0],
              np.stack([s1, s2], 1)[(s1 >= 0) & (s2 >= 0)]]

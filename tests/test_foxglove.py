@@ -226,3 +226,18 @@ def test_live_server_advertises_and_sends_scene_and_state() -> None:
         np.testing.assert_array_equal(np.array(state["pos"]), states[0].pos)
         assert state["alive"] == states[0].alive.tolist()
         assert live.sent >= 1
+
+
+def test_dense_swarm_gets_arrows_but_no_lines() -> None:
+    scen = load("flock20")
+    rng = np.random.default_rng(9)
+    n = 2100  # all within SR of each other: n² candidate pairs > MAX_CANDIDATES
+    st = WorldState(t=0.0, tick=0, ids=np.arange(n), pos=rng.uniform(0, 10, (n, 2)),
+                    vel=rng.normal(size=(n, 2)), alive=np.ones(n, bool))
+    assert n * n > fs.MAX_CANDIDATES
+    update = fs.scene_update(st, scen, 0)
+    ents = {e.id: e for e in update.entities}
+    assert len(ents["robots"].arrows) == n and len(ents["neighbours"].lines) == 0
+    small = WorldState(t=0.0, tick=0, ids=np.arange(30), pos=st.pos[:30], vel=st.vel[:30],
+                       alive=np.ones(30, bool))
+    assert len(fs.neighbour_edges(small.pos, scen)) > 0

@@ -1,0 +1,310 @@
+"""Auditing a recording: did every robot command what the TFA law gives for what it sensed?
+
+Rules:
+1. Pairs. A ``command`` (topic ``tfa/<swarm>/cmd/<id>``) is paired with the latest recorded
+   ``sense_exchange`` of the same swarm, robot id and seq before it in log time. Commands
+   without one (the world did not answer, so the agent held still) are counted, not judged.
+   Any recording with those two channels can be audited (``tfa spawn --record`` or
+   ``tfa record``); a ``tfa sim`` recording has none.
+2. The law. Each pair's command is recomputed with ``agents.controller.decide_batch`` (the same
+   code as ``decide``) on the reply's neighbours, obstacles and target, with the control
+   parameters of the recording's ``scenario`` metadata.
+3. The period. ``Params.period`` caps the speed at |p_g|/period and is the agent's own (each
+   agent draws its rate). It is estimated per robot as the median of the agent-clock intervals
+   ``Command.t`` between consecutive seqs (or ``1/agent_rate_hz`` from a robot with one
+   command), and, since an estimate is never exact, the check leaves the period free within
+   ``[P/slack, P·slack]``: the command must equal ``clip(u·s + v_max·repulsion)`` for some speed
+   ``s`` the law can give with such a period, where ``u`` (direction to p_g), the speed model
+   and the repulsion do not depend on the period. The deviation of a pair is the distance
+   (units/s) from the command to that set (found by a refined 1-D search on ``s``); the exact
+   law at the estimated period is also computed and can only lower it.
+4. Verdict. A robot deviates when any of its pairs deviates by more than ``tol`` units/s
+   (default 1e-4: honest agents reproduce to ~1e-12, the search resolves ~1e-9). Pure apart
+   from ``audit_recording``, which reads the file.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections import defaultdict
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.avoidance import repulsion
+from agents.controller import Params, decide_batch
+from deploy.recording import iter_messages, read_metadata
+from deploy.scenario import Scenario, parse
+from protocol.errors import ConfigError, ProtocolError, RecordingError
+from protocol.messages import Command, SenseExchange, SenseReply
+
+DEFAULT_TOL = 1e-4
+DEFAULT_SLACK = 1.25
+_GRID = 33
+_ROUNDS = 8
+
+
+@dataclass(frozen=True)
+class Pair:
+    """A sense reply and the command that answers it.
+
+    Attributes:
+        swarm: Swarm name (from the topic).
+        robot: Robot id.
+        seq: The agent's tick counter.
+        reply: What the robot sensed.
+        vel: Shape ``(2,)``, the commanded velocity, units/s.
+    """
+
+    swarm: str
+    robot: int
+    seq: int
+    reply: SenseReply
+    vel: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RobotAudit:
+    """The verdict on one robot.
+
+    Attributes:
+        swarm: Swarm name.
+        robot: Robot id.
+        pairs: Audited pairs.
+        unpaired: Commands without a recorded sense exchange.
+        period: Period used, s (estimated, or given).
+        worst: Largest deviation, units/s.
+        mean: Mean deviation, units/s.
+        bad: Pairs deviating by more than the tolerance.
+        first_bad_seq: Seq of the first deviating pair, or None.
+    """
+
+    swarm: str
+    robot: int
+    pairs: int
+    unpaired: int
+    period: float
+    worst: float
+    mean: float
+    bad: int
+    first_bad_seq: int | None
+
+    @property
+    def ok(self) -> bool:
+        return self.bad == 0
+
+
+@dataclass(frozen=True)
+class AuditResult:
+    """Every robot's verdict, with the tolerance and slack used."""
+
+    robots: tuple[RobotAudit, ...]
+    tol: float
+    slack: float
+
+    @property
+    def ok(self) -> bool:
+        return all(r.ok for r in self.robots)
+
+    @property
+    def deviating(self) -> tuple[RobotAudit, ...]:
+        return tuple(r for r in self.robots if not r.ok)
+
+
+def _swarm_of(topic: str) -> str:
+    parts = topic.split("/")
+    return parts[1] if len(parts) > 2 else ""
+
+
+def collect_pairs(messages: object) -> tuple[list[Pair], dict[tuple[str, int], int],
+                                             dict[tuple[str, int], list[tuple[int, float]]]]:
+    """Pairs exchanges with commands (rule 1).
+
+    Args:
+        messages: Recorded messages (``RecordedMessage``) in log-time order.
+
+    Returns:
+        ``(pairs, unpaired, command_times)``: the pairs; per (swarm, robot) the number of
+        unpaired commands; and every command's ``(seq, t)`` for the period estimate.
+        Undecodable messages are skipped.
+    """
+    pending: dict[tuple[str, int, int], SenseReply] = {}
+    pairs: list[Pair] = []
+    unpaired: dict[tuple[str, int], int] = defaultdict(int)
+    times: dict[tuple[str, int], list[tuple[int, float]]] = defaultdict(list)
+    for msg in messages:  # type: ignore[attr-defined]
+        swarm = _swarm_of(msg.topic)
+        try:
+            if msg.tfa_type == "sense_exchange":
+                ex = SenseExchange.decode(msg.data)
+                pending[(swarm, ex.reply.id, ex.reply.seq)] = ex.reply
+            elif msg.tfa_type == "command":
+                cmd = Command.decode(msg.data)
+            else:
+                continue
+        except ProtocolError:
+            continue
+        if msg.tfa_type != "command":
+            continue
+        times[(swarm, cmd.id)].append((cmd.seq, cmd.t))
+        reply = pending.pop((swarm, cmd.id, cmd.seq), None)
+        if reply is None:
+            unpaired[(swarm, cmd.id)] += 1
+            continue
+        pairs.append(Pair(swarm, cmd.id, cmd.seq, reply, np.asarray(cmd.vel, dtype=np.float64)))
+    return pairs, dict(unpaired), dict(times)
+
+
+def estimate_period(seq_t: list[tuple[int, float]]) -> float | None:
+    """Median agent-clock interval between consecutive seqs, s; None with fewer than two."""
+    ordered = sorted(seq_t)
+    steps = [b[1] - a[1] for a, b in itertools.pairwise(ordered)
+             if b[0] == a[0] + 1 and b[1] > a[1]]
+    return float(np.median(steps)) if steps else None
+
+
+def _pad(arrays: list[NDArray[np.float64]]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    width = max([len(a) for a in arrays] + [0])
+    out = np.zeros((len(arrays), width, 2))
+    valid = np.zeros((len(arrays), width), dtype=bool)
+    for i, a in enumerate(arrays):
+        out[i, :len(a)] = a
+        valid[i, :len(a)] = True
+    return out, valid
+
+
+def _clip(v: NDArray[np.float64], v_max: float) -> NDArray[np.float64]:
+    norm = np.hypot(v[..., 0], v[..., 1])
+    return v * np.minimum(1.0, v_max / np.where(norm > 0, norm, 1.0))[..., None]
+
+
+def pair_deviations(pairs: list[Pair], params: Params, slack: float) -> NDArray[np.float64]:
+    """Deviation of each pair's command from the law (rule 3), units/s.
+
+    Args:
+        pairs: Pairs of ONE robot whose agent ran with period ``params.period``.
+        params: The control parameters, with the robot's estimated period.
+        slack: The period is left free within ``[period/slack, period·slack]`` (>= 1).
+
+    Returns:
+        Shape ``(len(pairs),)``.
+    """
+    out = np.zeros(len(pairs))
+    with_target = [i for i, p in enumerate(pairs) if p.reply.target is not None]
+    without = [i for i, p in enumerate(pairs) if p.reply.target is None]
+    for rows in (with_target, without):
+        if rows:
+            out[rows] = _deviations([pairs[i] for i in rows], params, slack)
+    return out
+
+
+def _deviations(pairs: list[Pair], params: Params, slack: float) -> NDArray[np.float64]:
+    nb, nb_ok = _pad([p.reply.neighbours for p in pairs])
+    ob, ob_ok = _pad([p.reply.obstacles for p in pairs])
+    has_target = pairs[0].reply.target is not None
+    target = np.array([p.reply.target for p in pairs], dtype=np.float64) if has_target else None
+    vel = np.stack([p.vel for p in pairs])
+    dec = decide_batch(nb, nb_ok, ob, ob_ok, target, params)
+    exact = np.hypot(*(vel - dec.velocity).T)
+    # The period-free part of the law: direction to p_g, speed model, repulsion.
+    g = dec.goal
+    gdist = np.hypot(g[:, 0], g[:, 1])
+    u = g / np.where(gdist > 0, gdist, 1.0)[:, None]
+    if params.speed_model == "constant":
+        base = np.full(len(pairs), params.v_max)
+    else:
+        base = np.minimum(params.v_max, params.gain * gdist)
+    rep = (params.v_max * repulsion(ob, params.margin, ob_ok) if ob.shape[1]
+           else np.zeros_like(vel))
+    lo = np.minimum(base, gdist / (params.period * slack))
+    hi = np.minimum(base, gdist * slack / params.period)
+    for _round in range(_ROUNDS):
+        s = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, _GRID)[None, :]
+        cand = _clip(u[:, None, :] * s[..., None] + rep[:, None, :], params.v_max)
+        dev = np.hypot(*np.moveaxis(cand - vel[:, None, :], -1, 0))
+        best = np.argmin(dev, axis=1)
+        step = (hi - lo) / (_GRID - 1)
+        centre = lo + best * step
+        lo_new = np.maximum(lo, centre - step)
+        hi = np.minimum(hi, centre + step)
+        lo = lo_new
+    free = dev[np.arange(len(pairs)), best]
+    return np.minimum(free, exact)
+
+
+def audit_pairs(pairs: list[Pair], scenario: Scenario, unpaired: dict[tuple[str, int], int],
+                times: dict[tuple[str, int], list[tuple[int, float]]],
+                tol: float = DEFAULT_TOL, slack: float = DEFAULT_SLACK,
+                period: float | None = None) -> AuditResult:
+    """Every robot's verdict (rule 4).
+
+    Args:
+        pairs: From ``collect_pairs``.
+        scenario: Gives the control parameters and the nominal agent rate.
+        unpaired: From ``collect_pairs``.
+        times: From ``collect_pairs``.
+        tol: Tolerance, units/s.
+        slack: Period slack (>= 1).
+        period: Force this period for every robot instead of estimating it.
+
+    Raises:
+        ConfigError: for a tolerance that is not >= 0 or a slack below 1.
+    """
+    if not (tol >= 0 and math.isfinite(tol)):
+        raise ConfigError(f"--tol must be a finite number >= 0, got {tol}")
+    if not (slack >= 1 and math.isfinite(slack)):
+        raise ConfigError(f"--slack must be >= 1, got {slack}")
+    if period is not None and not (period > 0 and math.isfinite(period)):
+        raise ConfigError(f"--period must be > 0, got {period}")
+    base = scenario.params()
+    nominal = 1.0 / float(scenario.runtime.agent_rate_hz)
+    spread = float(scenario.runtime.rate_spread)
+    by_robot: dict[tuple[str, int], list[Pair]] = defaultdict(list)
+    for p in pairs:
+        by_robot[(p.swarm, p.robot)].append(p)
+    rows = []
+    for key in sorted(set(by_robot) | set(unpaired)):
+        mine = sorted(by_robot.get(key, []), key=lambda p: p.seq)
+        est = period or estimate_period(times.get(key, []))
+        robot_slack = slack
+        if est is None:  # one command: the nominal period, widened by the rate spread
+            est = nominal
+            robot_slack = slack / (1.0 - spread) if spread < 1 else slack * 2
+        dev = (pair_deviations(mine, replace(base, period=est), robot_slack) if mine
+               else np.zeros(0))
+        bad = dev > tol
+        rows.append(RobotAudit(
+            swarm=key[0], robot=key[1], pairs=len(mine), unpaired=unpaired.get(key, 0),
+            period=est, worst=float(dev.max()) if len(dev) else 0.0,
+            mean=float(dev.mean()) if len(dev) else 0.0, bad=int(bad.sum()),
+            first_bad_seq=int(mine[int(np.argmax(bad))].seq) if bad.any() else None))
+    return AuditResult(robots=tuple(rows), tol=tol, slack=slack)
+
+
+def audit_recording(path: str, tol: float = DEFAULT_TOL, slack: float = DEFAULT_SLACK,
+                    period: float | None = None) -> AuditResult:
+    """Audits a recording file (rules 1-4).
+
+    Raises:
+        RecordingError: for a missing or foreign file, a recording without scenario metadata,
+            or one without any sense-exchange/command pair.
+    """
+    meta = read_metadata(path)
+    toml = meta.get("scenario", {}).get("toml")
+    if not toml:
+        raise RecordingError(f"{path} has no scenario metadata: the audit needs the control "
+                             f"parameters the agents ran with")
+    try:
+        scenario = parse(toml, f"scenario of {path}")
+    except ConfigError as exc:
+        raise RecordingError(f"{path}: its scenario metadata does not parse: {exc}") from None
+    pairs, unpaired, times = collect_pairs(
+        iter_messages(path, types=("sense_exchange", "command")))
+    if not pairs:
+        raise RecordingError(
+            f"{path} has no sense-exchange/command pairs to audit (a tfa sim recording has "
+            f"none: record a tfa spawn run, whose recorder keeps tfa/<swarm>/world/served/* "
+            f"and tfa/<swarm>/cmd/*)")
+    return audit_pairs(pairs, scenario, unpaired, times, tol, slack, period)
