@@ -235,7 +235,8 @@ def test_dense_swarm_gets_arrows_but_no_lines() -> None:
     st = WorldState(t=0.0, tick=0, ids=np.arange(n), pos=rng.uniform(0, 10, (n, 2)),
                     vel=rng.normal(size=(n, 2)), alive=np.ones(n, bool))
     assert n * n > fs.MAX_CANDIDATES
-    update = fs.scene_update(st, scen, 0)
+    cls = _message_class(fs.SCHEMA_NAME, fs.schema_data())
+    update = cls.FromString(fs.encode_scene(st, scen, 0))
     ents = {e.id: e for e in update.entities}
     assert len(ents["robots"].arrows) == n and len(ents["neighbours"].lines) == 0
     small = WorldState(t=0.0, tick=0, ids=np.arange(30), pos=st.pos[:30], vel=st.vel[:30],
