@@ -121,7 +121,7 @@ def test_readme_lists_every_key_and_reason() -> None:
     for key in (k.sense(7), k.cmd(7), k.alive(7), k.world_alive, k.state, k.info, k.served(7),
                 k.stats):
         assert key.replace("tfa/S/", "tfa/<swarm>/").replace("/7", "/<id>") in text, key
-    for reason in (*REASONS, *WORLD_REASONS, "internal"):
+    for reason in (*REASONS, *WORLD_REASONS):
         assert f"`{reason}`" in text, reason
     for name in MESSAGE_TYPES:
         assert f'"{name}"' in text, name

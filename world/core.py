@@ -43,7 +43,7 @@ from world.sensor_model import SensorModel
 
 WAITING, ALIVE, GONE = 0, 1, 2
 #: Reasons the world adds to the decoders' (``protocol.validate.REASONS``).
-WORLD_REASONS = ("unknown-robot",)
+WORLD_REASONS = ("unknown-robot", "internal")
 
 
 def start_positions(scenario: Scenario, seed: int, n: int) -> NDArray[np.float64]:
