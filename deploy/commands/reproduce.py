@@ -244,23 +244,25 @@ def check_flocking(name: str, seeds: Sequence[int],
         progress(len(seeds))
     if geo.target is None:
         raise ConfigError(f"{name} has no [target]; it is not a flocking scenario")
-    reach_t, final_d = [], []
+    reach_t, final_d, arrived = [], [], []
     for p in pos:
         dist = np.hypot(*(p.mean(axis=1) - geo.target).T)
         inside = np.flatnonzero(dist <= geo.reach_radius)
         reach_t.append(float(times[inside[0]]) if len(inside) else None)
         final_d.append(float(dist[-1]))
+        arrived.append(float(np.mean(np.hypot(*(p[-1] - geo.target).T) <= geo.reach_radius)))
     clearance = metrics.min_obstacle_clearance(pos, geo.obstacles)
     reached = [t for t in reach_t if t is not None]
     missed = [int(s) for s, t in zip(seeds, reach_t, strict=True) if t is None]
-    clear = "no obstacles" if not len(geo.obstacles) else f"min clearance {clearance:.3f}"
+    clear = "no obstacles" if not len(geo.obstacles) else f"min clearance {clearance:.3g}"
     return Check(
         figure=name, claim=(f"{name}: centroid within {geo.reach_radius:g} of the target, "
                             f"no obstacle penetration"),
         measured=(f"reached in {len(reached)}/{len(seeds)} seeds"
                   + (f" (latest at {max(reached):.1f} s)" if reached else "")
                   + (f", missed: seeds {missed[:8]}" if missed else "")
-                  + f"; final centroid distance ≤ {max(final_d):.2f}; {clear}" + ens.note),
+                  + f"; final centroid distance ≤ {max(final_d):.2f}; robots within the "
+                    f"radius at the end: ≥ {min(arrived):.0%}; {clear}" + ens.note),
         passed=not missed and clearance > 0.0,
         command=f"tfa reproduce {name} --out DIR --flock-seeds {len(seeds)}")
 
