@@ -1,7 +1,8 @@
 """Formation metrics of a swarm, computed from robot positions only.
 
 Rules:
-1. Pure numpy (and scipy's cKDTree / csgraph as the spatial tools): no clock, no RNG, no I/O.
+1. Pure numpy (and scipy's cKDTree / csgraph as the spatial tools): no clock, no RNG, no I/O
+   (a caller's progress callback aside).
    Inputs are world-frame positions, so the metrics work on any recording (``tfa sim`` or
    ``tfa spawn``) and know nothing of who produced it.
 2. Rows with a non-finite coordinate (a robot absent from a frame) are ignored, never counted.
@@ -30,6 +31,7 @@ Rules:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -348,17 +350,23 @@ class Curves:
 
 def curves(times: ArrayLike, positions: ArrayLike, sr: float, d_u: float,
            obstacles: ArrayLike = (), target: ArrayLike | None = None,
-           tol: float = DEFAULT_TOL, link: float | None = None) -> Curves:
+           tol: float = DEFAULT_TOL, link: float | None = None,
+           on_frame: Callable[[int], None] | None = None) -> Curves:
     """``frame_metrics`` at every frame of a run.
 
     Args:
         times: Shape ``(T,)``, s.
         positions: Shape ``(T, n, 2)``, units.
         sr, d_u, obstacles, target, tol, link: As in ``frame_metrics``.
+        on_frame: Called with each frame's index once it is done (e.g. a progress bar).
     """
     t = np.asarray(times, dtype=np.float64).reshape(-1)
     pos = np.asarray(positions, dtype=np.float64).reshape(len(t), -1, 2)
-    rows = [frame_metrics(p, sr, d_u, obstacles, target, tol, link) for p in pos]
+    rows = []
+    for k, p in enumerate(pos):
+        rows.append(frame_metrics(p, sr, d_u, obstacles, target, tol, link))
+        if on_frame is not None:
+            on_frame(k)
     cols = {name: np.array([getattr(r, name) for r in rows], dtype=np.float64).reshape(len(t))
             for name in FrameMetrics.__dataclass_fields__ if name not in ("n", "aggregations")}
     aggs = np.array([r.aggregations for r in rows], dtype=np.intp).reshape(len(t))

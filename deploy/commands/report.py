@@ -118,8 +118,16 @@ def summarise(times: NDArray[np.float64], positions: NDArray[np.float64], scenar
     T = len(times)
     step = stride or max(1, math.ceil(T / MAX_CURVE_FRAMES))
     frames = np.unique(np.r_[np.arange(0, T, step), T - 1])
-    c = metrics.curves(times[frames], positions[frames], geo.sr, geo.d_u, geo.obstacles,
-                       geo.target, tol)
+    from rich.console import Console
+    from rich.progress import Progress
+
+    console = Console(stderr=True)
+    with Progress(console=console, transient=True,
+                  disable=not console.is_terminal or len(frames) * positions.shape[1] < 200_000
+                  ) as bar:
+        task = bar.add_task(f"metrics of {scenario.name}", total=len(frames))
+        c = metrics.curves(times[frames], positions[frames], geo.sr, geo.d_u, geo.obstacles,
+                           geo.target, tol, on_frame=lambda _k: bar.advance(task))
     final = metrics.frame_metrics(positions[-1], geo.sr, geo.d_u, geo.obstacles, geo.target, tol)
     clearance = metrics.min_obstacle_clearance(positions, geo.obstacles)
     out: dict[str, Any] = {
