@@ -130,7 +130,7 @@ def draw_scene(ax: Axes, geometry: Geometry) -> None:
 def extent(trace: Trace) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Axis limits ``(lo (2,), hi (2,))`` holding the paths, obstacles (with margin) and target.
 
-    Each side is at least 3·d_u long, and 6% of the larger side is added as padding.
+    Each side is at least 1.5·d_u long; 8% of the larger half-side is added as padding.
     """
     pos = np.asarray(trace.positions, dtype=np.float64).reshape(-1, 2)
     geo = trace.geometry
@@ -141,8 +141,8 @@ def extent(trace: Trace) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         parts += [geo.target[None] - geo.reach_radius, geo.target[None] + geo.reach_radius]
     box = np.concatenate([p for p in parts if len(p)] or [np.zeros((1, 2))])
     lo, hi = box.min(axis=0), box.max(axis=0)
-    mid, half = 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), 1.5 * geo.d_u)
-    half = half + 0.06 * float(half.max())
+    mid, half = 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), 0.75 * geo.d_u)
+    half = half + 0.08 * float(half.max())
     return mid - half, mid + half
 
 
