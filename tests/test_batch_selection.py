@@ -51,8 +51,9 @@ def reference(sim: BatchSim, i: int) -> tuple[int, int]:
     """(s1, s2) robot ids by the scalar rule on the full sensed set; -1 virtual/absent."""
     reply = sim.sense(i)
     nb = reply.neighbours
-    ids = np.array([j for j in range(sim.n) if j != i
-                    and np.hypot(*(sim.positions[j] - sim.positions[i])) <= sim.sr])
+    rel = sim.positions - sim.positions[i]
+    ids = np.flatnonzero(np.hypot(rel[:, 0], rel[:, 1]) <= sim.sr)
+    ids = ids[ids != i]
     assert len(ids) == len(nb)
     np.testing.assert_array_equal(sim.positions[ids] - sim.positions[i] if len(ids) else nb, nb)
     if sim.params.mode == "flock":
@@ -90,7 +91,7 @@ def test_random_swarms_match_full_sr_selection(mode: str, seed: int, k0: int) ->
     sim.k0 = k0
     check_all(sim)
     if k0 == 1:
-        assert sim.last_stats.rounds > 1  # the cut bit: some robots were redone with larger K
+        assert sim.last_stats.full > 0  # the cut bit: some robots needed their full SR set
 
 
 def test_adversarial_s2_far_down_the_distance_order() -> None:
@@ -103,7 +104,7 @@ def test_adversarial_s2_far_down_the_distance_order() -> None:
     sim.k0 = 2
     dec = sim.decide_all()
     assert (dec.i1[0], dec.i2[0]) == (1, 12)
-    assert sim.last_stats.rounds >= 3  # K = 2, 4, 8 could not certify; 16 did
+    assert sim.last_stats.full > 0  # K = 2 could not certify robot 0
     check_all(sim)
 
 
@@ -162,3 +163,40 @@ def test_property_batch_equals_scalar_selection(pts, mode, sr, k0) -> None:
     sim = make_sim(np.array(pts), mode=mode, sr=sr, d_u=2.0, target=(7.0, 3.0))
     sim.k0 = k0
     check_all(sim)
+
+
+@pytest.mark.parametrize("mode", ["aggregate", "flock"])
+def test_cached_lists_stay_exact_while_robots_move(mode: str) -> None:
+    # The K-nearest lists are reused across ticks; every tick's selection must still be exact,
+    # on ticks that rebuilt the lists and on ticks that did not.
+    rng = np.random.default_rng(7)
+    sim = make_sim(rng.uniform(0, 50, (250, 2)), mode=mode, sr=10.0, d_u=3.0,
+                   target=(25.0, 300.0))
+    # ~30 robots within SR (half in SA_d): some robots need their full set, most do not.
+    sim.k0 = 16 if mode == "aggregate" else 32
+    reused = 0
+    for tick in range(24):
+        if tick % 3 == 0:
+            check_all(sim)
+            reused += not sim.last_stats.rebuilt
+        sim.step()
+    assert reused >= 4
+    sim.positions[::7] += rng.normal(0, 4.0, sim.positions[::7].shape)  # teleport some robots
+    check_all(sim)
+
+
+def test_result_does_not_depend_on_block_size(monkeypatch: pytest.MonkeyPatch) -> None:
+    import world.neighbour_search as ns
+
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(0, 60, (300, 2))
+    whole = make_sim(pts, mode="flock", sr=12.0, target=(30.0, 200.0))
+    whole.k0 = 8
+    ref = whole.decide_all()
+    monkeypatch.setattr(ns, "BLOCK", 37)
+    blocks = make_sim(pts, mode="flock", sr=12.0, target=(30.0, 200.0))
+    blocks.k0 = 8
+    got = blocks.decide_all()
+    assert got.velocity.tobytes() == ref.velocity.tobytes()
+    np.testing.assert_array_equal(got.i1, ref.i1)
+    np.testing.assert_array_equal(got.i2, ref.i2)

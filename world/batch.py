@@ -24,12 +24,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from agents.controller import Decision, Params, decide_batch
 from protocol.errors import ConfigError, SimulationError
 from protocol.messages import SenseReply, WorldState
-from world.neighbour_search import SearchStats, exact_decisions
+from world.neighbour_search import NeighbourCache, SearchStats
 from world.physics import advance, clamp_speed
 from world.sensing import SpatialIndex, obstacle_points, sense_one
 
@@ -74,8 +73,9 @@ class BatchSim:
         ids: Shape ``(n,)``, robot ids ``0..n-1``.
         obstacles: Shape ``(m, 3)``: ``cx, cy, r`` per disc.
         target: Shape ``(2,)``, the flocking target, or None.
-        k0: The first K of the exact neighbour search, a speed knob that never changes a result;
-            None (default) means everyone when n <= 64, else 8.
+        k0: Robots kept per cached K-nearest list (``world.neighbour_search``), a speed knob
+            that never changes a result; None (default) means everyone when n <= 64, else 16
+            (32 in flocking, where only the half disc SA_d counts).
         last_stats: Counters of the last ``decide_all`` (``world.neighbour_search.SearchStats``).
     """
 
@@ -103,6 +103,7 @@ class BatchSim:
         self.k0: int | None = None
         self.last_stats = SearchStats()
         self.clock: Callable[[], float] | None = None
+        self._cache: NeighbourCache | None = None
         self._index: tuple[int, SpatialIndex] | None = None
 
     @property
@@ -125,6 +126,8 @@ class BatchSim:
     def _decide_rows(self, rows: NDArray[np.intp]) -> tuple[Decision, NDArray[np.intp],
                                                             NDArray[np.intp]]:
         pos = self.positions
+        if not np.isfinite(pos).all():
+            raise SimulationError(f"tick {self.tick}: non-finite positions, cannot sense")
         if len(self.obstacles):
             obs_pts, obs_ok = obstacle_points(pos, self.obstacles, self.sr)
         else:
@@ -136,16 +139,17 @@ class BatchSim:
             tgt = None if rel_target is None else rel_target[sub]
             return decide_batch(rel, valid, obs_pts[sub], obs_ok[sub], tgt, self.params)
 
+        ahead = None
+        if self.params.mode == "flock" and rel_target is not None:
+            # The flocking direction exactly as decide_batch computes it from the same vector.
+            tdist = np.hypot(rel_target[:, 0], rel_target[:, 1])
+            ahead = rel_target / np.where(tdist > 0, tdist, 1.0)[:, None]
+        n = len(pos)
+        k = self.k0 if self.k0 is not None else (n - 1 if n <= 64 else 16 if ahead is None else 32)
+        if self._cache is None or self._cache.k != max(1, k):
+            self._cache = NeighbourCache(self.sr, k=k)
         stats = SearchStats()
-        clock = self.clock or (lambda: 0.0)
-        t0 = clock()
-        tree = cKDTree(pos)
-        build = clock() - t0
-        k0 = self.k0 if self.k0 is not None else (len(pos) - 1 if len(pos) <= 64 else 8)
-        out = exact_decisions(pos, rows, self.sr, decide, k0=k0, tree=tree, stats=stats,
-                              clock=self.clock)
-        if stats.seconds is not None:
-            stats.seconds["index"] = build
+        out = self._cache.decide(pos, rows, decide, ahead, clock=self.clock, stats=stats)
         self.last_stats = stats
         return out
 

@@ -1,164 +1,289 @@
-"""Exact, SR-limited candidate sets for the batch law, from a KD-tree's K-nearest query.
+"""Exact, SR-limited neighbour selection at scale, reusing one K-nearest query across ticks.
 
 Rules:
-1. Pure: numpy and scipy's cKDTree only; no clock, no RNG, no I/O. It owns *which robots a
-   robot's law sees*; it must not know the law (the caller passes a ``decide`` callable).
-2. Exactness. ``decide_batch`` takes padded candidates; we give each robot its K nearest robots
-   within SR (K small, e.g. 8) and keep the decision only when it is *certified*: no robot left
-   out of the K could have changed it. A left-out robot is at least as far as the farthest
-   returned one (``cut``), so its path length |p_j| + |p_j − p_s1| is >= cut; if the best path
-   found (``agents.neighbours.pair_total``) is < cut, the selection is the one over the full SR
-   set (``agents.neighbours.prune_certified``). Robots with fewer than two candidates in the
-   selection set (aggregation: SA; flocking: SA_d) are certified only when nobody was left out.
-   Uncertified robots are redone with K doubled, only them, until every robot is certified.
-3. Candidates are listed in increasing robot index (as ``world.sensing`` lists them), so ties
-   break toward the lowest index exactly as ``agents.neighbours.select_pair`` does.
-4. Membership is ``hypot(p_j − p_i) <= SR`` on the same relative vectors the law receives, the
-   inclusive rule of ``world.sensing``.
+1. Pure: numpy and scipy's cKDTree only; no clock (the caller may hand one in for the benchmark),
+   no RNG, no I/O. It owns *which robots a robot's law sees*; the law itself is the caller's
+   ``decide`` callable (``agents.controller.decide_batch``), which it never re-implements.
+2. The cache. Every few ticks, ``NeighbourCache`` asks a KD-tree for each robot's K nearest
+   robots (K = 16) within SR + skin, and notes ``cut0``: every robot left out was at least that
+   far. Robots move by ``disp`` since then (per robot; ``dmax`` the largest), so a robot left out
+   of robot i's list is now at least ``cut = cut0_i − disp_i − dmax`` away.
+3. Exactness. Among its cached robots within SR (flocking: within SA_d) robot i's pair (s1, s2)
+   is found by the paper's rule (nearest; then least |p_j| + |p_j − p_s1|). It is the pair over
+   the *full* SR set when ``cut > SR`` (nobody within SR is missing) or when the best path found
+   is < ``cut`` (a missing robot's path is >= its distance >= cut): the certificate of
+   ``agents.neighbours.prune_certified``. Fewer than two candidates need ``cut > SR``.
+4. The law decides on what was selected: certified robots give ``decide`` just their pair (two
+   columns, nearest first), and ``decide`` selects among them exactly as it would among all.
+   A robot whose nearest or best path is tied within 1e-9 (relative) inside its cache, or that
+   is not certified, is decided on its full SR set instead (K-nearest queries of the cached
+   tree within SR + dmax, K doubled until they run out, filtered to SR), so the law's own
+   tie-breaking (lowest robot index, candidates in increasing index, as ``world.sensing``
+   lists them) settles it.
+5. Membership is ``hypot(p_j − p_i) <= SR`` (inclusive) on the vectors the law receives; the
+   cached scan uses sqrt(dx² + dy²), whose last-bit differences are absorbed by the 1e-9 slack.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from agents.controller import Decision
-from agents.neighbours import pair_total, prune_certified
 
-#: Relative slack on the tree's distances (computed differently from ``np.hypot``), so that
-#: rounding can never certify a selection a left-out robot could tie.
-_SLACK = 1e-12
+#: Relative slack for ties and certificates: far above rounding (1e-16), far below geometry.
+EPS = 1e-9
+#: Rows scanned per block: small enough that a block's temporaries stay in cache.
+BLOCK = 8192
 #: Below this many query points, threads cost more than they save.
 _THREADS_FROM = 4096
 
-#: ``decide(rows, rel, valid) -> Decision`` for the robots ``rows`` (shape (r,)) whose padded
-#: candidates are ``rel`` (r, K, 2) with mask ``valid`` (r, K).
+#: ``decide(rows, rel, valid) -> Decision`` for robots ``rows`` (r,) whose padded candidates are
+#: ``rel`` (r, K, 2), robot frame, with mask ``valid`` (r, K).
 DecideFn = Callable[[NDArray[np.intp], NDArray[np.float64], NDArray[np.bool_]], Decision]
 
 
 @dataclass
 class SearchStats:
-    """Counters of one search, for the benchmark's breakdown.
+    """What one ``NeighbourCache.decide`` did, for the benchmark's breakdown.
 
     Attributes:
-        rounds: Number of K-nearest rounds (1 when every robot was certified at the first K).
-        redone: Robot decisions redone with a larger K (summed over rounds after the first).
-        k_max: The largest K used.
-        seconds: Wall time per phase: ``"query"``, ``"law"`` (decide + certification),
-            ``"fallback"`` (every round after the first, query and law together).
+        rebuilt: Whether the KD-tree and the K-nearest lists were rebuilt this call.
+        fast: Robots decided on their certified cached pair.
+        full: Robots decided on their full SR set (ties, or not certified).
+        seconds: Wall time by phase: ``index`` (tree build), ``query`` (K-nearest query),
+            ``select`` (cached scan and certificates), ``law`` (decide on pairs),
+            ``fallback`` (ball queries and decide on full sets).
     """
 
-    rounds: int = 0
-    redone: int = 0
-    k_max: int = 0
-    seconds: dict[str, float] | None = None
+    rebuilt: bool = False
+    fast: int = 0
+    full: int = 0
+    seconds: dict[str, float] = field(default_factory=dict)
 
 
-def knn_candidates(tree: cKDTree, positions: NDArray[np.float64], rows: NDArray[np.intp],
-                   sr: float, k: int) -> tuple[NDArray[np.intp], NDArray[np.float64],
-                                               NDArray[np.bool_], NDArray[np.float64]]:
-    """The K nearest robots within SR of each robot in ``rows``, in increasing robot index.
+def _no_clock() -> float:
+    return 0.0
+
+
+class NeighbourCache:
+    """Reusable K-nearest lists over a swarm (rules 2–4).
 
     Args:
-        tree: KD-tree over ``positions``.
-        positions: Shape ``(n, 2)``, world frame, units.
-        rows: Shape ``(r,)``, the querying robots.
         sr: Sensing range, units.
-        k: How many neighbours to ask for (self is asked for on top).
-
-    Returns:
-        ``(idx, rel, valid, cut)``: ``idx`` shape ``(r, k')`` robot indices (``n`` for padding),
-        ``rel`` shape ``(r, k', 2)`` relative positions (robot frame), ``valid`` shape ``(r, k')``
-        bool (in SR, not self, not padding), ``cut`` shape ``(r,)``: every robot not in ``idx``
-        is at least this far (inf when nobody within SR was left out).
+        k: Robots kept per list (the cache is exact whatever k is; k only trades speed).
+        skin: Rebuild once some robot has moved this far since the last build (default SR/8).
+        rebuild_fraction: Also rebuild after a call in which more than this fraction of the
+            robots (or twice the fraction right after the last build, if larger) needed their
+            full SR set.
     """
-    n = len(positions)
-    kq = min(k + 1, n)
-    workers = -1 if len(rows) >= _THREADS_FROM else 1
-    me = positions[rows]
-    dist, idx = tree.query(me, k=kq, distance_upper_bound=sr * (1.0 + 1e-9), workers=workers)
-    dist = np.asarray(dist, dtype=np.float64).reshape(len(rows), kq)
-    idx = np.asarray(idx, dtype=np.intp).reshape(len(rows), kq)
-    # Nobody left out when the query returned everyone, or ran out of robots within SR (inf).
-    cut = np.full(len(rows), np.inf) if kq >= n else dist[:, -1] * (1.0 - _SLACK)
-    idx = np.sort(idx, axis=1)              # robot-index order; padding (== n) goes last
-    present = idx < n
-    rel = positions[np.where(present, idx, 0)] - me[:, None, :]
-    valid = present & (idx != rows[:, None]) & (np.hypot(rel[..., 0], rel[..., 1]) <= sr)
-    return idx, rel, valid, cut
+
+    def __init__(self, sr: float, k: int = 16, skin: float | None = None,
+                 rebuild_fraction: float = 0.05) -> None:
+        self.sr = float(sr)
+        self.k = max(1, int(k))
+        self.skin = float(sr) / 8.0 if skin is None else float(skin)
+        self.rebuild_fraction = float(rebuild_fraction)
+        self.tree: cKDTree | None = None
+        self._ref = np.zeros((0, 2))
+        self._cand = np.zeros((0, 0), dtype=np.intp)
+        self._cut0 = np.zeros(0)
+        self._stale = True
+        self._fresh_fraction = 0.0
+
+    def _rebuild(self, pos: NDArray[np.float64], clock: Callable[[], float],
+                 seconds: dict[str, float]) -> None:
+        n = len(pos)
+        t0 = clock()
+        self.tree = cKDTree(pos)
+        t1 = clock()
+        kq = min(self.k + 1, n)
+        reach = self.sr + self.skin
+        dist, idx = self.tree.query(pos, k=kq, distance_upper_bound=reach * (1.0 + EPS),
+                                    workers=-1 if n >= _THREADS_FROM else 1)
+        dist = np.asarray(dist, dtype=np.float64).reshape(n, kq)
+        idx = np.asarray(idx, dtype=np.intp).reshape(n, kq)
+        if kq >= n:
+            self._cut0 = np.full(n, np.inf)
+        else:  # left out: farther than the last returned, or beyond reach when it ran out
+            last = dist[:, -1]
+            self._cut0 = np.where(np.isinf(last), reach, last)
+        # Increasing robot index; padding (n from the tree) becomes the robot itself, which the
+        # scan drops like self, so no separate padding mask is needed.
+        idx = np.where(idx < n, idx, np.arange(n)[:, None])
+        self._cand = np.sort(idx, axis=1).astype(np.int32 if n < 2**31 else np.intp)
+        self._ref = pos.copy()
+        self._stale = False
+        seconds["index"] = seconds.get("index", 0.0) + t1 - t0
+        seconds["query"] = seconds.get("query", 0.0) + clock() - t1
+
+    def decide(self, positions: NDArray[np.float64], rows: NDArray[np.intp], decide: DecideFn,
+               ahead: NDArray[np.float64] | None = None, *,
+               clock: Callable[[], float] | None = None,
+               stats: SearchStats | None = None) -> tuple[Decision, NDArray[np.intp],
+                                                          NDArray[np.intp]]:
+        """Runs ``decide`` for ``rows`` on exactly selected neighbours.
+
+        Args:
+            positions: Shape ``(n, 2)``, world frame, units.
+            rows: Shape ``(r,)``, the robots that decide now.
+            decide: The law on padded candidates (``DecideFn``).
+            ahead: Shape ``(n, 2)``, unit flocking direction of every robot (SA_d is
+                ``p · u > 0``, as in ``decide_batch``), or None in aggregation.
+            clock: A timer for ``stats.seconds`` (the benchmark's); none by default.
+            stats: Filled with what was done, when given.
+
+        Returns:
+            ``(decision, s1, s2)`` for ``rows``: the law's decision, and the robot indices of
+            s1 and s2, shape ``(r,)``, -1 where s1 is the virtual point or a neighbour is absent.
+        """
+        tick = clock or _no_clock
+        seconds: dict[str, float] = {}
+        pos = np.asarray(positions, dtype=np.float64)
+        n, r = len(pos), len(rows)
+        disp = (np.hypot(*(pos - self._ref).T) if len(self._ref) == n
+                else np.zeros(n))
+        rebuilt = (self._stale or self.tree is None or len(self._ref) != n
+                   or float(disp.max(initial=0.0)) > self.skin)
+        if rebuilt:
+            self._rebuild(pos, tick, seconds)
+            disp = np.zeros(n)
+        dmax = float(disp.max(initial=0.0))
+        velocity = np.zeros((r, 2))
+        goal = np.zeros((r, 2))
+        i1 = np.full(r, -1, dtype=np.intp)
+        i2 = np.full(r, -1, dtype=np.intp)
+        s1 = np.full(r, -1, dtype=np.intp)
+        s2 = np.full(r, -1, dtype=np.intp)
+        out = (velocity, goal, i1, i2, s1, s2)
+        x, y = np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1])
+        slow_parts = []
+        select = law = 0.0
+        # Blocks of rows keep every temporary in cache; the result does not depend on BLOCK.
+        for lo in range(0, r, BLOCK):
+            at = np.arange(lo, min(lo + BLOCK, r))
+            t0 = tick()
+            fast, pair, ok, table, slow = self._scan(x, y, rows[at], disp, dmax, ahead)
+            t1 = tick()
+            if fast.size:
+                self._store(decide(rows[at[fast]], pair, ok), table, at[fast], *out)
+            slow_parts.append(at[slow])
+            select += t1 - t0
+            law += tick() - t1
+        slow = np.concatenate(slow_parts) if slow_parts else np.zeros(0, dtype=np.intp)
+        t2 = tick()
+        if slow.size:
+            for at, idx, rel, ok in self._full_sets(pos, rows[slow], dmax):
+                self._store(decide(rows[slow[at]], rel, ok), idx, slow[at], *out)
+        seconds["select"], seconds["law"], seconds["fallback"] = select, law, tick() - t2
+        fraction = slow.size / max(r, 1)
+        if rebuilt:
+            self._fresh_fraction = fraction
+        if fraction > max(self.rebuild_fraction, 2.0 * self._fresh_fraction) and slow.size > 8:
+            self._stale = True
+        if stats is not None:
+            stats.rebuilt, stats.fast, stats.full, stats.seconds = (rebuilt, r - int(slow.size),
+                                                                    int(slow.size), seconds)
+        return Decision(velocity=velocity, goal=goal, i1=i1, i2=i2), s1, s2
+
+    def _scan(self, x: NDArray[np.float64], y: NDArray[np.float64], rows: NDArray[np.intp],
+              disp: NDArray[np.float64], dmax: float, ahead: NDArray[np.float64] | None
+              ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.bool_],
+                         NDArray[np.intp], NDArray[np.intp]]:
+        """Rule 3 on the cached lists of ``rows``.
+
+        Returns:
+            ``(fast, pair, ok, table, slow)``: positions in ``rows`` of the certified robots,
+            their pairs (f, 2, 2) nearest first with mask (f, 2) and robot indices (f, 2), and
+            the positions in ``rows`` of the robots that need their full SR set.
+        """
+        r = len(rows)
+        cand = self._cand[rows]                                      # (r, K), self = padding
+        rx = np.take(x, cand) - x[rows, None]
+        ry = np.take(y, cand) - y[rows, None]
+        d = np.sqrt(rx * rx + ry * ry)
+        valid = (cand != rows[:, None]) & (d <= self.sr)
+        if ahead is not None:
+            u = ahead[rows]
+            valid &= np.einsum("nkd,nd->nk", np.stack([rx, ry], axis=-1), u) > 0.0
+        dm = np.where(valid, d, np.inf)
+        line = np.arange(r)
+        j1 = np.argmin(dm, axis=1)
+        d1 = dm[line, j1]
+        ex = rx - rx[line, j1][:, None]
+        ey = ry - ry[line, j1][:, None]
+        tot = dm + np.sqrt(ex * ex + ey * ey)
+        tot[line, j1] = np.inf
+        j2 = np.argmin(tot, axis=1)
+        t2 = tot[line, j2]
+        count = valid.sum(axis=1)
+        tie = (count >= 1) & ((dm <= d1[:, None] * (1.0 + EPS)).sum(axis=1) > 1)
+        tie |= (count >= 2) & ((tot <= t2[:, None] * (1.0 + EPS)).sum(axis=1) > 1)
+        cut = self._cut0[rows] - disp[rows] - dmax
+        best = np.where(count >= 2, t2, np.inf)
+        good = ((cut > self.sr * (1.0 + EPS)) | (best < cut * (1.0 - EPS))) & ~tie
+        fast = np.flatnonzero(good)
+        a, b = j1[fast], j2[fast]
+        pair = np.empty((fast.size, 2, 2))
+        pair[:, 0, 0], pair[:, 0, 1] = rx[fast, a], ry[fast, a]
+        pair[:, 1, 0], pair[:, 1, 1] = rx[fast, b], ry[fast, b]
+        ok = np.stack([count[fast] >= 1, count[fast] >= 2], axis=1)
+        table = np.stack([cand[fast, a], cand[fast, b]], axis=1).astype(np.intp)
+        return fast, pair, ok, table, np.flatnonzero(~good)
+
+    @staticmethod
+    def _store(dec: Decision, table: NDArray[np.intp], at: NDArray[np.intp],
+               velocity: NDArray[np.float64], goal: NDArray[np.float64], i1: NDArray[np.intp],
+               i2: NDArray[np.intp], s1: NDArray[np.intp], s2: NDArray[np.intp]) -> None:
+        velocity[at] = dec.velocity
+        goal[at] = dec.goal
+        i1[at], i2[at] = dec.i1, dec.i2
+        s1[at] = _robot_of(table, dec.i1)
+        s2[at] = _robot_of(table, dec.i2)
+
+    def _full_sets(self, pos: NDArray[np.float64], rows: NDArray[np.intp], dmax: float
+                   ) -> list[tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64],
+                                   NDArray[np.bool_]]]:
+        """Every robot within SR of each of ``rows`` (rule 4), in increasing index.
+
+        The cached tree holds the positions of the last build; a robot within SR now was within
+        SR + dmax of the querying robot's current position there. We ask it for the K nearest
+        within that radius, doubling K for the robots whose query did not run out.
+
+        Returns:
+            Groups ``(at, idx, rel, ok)``: positions in ``rows``, robot indices (padding n),
+            relative positions and mask, one group per K tried.
+        """
+        assert self.tree is not None
+        n = len(pos)
+        groups = []
+        pending = np.arange(len(rows))
+        k = 2 * self.k + 1
+        while pending.size:
+            kq = min(k, n)
+            who = rows[pending]
+            dist, idx = self.tree.query(pos[who], k=kq,
+                                        distance_upper_bound=(self.sr + dmax) * (1.0 + EPS),
+                                        workers=-1 if len(who) >= _THREADS_FROM else 1)
+            dist = np.asarray(dist).reshape(len(who), kq)
+            idx = np.asarray(idx, dtype=np.intp).reshape(len(who), kq)
+            done = np.isinf(dist[:, -1]) | (kq >= n)
+            idx = np.sort(idx[done], axis=1)
+            present = idx < n
+            sub = who[done]
+            rel = pos[np.where(present, idx, 0)] - pos[sub][:, None, :]
+            ok = present & (idx != sub[:, None]) & (np.hypot(rel[..., 0], rel[..., 1]) <= self.sr)
+            groups.append((pending[done], idx, rel, ok))
+            pending = pending[~done]
+            k *= 2
+        return groups
 
 
 def _robot_of(idx: NDArray[np.intp], col: NDArray[np.intp]) -> NDArray[np.intp]:
     """Robot index at column ``col`` of each row of ``idx``; -1 where ``col`` < 0."""
     picked = np.take_along_axis(idx, np.maximum(col, 0)[:, None], axis=1)[:, 0]
     return np.where(col >= 0, picked, -1)
-
-
-def exact_decisions(positions: NDArray[np.float64], rows: NDArray[np.intp], sr: float,
-                    decide: DecideFn, *, k0: int = 8, tree: cKDTree | None = None,
-                    stats: SearchStats | None = None, clock: Callable[[], float] | None = None
-                    ) -> tuple[Decision, NDArray[np.intp], NDArray[np.intp]]:
-    """Runs ``decide`` for ``rows`` on exact SR-limited candidate sets (rule 2).
-
-    Args:
-        positions: Shape ``(n, 2)``, world frame, units.
-        rows: Shape ``(r,)``, the robots that decide.
-        sr: Sensing range, units.
-        decide: The law on padded candidates (see ``DecideFn``).
-        k0: The first K.
-        tree: A KD-tree over ``positions`` (built here when None).
-        stats: Filled with counters when given.
-        clock: A timer (e.g. ``time.perf_counter``) for ``stats.seconds``; the caller's, as this
-            module reads no clock itself.
-
-    Returns:
-        ``(decision, s1, s2)``: the decision of every row (``i1``/``i2`` as the law gave them,
-        indices into the final candidate list), and the robot indices of s1 and s2, shape
-        ``(r,)``, -1 where virtual or absent.
-    """
-    r = len(rows)
-    velocity = np.zeros((r, 2))
-    goal = np.zeros((r, 2))
-    i1_out = np.full(r, -1, dtype=np.intp)
-    i2_out = np.full(r, -1, dtype=np.intp)
-    s1_out = np.full(r, -1, dtype=np.intp)
-    s2_out = np.full(r, -1, dtype=np.intp)
-    if tree is None:
-        tree = cKDTree(positions)
-    pending = np.arange(r)
-    k = max(1, int(k0))
-    tick = clock or (lambda: 0.0)
-    seconds = {"query": 0.0, "law": 0.0, "fallback": 0.0}
-    rounds = redone = 0
-    while pending.size:
-        t0 = tick()
-        idx, rel, valid, cut = knn_candidates(tree, positions, rows[pending], sr, k)
-        t1 = tick()
-        dec = decide(rows[pending], rel, valid)
-        total = np.where(dec.i1 >= 0, pair_total(rel, dec.i1, dec.i2), np.inf)
-        ok = prune_certified(total, cut)
-        done = pending[ok]
-        velocity[done] = dec.velocity[ok]
-        goal[done] = dec.goal[ok]
-        i1, i2 = dec.i1[ok], dec.i2[ok]
-        i1_out[done], i2_out[done] = i1, i2
-        s1_out[done] = _robot_of(idx[ok], i1)
-        s2_out[done] = _robot_of(idx[ok], i2)
-        t2 = tick()
-        if rounds == 0:
-            seconds["query"] += t1 - t0
-            seconds["law"] += t2 - t1
-        else:
-            seconds["fallback"] += t2 - t0
-            redone += len(pending)
-        rounds += 1
-        pending = pending[~ok]
-        if pending.size:
-            k *= 2
-    if stats is not None:
-        stats.rounds, stats.redone, stats.k_max, stats.seconds = rounds, redone, k, seconds
-    return Decision(velocity=velocity, goal=goal, i1=i1_out, i2=i2_out), s1_out, s2_out
