@@ -14,6 +14,7 @@ Rules:
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Callable
@@ -149,15 +150,18 @@ class Agent:
     def _sense(self, querier: zenoh.Querier, seq: int, now: float) -> SenseReply | None:
         rid = self.options.robot_id
         request = SenseRequest(id=rid, seq=seq, t=now).encode()
-        for reply in querier.get(payload=request):
-            if reply.ok is None:
-                continue
-            try:
-                sensed = SenseReply.decode(reply.ok.payload.to_bytes())
-            except ProtocolError:
-                continue
-            if sensed.id == rid and sensed.seq == seq:
-                return sensed
+        try:
+            for reply in querier.get(payload=request):
+                if reply.ok is None:
+                    continue
+                try:
+                    sensed = SenseReply.decode(reply.ok.payload.to_bytes())
+                except ProtocolError:
+                    continue
+                if sensed.id == rid and sensed.seq == seq:
+                    return sensed
+        except Exception:  # zenoh errors (session closing, no route): the world is not there
+            return None
         return None
 
     def run(self, stop: threading.Event) -> TickLog | None:
@@ -195,8 +199,9 @@ class Agent:
                 else:
                     out = decide(observation_of(sensed), params)
                     vel = (float(out[0]), float(out[1]))
-                publisher.put(Command(id=opts.robot_id, seq=seq, t=time.monotonic(),
-                                      vel=vel).encode())
+                with contextlib.suppress(Exception):  # no router: the command is lost
+                    publisher.put(Command(id=opts.robot_id, seq=seq, t=time.monotonic(),
+                                          vel=vel).encode())
                 commanded = time.monotonic()
                 log.add(due, started, commanded, sensed is not None)
                 self._note(sensed is not None)
