@@ -257,6 +257,36 @@ def trajectory_figure(traces: Sequence[Trace]) -> Figure:
     return fig
 
 
+def aggregation_figure(traces: Sequence[Trace], counts: Sequence[int], n: int) -> Figure:
+    """Fig. 6: example runs side by side, plus the histogram of aggregation counts over seeds.
+
+    Args:
+        traces: Example runs (e.g. one with one aggregation, one with the most).
+        counts: Final number of aggregations of every seed.
+        n: Swarm size (the paper's bound ⌊n/3⌋ is marked).
+    """
+    k = len(traces)
+    fig = Figure(figsize=(5.2 * k + 3.6, 5.4), layout="constrained")
+    grid = fig.add_gridspec(1, k + 1, width_ratios=[1.0] * k + [0.62])
+    for j, trace in enumerate(traces):
+        draw_trajectories(fig.add_subplot(grid[0, j]), trace, COLORS[0])
+    ax = fig.add_subplot(grid[0, k])
+    values = np.asarray(counts, dtype=int)
+    top = max(int(values.max(initial=1)), n // 3) + 1
+    bins = np.arange(0, top + 1)
+    hist = np.bincount(values, minlength=len(bins))[: len(bins)]
+    ax.bar(bins, hist, width=0.7, color=COLORS[0], edgecolor="k", lw=0.5)
+    ax.axvspan(0.5, n // 3 + 0.5, color="0.9", zorder=0,
+               label=f"paper: 1..floor(n/3) = 1..{n // 3}")
+    ax.set_xticks(bins)
+    ax.set_xlabel("aggregations at the end")
+    ax.set_ylabel("seeds")
+    ax.set_title(f"{len(values)} seeds, n = {n}", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.grid(True, axis="y", lw=0.3, alpha=0.5)
+    return fig
+
+
 def side_lengths(positions: ArrayLike) -> NDArray[np.float64]:
     """The three side lengths of a three-robot run, shape ``(T, 3)``: |01|, |12|, |20|."""
     pos = np.asarray(positions, dtype=np.float64)

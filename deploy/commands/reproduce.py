@@ -384,7 +384,8 @@ def run(args: argparse.Namespace) -> int:
                 if most != one:
                     traces.append(run_trace("fig6", most, f"fig6 seed {most}: "
                                             f"{max(counts)} aggregations"))
-                plots.save(plots.trajectory_figure(traces), out / "fig6.png")
+                plots.save(plots.aggregation_figure(traces, counts, load("fig6").n),
+                           out / "fig6.png")
                 tick(2)
             else:
                 checks.append(check_flocking(fig, fseeds, tick))
