@@ -202,8 +202,8 @@ def test_sigkilled_agent_is_noticed_through_liveliness_and_its_body_stops() -> N
                 np.testing.assert_array_equal(np.array([s.pos[2] for s in later]),
                                               np.repeat(later[0].pos[2][None], len(later), 0))
                 assert all(np.all(s.vel[2] == 0) for s in later)
-            codes = [a.stop() for a in agents]
-            assert codes[:2] == [0, 0] and codes[2] == -signal.SIGKILL
+            codes = [agents[0].stop(sig=signal.SIGTERM), *(a.stop() for a in agents[1:])]
+            assert codes[:2] == [0, 0] and codes[2] == -signal.SIGKILL  # SIGTERM exits 0 too
         finally:
             for a in agents:
                 a.stop()
