@@ -30,6 +30,7 @@ COMMANDS: dict[str, str] = {
     "recover": "rebuild an MCAP recording cut off by a crash (keeps every complete record)",
     "replay": "re-publish a recording over Zenoh at the recorded pace",
     "audit": "recompute every recorded command with the TFA law and flag robots that deviate",
+    "render": "draw an animation (GIF, or MP4 with ffmpeg) of a recording in the paper's style",
 }
 
 

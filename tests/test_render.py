@@ -1,0 +1,153 @@
+"""``tfa render``: frame timing, track alignment, the overlay's numbers, and real files."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from deploy.cli import main
+from deploy.recording import McapRecorder, RecordedMessage
+from deploy.render import Renderer, frame_indices, frame_metrics, load, load_track
+from deploy.scenario import load as load_scenario
+from protocol.messages import WorldState
+from world import metrics
+
+
+def _state(t: float, ids: list[int], pos: np.ndarray, alive: list[bool] | None = None,
+           vel: np.ndarray | None = None) -> WorldState:
+    n = len(ids)
+    return WorldState(t=t, tick=round(t * 20), ids=np.array(ids), pos=np.asarray(pos, float),
+                      vel=np.ones((n, 2)) if vel is None else vel,
+                      alive=np.array(alive if alive is not None else [True] * n))
+
+
+def _msg(st: WorldState) -> RecordedMessage:
+    t = round(st.t * 1e9)
+    return RecordedMessage("tfa/s/world/state", "world_state", t, t, st.encode())
+
+
+def test_frame_indices_show_the_last_state_at_or_before_each_frame_time() -> None:
+    times = np.round(np.arange(0, 41) * 0.05, 10)  # 0 .. 2 s at 20 Hz
+    np.testing.assert_array_equal(frame_indices(times, 10, 1), np.arange(0, 41, 2))
+    np.testing.assert_array_equal(frame_indices(times, 10, 2), np.arange(0, 41, 4))
+    uneven = np.array([0.0, 0.31, 0.32, 0.9])
+    np.testing.assert_array_equal(frame_indices(uneven, 5, 1), [0, 0, 2, 2, 2, 3])
+    assert len(frame_indices(np.zeros(0), 10, 1)) == 0
+
+
+def test_track_aligns_robots_that_come_and_go() -> None:
+    msgs = [_msg(_state(0.0, [5, 2], [[0, 0], [1, 1]])),
+            _msg(_state(0.1, [2, 9], [[2, 2], [3, 3]], alive=[False, True])),
+            RecordedMessage("tfa/s/cmd/1", "command", 1, 1, b"x"),
+            RecordedMessage("tfa/s/world/state", "world_state", 2, 2, b"\x00garbage")]
+    tr = load_track(msgs)
+    np.testing.assert_array_equal(tr.ids, [2, 5, 9])
+    np.testing.assert_array_equal(tr.times, [0.0, 0.1])
+    np.testing.assert_array_equal(tr.pos[0], [[1, 1], [0, 0], [np.nan, np.nan]])
+    np.testing.assert_array_equal(tr.pos[1], [[2, 2], [np.nan, np.nan], [3, 3]])
+    np.testing.assert_array_equal(tr.alive, [[True, True, False], [False, False, True]])
+
+
+def test_overlay_numbers_are_world_metrics() -> None:
+    rng = np.random.default_rng(1)
+    pos = rng.uniform(0, 12, (15, 2))
+    pos[3] = np.nan  # an absent robot is ignored
+    overlay, edges = frame_metrics(pos, 20.0, 4.0, 1.5)
+    live = pos[np.isfinite(pos).all(axis=1)]
+    i1, i2 = metrics.select_neighbours(live, 20.0)
+    assert overlay.n == 14 and overlay.t == 1.5
+    assert overlay.edges_within == metrics.edge_fraction_within(live, i1, i2, 4.0)
+    assert overlay.aggregations == metrics.count_aggregations(live, 8.0)
+    np.testing.assert_array_equal(edges, metrics.edge_pairs(i1, i2))
+
+
+def _recording(path: Path, seconds: float = 2.0, scenario: bool = True) -> None:
+    scen = load_scenario("flock20")
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(-5, 5, (10, 2))
+    with McapRecorder(path, scene=False) as rec:
+        if scenario:
+            rec.scenario(scen.to_toml(), scen.name, 1)
+            rec.run_info("sim", "s")
+        for k in range(round(seconds / 0.05) + 1):
+            vel = np.tile([2.0, 0.3], (10, 1))
+            pos = pos + vel * 0.05
+            st = _state(k * 0.05, list(range(10)), pos, vel=vel,
+                        alive=[True] * 9 + [k < 20])
+            rec.write("tfa/s/world/state", "world_state", st.encode(), round(k * 0.05e9))
+
+
+def test_robots_are_drawn_where_they_are(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    _recording(path)
+    track, scen, title = load(path)
+    r = Renderer(track, scen, title, dpi=60)
+    for k in (0, len(track.times) - 1):
+        _overlay, rgba = r.frame(k)
+        h = rgba.shape[0]
+        for j in range(9):  # alive robots: filled with the robot colour at their position
+            x, y = r.ax.transData.transform(track.pos[k, j])
+            px = rgba[round(h - y), round(x), :3].astype(int)
+            assert np.abs(px - [31, 119, 180]).max() < 40, (k, j, px)
+    w, h = r.size_px
+    assert w % 2 == 0 and h % 2 == 0
+
+
+def test_cli_writes_gif_and_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "run.mcap"
+    _recording(path)
+    gif, png = tmp_path / "run.gif", tmp_path / "f.png"
+    assert main(["render", str(path), "--out", str(gif), "--fps", "5", "--dpi", "50",
+                 "--frame-png", str(png), "--frame-at", "1.0"]) == 0
+    out = capsys.readouterr().out
+    assert "11 frames at 5 fps" in out and "robots 10" in out
+    with Image.open(gif) as im:
+        assert im.n_frames == 11 and im.info["duration"] == 200
+        size = im.size
+    with Image.open(png) as im:
+        assert im.size == size
+    # --max-frames speeds a long run up instead of writing thousands of frames.
+    assert main(["render", str(path), "--out", str(gif), "--fps", "10", "--dpi", "40",
+                 "--max-frames", "6"]) == 0
+    assert "speed" in capsys.readouterr().out
+    with Image.open(gif) as im:
+        assert im.n_frames <= 6
+
+
+def test_mp4_needs_ffmpeg_or_is_written(tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "run.mcap"
+    _recording(path, seconds=0.5)
+    mp4 = tmp_path / "run.mp4"
+    code = main(["render", str(path), "--out", str(mp4), "--fps", "5", "--dpi", "40"])
+    if shutil.which("ffmpeg") is None:
+        assert code == 2 and "needs ffmpeg" in capsys.readouterr().err
+        assert not mp4.exists()
+    else:
+        assert code == 0 and mp4.stat().st_size > 0
+
+
+def test_user_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    good = tmp_path / "good.mcap"
+    _recording(good, seconds=0.2)
+    noscen = tmp_path / "noscen.mcap"
+    _recording(noscen, seconds=0.2, scenario=False)
+    empty = tmp_path / "empty.mcap"
+    with McapRecorder(empty) as rec:
+        rec.scenario(load_scenario("flock20").to_toml(), "flock20", 1)
+    for argv, needle in [
+        ([str(tmp_path / "none.mcap"), "--out", str(tmp_path / "a.gif")], "does not exist"),
+        ([str(noscen), "--out", str(tmp_path / "a.gif")], "no scenario metadata"),
+        ([str(empty), "--out", str(tmp_path / "a.gif")], "no world_state"),
+        ([str(good), "--out", str(tmp_path / "a.avi")], "unknown animation format"),
+        ([str(good)], "nothing to write"),
+        ([str(good), "--out", str(tmp_path / "no" / "a.gif")], "does not exist"),
+        ([str(good), "--out", str(tmp_path / "a.gif"), "--fps", "0"], "--fps"),
+    ]:
+        assert main(["render", *argv]) == 2, argv
+        err = capsys.readouterr().err
+        assert needle in err and "Traceback" not in err, err
