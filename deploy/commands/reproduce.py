@@ -58,6 +58,7 @@ class Check:
         measured: The measured values, in words.
         passed: Whether the claim holds.
         command: The command that reproduces it.
+        failing_seeds: Seeds that broke the claim (for a figure of the first one).
     """
 
     figure: str
@@ -65,6 +66,7 @@ class Check:
     measured: str
     passed: bool
     command: str
+    failing_seeds: tuple[int, ...] = ()
 
 
 # -- runs ------------------------------------------------------------------------------------
@@ -264,7 +266,10 @@ def check_flocking(name: str, seeds: Sequence[int],
                   + f"; final centroid distance ≤ {max(final_d):.2f}; robots within the "
                     f"radius at the end: ≥ {min(arrived):.0%}; {clear}" + ens.note),
         passed=not missed and clearance > 0.0,
-        command=f"tfa reproduce {name} --out DIR --flock-seeds {len(seeds)}")
+        command=f"tfa reproduce {name} --out DIR --flock-seeds {len(seeds)}",
+        failing_seeds=tuple(missed) or tuple(
+            int(s) for s, p in zip(seeds, pos, strict=True)
+            if metrics.min_obstacle_clearance(p, geo.obstacles) <= 0.0))
 
 
 # -- figures ---------------------------------------------------------------------------------
@@ -388,8 +393,13 @@ def run(args: argparse.Namespace) -> int:
                            out / "fig6.png")
                 tick(2)
             else:
-                checks.append(check_flocking(fig, fseeds, tick))
+                check = check_flocking(fig, fseeds, tick)
+                checks.append(check)
                 plots.save(plots.report_figure([run_trace(fig)]), out / f"{fig}.png")
+                if check.failing_seeds:  # draw the first failure, for whoever investigates
+                    bad = check.failing_seeds[0]
+                    plots.save(plots.report_figure([run_trace(fig, bad)]),
+                               out / f"{fig}_fail_seed{bad}.png")
                 tick(1)
     argv = "tfa reproduce " + shlex.join(sys.argv[2:]) if len(sys.argv) > 2 else "tfa reproduce"
     path = write_checks(out, checks, argv)
