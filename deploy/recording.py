@@ -136,14 +136,13 @@ class McapRecorder:
         """Adds the ``scenario`` metadata record."""
         self.metadata("scenario", {"toml": toml_text, "name": name,
                                    "seed": "" if seed is None else str(seed)})
-        if self._scene_on or self._live is not None:
-            try:
-                self._scene_scenario = parse(toml_text, f"scenario of {self.path}")
-            except ConfigError as exc:
-                self._scene_scenario = None
-                self.scene_off = f"scenario does not parse: {exc}"
-            if self._live is not None and self._scene_scenario is not None:
-                self._live.set_scenario(self._scene_scenario)
+        try:
+            self._scene_scenario = parse(toml_text, f"scenario of {self.path}")
+        except ConfigError as exc:
+            self._scene_scenario = None
+            self.scene_off = f"scenario does not parse: {exc}"
+        if self._live is not None and self._scene_scenario is not None:
+            self._live.set_scenario(self._scene_scenario)
 
     def serve_live(self, port: int | None, host: str = "127.0.0.1") -> None:
         """Also serves every ``world_state`` written over the Foxglove WebSocket (rule 6).
@@ -157,6 +156,11 @@ class McapRecorder:
             return
         from deploy.foxglove_live import LiveScene
         self._live = LiveScene(port=port, host=host, scenario=self._scene_scenario).open()
+
+    @property
+    def live_url(self) -> str | None:
+        """``ws://host:port`` of the live view, or None when not serving."""
+        return None if self._live is None else str(self._live.url)
 
     def run_info(self, source: str, swarm: str, **extra: Any) -> None:
         """Adds the ``run`` metadata record."""
@@ -191,8 +195,8 @@ class McapRecorder:
                                     log_time if publish_time is None else publish_time,
                                     sequence=self.count & 0xFFFFFFFF)
         self.count += 1
-        if tfa_type == "world_state" and (self._scene_scenario is not None
-                                          or self._live is not None):
+        if tfa_type == "world_state" and (self._live is not None or (
+                self._scene_on and self._scene_scenario is not None)):
             self._derived(data, log_time)
         now = time.monotonic()
         if now - self._last_flush >= self._flush_every and self._stream is not None:

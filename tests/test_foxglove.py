@@ -242,3 +242,38 @@ def test_dense_swarm_gets_arrows_but_no_lines() -> None:
     small = WorldState(t=0.0, tick=0, ids=np.arange(30), pos=st.pos[:30], vel=st.vel[:30],
                        alive=np.ones(30, bool))
     assert len(fs.neighbour_edges(small.pos, scen)) > 0
+
+
+def test_recorder_serves_what_it_records_live(tmp_path: Path) -> None:
+    scen = load("flock20")
+    states = _states(8, 1, 0.1, seed=6)
+    with McapRecorder(tmp_path / "live.mcap") as rec:
+        rec.serve_live(None)  # the --live flag not given: nothing served
+        assert rec.live_url is None
+        rec.serve_live(0)
+        rec.scenario(scen.to_toml(), scen.name, 1)
+        url = rec.live_url
+        assert url is not None
+        with connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+            channels = {}
+            while STATE_TOPIC not in channels:
+                for ch in _recv_json(ws, "advertise")["channels"]:
+                    channels[ch["topic"]] = ch
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                {"id": 7, "channelId": channels[STATE_TOPIC]["id"]}]}))
+            deadline = time.monotonic() + 20.0
+            stamp = 0
+            while True:
+                assert time.monotonic() < deadline, "no state served"
+                rec.write(STATE_KEY, "world_state", states[0].encode(), stamp)
+                stamp += 1
+                try:
+                    frame = ws.recv(timeout=0.05)
+                except TimeoutError:
+                    continue
+                if isinstance(frame, bytes) and frame[0] == 1:
+                    assert struct.unpack_from("<I", frame, 1)[0] == 7
+                    assert json.loads(frame[13:])["ids"] == states[0].ids.tolist()
+                    break
+    assert rec.live_url is None  # closed with the recorder
+    assert len(list(iter_messages(tmp_path / "live.mcap"))) == stamp
