@@ -9,7 +9,8 @@ Rules:
    each scanning every robot for those within SR, then ``select_pair`` and ``goal_position``,
    then the constant-speed step. It runs at N = 300, and its commands are checked against the
    batch law on the same state before its speed is reported.
-3. Every figure states how it was measured (wall clock, best of ``--repeat``).
+3. Every figure states how it was measured (wall clock, best of ``--repeat``). The timed ticks
+   start from a fresh simulator, so they include the first build of the K-nearest lists.
 """
 
 from __future__ import annotations
@@ -104,7 +105,8 @@ def measure(n: int, density: float, steps: int, repeat: int, seed: int) -> dict[
     for _ in range(repeat):
         sim = BatchSim(bench_scenario(n, density), seed)
         sim.clock = time.perf_counter
-        sim.step()  # warm-up: first allocations
+        # No warm-up: the first timed tick builds the K-nearest lists, so the figure includes
+        # at least one build (pessimistic when a run is shorter than the rebuild interval).
         phases = dict.fromkeys(PHASES, 0.0)
         full = rebuilds = 0
         t0 = time.perf_counter()

@@ -38,7 +38,7 @@ from agents.controller import Decision
 #: Relative slack for ties and certificates: far above rounding (1e-16), far below geometry.
 EPS = 1e-9
 #: Rows scanned per block: small enough that a block's temporaries stay in cache.
-BLOCK = 8192
+BLOCK = 4096
 #: Below this many query points, threads cost more than they save.
 _THREADS_FROM = 4096
 
@@ -203,25 +203,34 @@ class NeighbourCache:
         """
         r = len(rows)
         cand = self._cand[rows]                                      # (r, K), self = padding
-        rx = np.take(x, cand) - x[rows, None]
-        ry = np.take(y, cand) - y[rows, None]
-        d = np.sqrt(rx * rx + ry * ry)
-        valid = (cand != rows[:, None]) & (d <= self.sr)
+        rx = np.take(x, cand)
+        rx -= x[rows, None]
+        ry = np.take(y, cand)
+        ry -= y[rows, None]
+        d = rx * rx
+        d += ry * ry
+        np.sqrt(d, out=d)
+        out = d > self.sr
+        out |= cand == rows.astype(cand.dtype)[:, None]
         if ahead is not None:
             u = ahead[rows]
-            valid &= np.einsum("nkd,nd->nk", np.stack([rx, ry], axis=-1), u) > 0.0
-        dm = np.where(valid, d, np.inf)
+            out |= ~(np.einsum("nkd,nd->nk", np.stack([rx, ry], axis=-1), u) > 0.0)
+        np.copyto(d, np.inf, where=out)                              # d: inf where not a candidate
         line = np.arange(r)
-        j1 = np.argmin(dm, axis=1)
-        d1 = dm[line, j1]
-        ex = rx - rx[line, j1][:, None]
+        j1 = np.argmin(d, axis=1)
+        d1 = d[line, j1]
+        tot = rx - rx[line, j1][:, None]
+        tot *= tot
         ey = ry - ry[line, j1][:, None]
-        tot = dm + np.sqrt(ex * ex + ey * ey)
+        ey *= ey
+        tot += ey
+        np.sqrt(tot, out=tot)
+        tot += d                                                     # |p_j| + |p_j - p_s1|
         tot[line, j1] = np.inf
         j2 = np.argmin(tot, axis=1)
         t2 = tot[line, j2]
-        count = valid.sum(axis=1)
-        tie = (count >= 1) & ((dm <= d1[:, None] * (1.0 + EPS)).sum(axis=1) > 1)
+        count = cand.shape[1] - out.sum(axis=1)
+        tie = (count >= 1) & ((d <= d1[:, None] * (1.0 + EPS)).sum(axis=1) > 1)
         tie |= (count >= 2) & ((tot <= t2[:, None] * (1.0 + EPS)).sum(axis=1) > 1)
         cut = self._cut0[rows] - disp[rows] - dmax
         best = np.where(count >= 2, t2, np.inf)
