@@ -254,6 +254,7 @@ def check_flocking(name: str, seeds: Sequence[int],
         final_d.append(float(dist[-1]))
         arrived.append(float(np.mean(np.hypot(*(p[-1] - geo.target).T) <= geo.reach_radius)))
     clearance = metrics.min_obstacle_clearance(pos, geo.obstacles)
+    closest = min(metrics.min_pairwise_distance(f) for p in pos for f in p)
     reached = [t for t in reach_t if t is not None]
     missed = [int(s) for s, t in zip(seeds, reach_t, strict=True) if t is None]
     clear = "no obstacles" if not len(geo.obstacles) else f"min clearance {clearance:.3g}"
@@ -264,7 +265,8 @@ def check_flocking(name: str, seeds: Sequence[int],
                   + (f" (latest at {max(reached):.1f} s)" if reached else "")
                   + (f", missed: seeds {missed[:8]}" if missed else "")
                   + f"; final centroid distance ≤ {max(final_d):.2f}; robots within the "
-                    f"radius at the end: ≥ {min(arrived):.0%}; {clear}" + ens.note),
+                    f"radius at the end: ≥ {min(arrived):.0%}; {clear}; closest two robots "
+                    f"came {closest:.3g} (d_u = {geo.d_u:g}, not checked)" + ens.note),
         passed=not missed and clearance > 0.0,
         command=f"tfa reproduce {name} --out DIR --flock-seeds {len(seeds)}",
         failing_seeds=tuple(missed) or tuple(
