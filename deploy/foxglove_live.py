@@ -3,8 +3,8 @@
 Rules:
 1. It owns one foxglove-sdk WebSocket server (its own ``foxglove.Context``, so two servers in
    a process never mix channels) with two channels: ``/scene`` (``foxglove.SceneUpdate``,
-   protobuf, drawn by ``deploy.foxglove_scene``, at most ``scene_rate_hz`` per second of log
-   time) and ``/world_state`` (JSON: t, tick, ids, pos, vel, alive).
+   protobuf, drawn by ``deploy.foxglove_scene``, at most one per ``1/scene_rate_hz`` slot of
+   log time) and ``/world_state`` (JSON: t, tick, ids, pos, vel, alive).
 2. It must not know where states come from: ``tfa sim``, ``tfa spawn`` or a replay call
    ``publish(state)``; ``McapRecorder.serve_live(port)`` forwards every state it records.
 3. It binds 127.0.0.1 by default and is a context manager; ``close()`` stops the server.
@@ -72,8 +72,7 @@ class LiveScene:
         self._want_port = port
         self._host = host
         self._scenario = scenario
-        self._period_ns = int(1e9 / scene_rate_hz) if scene_rate_hz > 0 else 0
-        self._last_scene: int | None = None
+        self._gate = fs.SceneGate(scene_rate_hz)
         self._server: Any = None
         self._context: Any = None
         self._scene: Any = None
@@ -124,10 +123,8 @@ class LiveScene:
             raise LaunchError("the live server is not open")
         stamp = time.time_ns() if log_time is None else int(log_time)
         self._state.log(state_json(state), log_time=stamp)
-        due = self._last_scene is None or stamp - self._last_scene >= self._period_ns
-        if self._scenario is not None and due:
+        if self._scenario is not None and self._gate.due(stamp):
             payload = fs.encode_scene(state, self._scenario, stamp)
-            self._last_scene = stamp
             if payload is not None:
                 self._scene.log(payload, log_time=stamp)
         self.sent += 1

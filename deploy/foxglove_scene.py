@@ -50,6 +50,29 @@ _TARGET = fm.Color(r=0.84, g=0.15, b=0.16, a=1.0)
 _EDGE = fm.Color(r=0.17, g=0.63, b=0.17, a=0.8)
 
 
+class SceneGate:
+    """The scene rate limit: at most one scene per slot of ``1/rate_hz`` seconds of log time.
+
+    Slots (``log_time // period``) rather than a minimum gap, so states arriving at about the
+    rate, with jitter, each get their scene instead of every other one.
+
+    Args:
+        rate_hz: Scenes per second of log time at most; 0 or less means no limit.
+    """
+
+    def __init__(self, rate_hz: float = 10.0) -> None:
+        self._period_ns = int(1e9 / rate_hz) if rate_hz > 0 else 0
+        self._last_slot: int | None = None
+
+    def due(self, log_time_ns: int) -> bool:
+        """Whether a state at ``log_time_ns`` gets a scene (and takes its slot if so)."""
+        slot = int(log_time_ns) // self._period_ns if self._period_ns else None
+        if slot is not None and self._last_slot is not None and slot <= self._last_slot:
+            return False
+        self._last_slot = slot
+        return True
+
+
 def schema_data() -> bytes:
     """The FileDescriptorSet of ``foxglove.SceneUpdate`` (protobuf), as the SDK ships it."""
     return bytes(fm.SceneUpdate.get_schema().data)

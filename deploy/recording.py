@@ -13,8 +13,8 @@ Rules:
 4. Readers raise ``RecordingError`` for a missing, empty or foreign file, never a traceback.
 5. Foxglove scene. Once the scenario is known (``scenario(...)``), every ``world_state`` written
    also yields a ``foxglove.SceneUpdate`` (protobuf, schema from foxglove-sdk) on topic
-   ``/scene`` (``deploy.foxglove_scene``), at most ``scene_rate_hz`` (10) per second of log
-   time, and none for a state of more than ``MAX_SCENE_ROBOTS`` (5000) robots. The msgpack
+   ``/scene`` (``deploy.foxglove_scene``), at most one per ``1/scene_rate_hz`` (0.1 s) slot
+   of log time, and none for a state of more than ``MAX_SCENE_ROBOTS`` (5000) robots. The msgpack
    channels are untouched; ``iter_messages`` yields only msgpack (protocol) channels. A scene
    that cannot be drawn (unparsable scenario, undecodable state) is skipped, never an error:
    the raw recording comes first. ``scene=False`` turns it off.
@@ -88,9 +88,9 @@ class McapRecorder:
         self._last_flush = time.monotonic()
         self.count = 0
         self._scene_on = scene
-        self._scene_period_ns = int(1e9 / scene_rate_hz) if scene_rate_hz > 0 else 0
+        self._scene_rate_hz = scene_rate_hz
+        self._scene_gate: Any = None
         self._scene_scenario: Any = None
-        self._scene_last: int | None = None
         self._scene_channel: int | None = None
         self._live: Any = None
         #: Scene updates written, and why scenes are off (None while they are on).
@@ -219,13 +219,14 @@ class McapRecorder:
             return
         if self._live is not None:
             self._live.publish(state, log_time)
-        due = self._scene_last is None or log_time - self._scene_last >= self._scene_period_ns
-        if not (self._scene_on and self.scene_off is None and due
-                and self._scene_scenario is not None):
+        if not (self._scene_on and self.scene_off is None and self._scene_scenario is not None):
             return
-        from deploy.foxglove_scene import encode_scene
+        from deploy.foxglove_scene import SceneGate, encode_scene
+        if self._scene_gate is None:
+            self._scene_gate = SceneGate(self._scene_rate_hz)
+        if not self._scene_gate.due(log_time):
+            return
         payload = encode_scene(state, self._scene_scenario, log_time)
-        self._scene_last = log_time
         if payload is None:
             return
         if self._scene_channel is None:

@@ -8,7 +8,6 @@ independent per-robot selection with ``agents.neighbours.select_pair``.
 from __future__ import annotations
 
 import base64
-import itertools
 import json
 import math
 import struct
@@ -104,10 +103,13 @@ def test_scene_channel_decodes_with_its_declared_schema(tmp_path: Path) -> None:
                 raw.append(message.data)
     # The msgpack channel is exactly what was written.
     assert raw == [st.encode() for st in states]
-    # Rate limit: 1 s of log time at 25 Hz gives scenes at 0, 0.12, 0.24, ... (>= 0.1 s apart).
+    # Rate limit: 1 s of log time at 25 Hz: one scene per 0.1 s slot, the first state of each.
     times = [t for t, _ in scenes]
-    assert len(times) == rec.scene_count and 7 <= len(times) <= 11
-    assert all(b - a >= 100_000_000 for a, b in itertools.pairwise(times))
+    slots = [t // 100_000_000 for t in times]
+    assert len(times) == rec.scene_count == 11
+    assert slots == list(range(11))
+    assert times == [min(round(k * dt * 1e9) for k in range(26)
+                         if round(k * dt * 1e9) // 100_000_000 == s) for s in slots]
 
     by_time = {round(k * dt * 1e9): st for k, st in enumerate(states)}
     target = np.asarray(scen.target.position)
