@@ -47,6 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--warmup", type=float, default=3.0, metavar="SECONDS",
                         help="seconds after the last token before measuring (default 3)")
     parser.add_argument("--scenario", default="flock20", help="scenario (default flock20)")
+    parser.add_argument("--rate", type=float, default=None, metavar="HZ",
+                        help="agent rate (runtime.agent_rate_hz; default: the scenario's)")
     parser.add_argument("--port", type=int, default=None,
                         help="world port (default: a free one)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -90,7 +92,7 @@ def _world_served(launcher: Launcher) -> float:
     from world.counters import decode_stats
 
     assert launcher.session is not None
-    for reply in launcher.session.get(launcher.keys.stats, timeout=5.0):
+    for reply in launcher.session.get(launcher.keys.stats, timeout=2.0):
         if reply.ok is not None:
             return float(decode_stats(reply.ok.payload.to_bytes())["traffic"].get("served", 0))
     return math.nan
@@ -101,7 +103,10 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
     base = load(args.scenario)
     scale = math.sqrt(n / base.n)
     box = [float(base.swarm.box_size[0]) * scale, float(base.swarm.box_size[1]) * scale]
-    scen = load(args.scenario, [f"scenario.n={n}", f"swarm.box_size={box}"])
+    overrides = [f"scenario.n={n}", f"swarm.box_size={box}"]
+    if args.rate is not None:
+        overrides.append(f"runtime.agent_rate_hz={args.rate}")
+    scen = load(args.scenario, overrides)
     path = workdir / f"bench-{n}.toml"
     path.write_text(scen.to_toml(), encoding="utf-8")
     timing = workdir / f"timing-{n}"
@@ -119,14 +124,15 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
         time.sleep(args.warmup)
         agents = [p for p in launcher.parts if p.name.startswith("agent")]
         world = next(p for p in launcher.parts if p.name == "world")
-        since = time.monotonic()
         served0 = _world_served(launcher)
+        since = time.monotonic()
         cpu0 = [cpu_seconds(p.popen.pid) for p in [world, *agents]]
         time.sleep(args.duration / 2)
         mem = [memory_kib(p.popen.pid) for p in agents]
         time.sleep(args.duration / 2)
         until = time.monotonic()
         served1 = _world_served(launcher)
+        served_span = time.monotonic() - since
         cpu1 = [cpu_seconds(p.popen.pid) for p in [world, *agents]]
         load1 = os.getloadavg()[0]
         early = [p.name for p in launcher.exited()]
@@ -151,14 +157,15 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
     uss = np.array([m["uss"] for m in mem]) / 1024
     codes = launcher.exit_codes
     return {
-        "n": n, "window_s": window, "startup_s": startup,
+        "n": n, "rate_hz": float(scen.runtime.agent_rate_hz), "window_s": window,
+        "startup_s": startup,
         "ticks": len(lat_all), "answered": int(np.isfinite(lat_all).sum()),
         "latency_ms": percentiles(lat_all[np.isfinite(lat_all)] * 1e3),
         "lateness_ms": percentiles(late_all[np.isfinite(late_all)] * 1e3),
         "on_time": on_time_fraction(late_all, lat_all, per_all),
-        "on_time_limit_ms_at_10hz": ON_TIME_FRACTION * 100.0,
+        "on_time_limit_ms": ON_TIME_FRACTION * 1e3 / float(scen.runtime.agent_rate_hz),
         "agent_rate_hz_sum": float(np.sum(rates)),
-        "world_queries_per_s": (served1 - served0) / window,
+        "world_queries_per_s": (served1 - served0) / served_span,
         "rss_mib": {"mean": float(np.nanmean(rss)), "max": float(np.nanmax(rss))},
         "pss_mib": {"mean": float(np.nanmean(pss)), "max": float(np.nanmax(pss))},
         "uss_mib": {"mean": float(np.nanmean(uss)), "max": float(np.nanmax(uss))},
@@ -171,7 +178,7 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
     }
 
 
-COLUMNS = ("N", "lat p50 ms", "lat p99 ms", "late p99 ms", "on time", "queries/s",
+COLUMNS = ("N", "Hz", "lat p50 ms", "lat p99 ms", "late p99 ms", "on time", "queries/s",
            "RSS MiB", "PSS MiB", "USS MiB", "CPU world", "CPU agents", "start s")
 
 
@@ -179,7 +186,7 @@ def table(results: list[dict[str, Any]]) -> str:
     """The figures as a plain text table (one row per N)."""
     rows = [COLUMNS]
     for r in results:
-        rows.append((str(r["n"]), f"{r['latency_ms']['p50']:.2f}",
+        rows.append((str(r["n"]), f"{r['rate_hz']:g}", f"{r['latency_ms']['p50']:.2f}",
                      f"{r['latency_ms']['p99']:.2f}", f"{r['lateness_ms']['p99']:.2f}",
                      f"{100 * r['on_time']:.2f}%", f"{r['world_queries_per_s']:.0f}",
                      f"{r['rss_mib']['mean']:.1f}", f"{r['pss_mib']['mean']:.1f}",

@@ -60,6 +60,9 @@ class SwarmSpec:
         startup_timeout: Seconds for everything to be ready; None scales with n (30 + 0.4·n).
         stop_timeout: Seconds each process gets to exit after SIGINT before SIGKILL.
         agent_args: Extra arguments of every ``tfa agent``.
+        wave: Agents are started in waves of this many, each wave's tokens awaited before the
+            next, so that hundreds of interpreters starting at once do not starve the sessions
+            already up (their leases expire under such a load spike).
         env: Extra environment of every process.
     """
 
@@ -74,6 +77,7 @@ class SwarmSpec:
     startup_timeout: float | None = None
     stop_timeout: float = 15.0
     agent_args: tuple[str, ...] = ()
+    wave: int = 25
     env: tuple[tuple[str, str], ...] = ()
 
     @property
@@ -232,6 +236,8 @@ class Launcher:
     def start(self) -> None:
         """Starts every part and waits until all are ready (see the module rules)."""
         spec = self.spec
+        if spec.wave < 1:
+            raise LaunchError(f"wave must be >= 1, got {spec.wave}")
         if not port_free(spec.port):
             raise LaunchError(f"port {spec.port} on 127.0.0.1 is already in use; pick another "
                               f"with --port")
@@ -250,15 +256,17 @@ class Launcher:
             rec = self._spawn("recorder", ["record", "--out", str(spec.record),
                                            "--swarm", spec.swarm, "--connect", ep])
             rec.wait_line("READY record", deadline)
-        for i in range(self.n):
-            args = ["agent", "--id", str(i), "--swarm", spec.swarm, "--seed", str(self.seed),
-                    "--connect", ep, *spec.agent_args]
-            if spec.timing_dir is not None:
-                args += ["--timing", str(Path(spec.timing_dir) / f"agent-{i}.json")]
-            self._spawn(f"agent {i}", args, log=self.log_dir / f"agent-{i}.log")
+        for first in range(0, self.n, spec.wave):
+            wave = range(first, min(first + spec.wave, self.n))
+            for i in wave:
+                args = ["agent", "--id", str(i), "--swarm", spec.swarm,
+                        "--seed", str(self.seed), "--connect", ep, *spec.agent_args]
+                if spec.timing_dir is not None:
+                    args += ["--timing", str(Path(spec.timing_dir) / f"agent-{i}.json")]
+                self._spawn(f"agent {i}", args, log=self.log_dir / f"agent-{i}.log")
             self._check_exits()
-        self._wait(lambda: len(self.alive) >= self.n, deadline,
-                   lambda: f"{self.n - len(self.alive)} of {self.n} agent tokens")
+            self._wait(lambda w=wave: all(i in self.alive for i in w), deadline,
+                       lambda: f"{self.n - len(self.alive)} of {self.n} agent tokens")
 
     def _open_session(self) -> None:
         conf = session_config("client", connect=[self.spec.endpoint])
