@@ -219,3 +219,16 @@ def test_property_far_clusters_count(clusters: int, size: int, seed: int) -> Non
     brute = min(np.hypot(*(a - b)) for i, a in enumerate(pos) for b in pos[i + 1:]) \
         if len(pos) > 1 else math.inf
     assert m.min_pairwise_distance(pos) == pytest.approx(brute)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_selection_agrees_with_the_simulators_law(seed: int) -> None:
+    from deploy.scenario import load
+    from world.batch import BatchSim
+
+    sim = BatchSim(load("fig6"), seed, n=60)  # dense: K-nearest cuts and certification happen
+    for _ in range(3):
+        law = sim.decide_all()
+        i1, i2 = m.select_neighbours(sim.positions, sim.sr)
+        assert np.array_equal(law.i1, i1) and np.array_equal(law.i2, i2)
+        sim.step()
