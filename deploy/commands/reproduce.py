@@ -10,7 +10,8 @@ Rules:
    ``world.batch.BatchSim``. It is bit-for-bit the loop of independent ``simulate`` runs; each
    ensemble checks that on its first seed and falls back to the loop if it ever differs.
 3. Seeds are 0..K-1 (plus ``--seed-base``): same command, same checks.md, bit for bit.
-4. Checks never bend to pass: a failing check is written as FAIL with its measured value.
+4. Checks never bend to pass: a failing check is written as FAIL with its measured value (and,
+   for flocking, a figure of its first failing seed); the exit status is then 1.
 """
 
 from __future__ import annotations
@@ -36,7 +37,8 @@ from world.sensing import obstacle_points
 
 HELP = "run the paper's experiments: a PNG per figure and a table of checks"
 EXAMPLE = ("  tfa reproduce --out repro\n  tfa reproduce fig3 fig6 --out repro --seeds 200\n"
-           "  tfa reproduce --out repro --quick")
+           "  tfa reproduce --out repro --quick\n"
+           "exit status: 0 every check passes, 1 a check fails, 2 bad input")
 
 FIGURES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig9a", "fig9b", "fig10a", "fig10b")
 FLOCKING = ("fig7", "fig9a", "fig9b", "fig10a", "fig10b")
