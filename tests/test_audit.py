@@ -1,13 +1,16 @@
-"""``tfa audit`` on synthetic recordings: honest agents pass, a robot with another law is caught.
+"""``tfa audit``: honest agents pass, a robot with another law is caught.
 
-The recordings are made the way a swarm makes them: robots sense ground truth with
+Synthetic recordings are made the way a swarm makes them: robots sense ground truth with
 ``world.sensing`` at their own rates (each its own period, with jitter), decide, and move;
-every sense exchange and command is written with ``McapRecorder``.
+every sense exchange and command is written with ``McapRecorder``. The last test records a
+real swarm (``tfa world``, ``tfa record``, three ``tfa agent``), one agent started with
+another scenario (``--scenario``: half the top speed).
 """
 
 from __future__ import annotations
 
 import json
+import signal
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -21,6 +24,8 @@ from deploy.cli import main
 from deploy.recording import McapRecorder
 from deploy.scenario import load
 from protocol.messages import Command, SenseExchange, SenseReply, SenseRequest, WorldState
+from tests.procs import Proc, endpoint, free_port
+from tests.swarm_helpers import Watch
 from world.sensing import SpatialIndex, sense_one
 
 Law = Callable[[Observation, Params], np.ndarray]
@@ -160,3 +165,41 @@ def test_cli_exit_0_and_user_errors(tmp_path: Path, capsys: pytest.CaptureFixtur
         assert main(["audit", *argv]) == 2, argv
         err = capsys.readouterr().err
         assert needle in err and "Traceback" not in err, err
+
+
+@pytest.mark.integration
+def test_real_swarm_with_one_agent_on_another_law(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """World, recorder and three real agents; agent 2 runs with half the top speed."""
+    ep = endpoint(free_port())
+    out = tmp_path / "run.mcap"
+    other = tmp_path / "other.toml"
+    other.write_text(load("flock20", ["control.v_max=1.0"]).to_toml())
+    with Proc(["world", "flock20", "--n", "3", "--swarm", SWARM, "--listen", ep,
+               "--status-every", "0"]) as world:
+        world.wait_for(r"READY world")
+        recorder = Proc(["record", "--out", str(out), "--swarm", SWARM, "--connect", ep])
+        agents: list[Proc] = []
+        try:
+            recorder.wait_for(r"READY record out=")
+            agents = [Proc(["agent", "--id", str(i), "--swarm", SWARM, "--connect", ep,
+                            *(["--scenario", str(other)] if i == 2 else [])])
+                      for i in range(3)]
+            with Watch("client", ep) as watch:
+                watch.follow(f"tfa/{SWARM}")
+                for a in agents:
+                    a.wait_for(r"READY agent")
+                watch.wait(lambda: min(sum(c.id == i for c in watch.commands)
+                                       for i in range(3)) >= 15, 20, "15 commands each")
+            codes = [a.stop() for a in agents]
+            recorder.signal(signal.SIGINT)
+            assert recorder.wait(20) == 0
+        finally:
+            recorder.stop()
+            codes = [a.stop() for a in agents]
+    assert world.popen.returncode == 0 and codes == [0, 0, 0]
+    result = audit_recording(str(out))
+    assert [r.robot for r in result.deviating] == [2], result.robots
+    assert all(r.pairs >= 10 for r in result.robots)
+    assert main(["audit", str(out)]) == 1
+    assert "1 robot(s) deviate: 2" in capsys.readouterr().out
