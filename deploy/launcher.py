@@ -190,8 +190,7 @@ class Launcher:
         self._cond = threading.Condition()
         self._held: list[Any] = []
         self._own_logs = spec.log_dir is None
-        self.log_dir = Path(tempfile.mkdtemp(prefix="tfa-spawn-")) if spec.log_dir is None \
-            else Path(spec.log_dir)
+        self.log_dir = Path(spec.log_dir) if spec.log_dir is not None else Path()
         self.exit_codes: dict[str, int] = {}
 
     # ------------------------------------------------------------------ lifecycle
@@ -243,6 +242,8 @@ class Launcher:
                               f"with --port")
         if spec.record is not None and not Path(spec.record).parent.is_dir():
             raise LaunchError(f"--record {spec.record}: folder does not exist")
+        if self._own_logs:
+            self.log_dir = Path(tempfile.mkdtemp(prefix="tfa-spawn-"))
         deadline = self._deadline()
         ep = spec.endpoint
         world = self._spawn("world", ["world", spec.scenario, "--swarm", spec.swarm,
@@ -340,7 +341,7 @@ class Launcher:
             if part.exit_code is not None:
                 self.exit_codes[part.name] = part.exit_code
         clean = all(code == 0 for code in self.exit_codes.values())
-        if self._own_logs and clean and self.log_dir.exists():
+        if self._own_logs and clean and self.log_dir != Path() and self.log_dir.exists():
             shutil.rmtree(self.log_dir, ignore_errors=True)
         return dict(self.exit_codes)
 

@@ -60,7 +60,7 @@ def test_launch_is_all_or_nothing_when_an_agent_exits_early(tmp_path: Path) -> N
     port = free_port()
     missing = tmp_path / "missing.toml"
     launcher = Launcher(SwarmSpec(scenario="fig5", n=3, port=port, startup_timeout=60,
-                                  record=tmp_path / "never.mcap",
+                                  record=tmp_path / "never.mcap", log_dir=tmp_path,
                                   agent_args=("--scenario", str(missing))))
     with pytest.raises(LaunchError) as err, launcher:
         pytest.fail("the launch should have failed")

@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     for part in launcher.parts:
         if part.name in bad:
             print(f"--- last output of {part.name}:\n{part.last_output()}", file=sys.stderr)
-    if bad and launcher.log_dir.exists():
+    if bad and launcher.log_dir != Path() and launcher.log_dir.exists():
         print(f"spawn: agent logs kept in {launcher.log_dir}", file=sys.stderr)
     if args.record:
         print(f"spawn: recording written to {args.record}", flush=True)
