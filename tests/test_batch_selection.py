@@ -200,3 +200,20 @@ def test_result_does_not_depend_on_block_size(monkeypatch: pytest.MonkeyPatch) -
     assert got.velocity.tobytes() == ref.velocity.tobytes()
     np.testing.assert_array_equal(got.i1, ref.i1)
     np.testing.assert_array_equal(got.i2, ref.i2)
+
+
+def test_groups_beyond_the_cached_reach_are_seen_when_they_close_in() -> None:
+    # Two pairs 24 apart (beyond SR + skin = 22.5 at build) drive toward each other. Alone, a
+    # robot of a pair senses one robot and holds; once the pairs are within SR it senses three
+    # and moves. They close in before any robot has moved a skin, so the cached lists (built
+    # when the other pair was out of reach) must not be trusted to be complete.
+    sim = make_sim(np.array([[0.0, 0.0], [1.0, 0.0], [24.0, 0.5], [25.0, 0.5]]), sr=20.0,
+                   d_u=3.0)
+    push = np.array([[1.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [-1.0, 0.0]])
+    assert not sim.decide_all().velocity.any()  # nobody has two neighbours yet
+    for _ in range(24):  # 2.4 units each: the pairs close by 4.8, less than 2 skins
+        sim.step(push)
+        check_all(sim)
+    assert np.hypot(*(sim.positions[1] - sim.positions[2])) < 20.0
+    assert sim.decide_all().velocity.any()  # now they sense each other
+    assert not sim.last_stats.rebuilt

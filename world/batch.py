@@ -74,8 +74,8 @@ class BatchSim:
         obstacles: Shape ``(m, 3)``: ``cx, cy, r`` per disc.
         target: Shape ``(2,)``, the flocking target, or None.
         k0: Robots kept per cached K-nearest list (``world.neighbour_search``), a speed knob
-            that never changes a result; None (default) means everyone when n <= 64, else 16
-            (32 in flocking, where only the half disc SA_d counts).
+            that never changes a result; None (default) means everyone when n <= 64, else
+            12 then 32 (24 then 48 in flocking, where only the half disc SA_d counts).
         last_stats: Counters of the last ``decide_all`` (``world.neighbour_search.SearchStats``).
     """
 
@@ -145,9 +145,14 @@ class BatchSim:
             tdist = np.hypot(rel_target[:, 0], rel_target[:, 1])
             ahead = rel_target / np.where(tdist > 0, tdist, 1.0)[:, None]
         n = len(pos)
-        k = self.k0 if self.k0 is not None else (n - 1 if n <= 64 else 16 if ahead is None else 32)
-        if self._cache is None or self._cache.k != max(1, k):
-            self._cache = NeighbourCache(self.sr, k=k)
+        if self.k0 is not None:
+            levels: tuple[int, ...] = (self.k0,)
+        elif n <= 64:
+            levels = (n - 1,)
+        else:
+            levels = (12, 32) if ahead is None else (24, 48)
+        if self._cache is None or self._cache.levels != tuple(sorted({max(1, k) for k in levels})):
+            self._cache = NeighbourCache(self.sr, k=levels)
         stats = SearchStats()
         out = self._cache.decide(pos, rows, decide, ahead, clock=self.clock, stats=stats)
         self.last_stats = stats

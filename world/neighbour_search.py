@@ -5,21 +5,23 @@ Rules:
    no RNG, no I/O. It owns *which robots a robot's law sees*; the law itself is the caller's
    ``decide`` callable (``agents.controller.decide_batch``), which it never re-implements.
 2. The cache. Every few ticks, ``NeighbourCache`` asks a KD-tree for each robot's K nearest
-   robots (K = 16) within SR + skin, and notes ``cut0``: every robot left out was at least that
-   far. Robots move by ``disp`` since then (per robot; ``dmax`` the largest), so a robot left out
-   of robot i's list is now at least ``cut = cut0_i − disp_i − dmax`` away.
-3. Exactness. Among its cached robots within SR (flocking: within SA_d) robot i's pair (s1, s2)
-   is found by the paper's rule (nearest; then least |p_j| + |p_j − p_s1|). It is the pair over
-   the *full* SR set when ``cut > SR`` (nobody within SR is missing) or when the best path found
-   is < ``cut`` (a missing robot's path is >= its distance >= cut): the certificate of
-   ``agents.neighbours.prune_certified``. Fewer than two candidates need ``cut > SR``.
+   robots (K = 32) within SR + skin, nearest first. Scanning a robot's first c columns, ``cut0``
+   bounds every robot left out of them: column c−1's distance, SR + skin where the query ran
+   out, inf when nobody was left out. Robots have moved by ``disp`` since (``dmax`` the
+   largest), so a robot left out is now at least ``cut = cut0_i − disp_i − dmax`` from robot i.
+   A rebuild comes once ``dmax`` > skin, or once many robots fail rule 3.
+3. Exactness. Among the scanned robots within SR (flocking: within SA_d) robot i's pair
+   (s1, s2) is found by the paper's rule (nearest; then least |p_j| + |p_j − p_s1|). It is the
+   pair over the *full* SR set when ``cut > SR`` (nobody within SR is missing) or when the best
+   path found is < ``cut`` (a missing robot's path is >= its distance >= cut): the certificate
+   of ``agents.neighbours.prune_certified``. Fewer than two candidates need ``cut > SR``.
+   Robots that fail are scanned again on more columns (levels, e.g. 12 then 32).
 4. The law decides on what was selected: certified robots give ``decide`` just their pair (two
    columns, nearest first), and ``decide`` selects among them exactly as it would among all.
-   A robot whose nearest or best path is tied within 1e-9 (relative) inside its cache, or that
-   is not certified, is decided on its full SR set instead (K-nearest queries of the cached
-   tree within SR + dmax, K doubled until they run out, filtered to SR), so the law's own
-   tie-breaking (lowest robot index, candidates in increasing index, as ``world.sensing``
-   lists them) settles it.
+   A robot whose nearest or best path is tied within 1e-9 (relative) among its scanned robots,
+   or that no level certifies, is decided on its full SR set instead (K-nearest queries of the
+   cached tree within SR + dmax, K doubled until they run out, filtered to SR, in increasing
+   robot index as ``world.sensing`` lists them), so the law's own tie-breaking settles it.
 5. Membership is ``hypot(p_j − p_i) <= SR`` (inclusive) on the vectors the law receives; the
    cached scan uses sqrt(dx² + dy²), whose last-bit differences are absorbed by the 1e-9 slack.
 """
@@ -75,23 +77,27 @@ class NeighbourCache:
 
     Args:
         sr: Sensing range, units.
-        k: Robots kept per list (the cache is exact whatever k is; k only trades speed).
+        k: Robots kept per list, or a rising tuple of list lengths tried in turn (a robot not
+            certified on its nearest k[0] is scanned again on its nearest k[1], ...); the result
+            is exact whatever k is, k only trades speed.
         skin: Rebuild once some robot has moved this far since the last build (default SR/8).
         rebuild_fraction: Also rebuild after a call in which more than this fraction of the
             robots (or twice the fraction right after the last build, if larger) needed their
             full SR set.
     """
 
-    def __init__(self, sr: float, k: int = 16, skin: float | None = None,
+    def __init__(self, sr: float, k: int | tuple[int, ...] = (12, 32), skin: float | None = None,
                  rebuild_fraction: float = 0.05) -> None:
         self.sr = float(sr)
-        self.k = max(1, int(k))
+        self.levels = tuple(sorted({max(1, int(v)) for v in ((k,) if isinstance(k, int) else k)}))
+        self.k = self.levels[-1]
         self.skin = float(sr) / 8.0 if skin is None else float(skin)
         self.rebuild_fraction = float(rebuild_fraction)
         self.tree: cKDTree | None = None
         self._ref = np.zeros((0, 2))
         self._cand = np.zeros((0, 0), dtype=np.intp)
-        self._cut0 = np.zeros(0)
+        self._cuts: list[NDArray[np.float64]] = []
+        self._cols: list[int] = []
         self._stale = True
         self._fresh_fraction = 0.0
 
@@ -107,15 +113,18 @@ class NeighbourCache:
                                     workers=-1 if n >= _THREADS_FROM else 1)
         dist = np.asarray(dist, dtype=np.float64).reshape(n, kq)
         idx = np.asarray(idx, dtype=np.intp).reshape(n, kq)
-        if kq >= n:
-            self._cut0 = np.full(n, np.inf)
-        else:  # left out: farther than the last returned, or beyond reach when it ran out
-            last = dist[:, -1]
-            self._cut0 = np.where(np.isinf(last), reach, last)
-        # Increasing robot index; padding (n from the tree) becomes the robot itself, which the
-        # scan drops like self, so no separate padding mask is needed.
+        # Level L scans the first c_L columns (nearest first). A robot left out of them is at
+        # least as far as column c_L - 1; beyond reach if that column ran out (inf); and nobody
+        # is left out when every robot was returned.
+        self._cols, self._cuts = [], []
+        for level in self.levels:
+            c = min(level + 1, kq)
+            last = dist[:, c - 1]
+            self._cols.append(c)
+            self._cuts.append(np.where(np.isinf(last), reach, np.inf if c >= n else last))
+        # Padding (n from the tree) becomes the robot itself, which the scan drops like self.
         idx = np.where(idx < n, idx, np.arange(n)[:, None])
-        self._cand = np.sort(idx, axis=1).astype(np.int32 if n < 2**31 else np.intp)
+        self._cand = idx.astype(np.int32 if n < 2**31 else np.intp)
         self._ref = pos.copy()
         self._stale = False
         seconds["index"] = seconds.get("index", 0.0) + t1 - t0
@@ -166,14 +175,19 @@ class NeighbourCache:
         # Blocks of rows keep every temporary in cache; the result does not depend on BLOCK.
         for lo in range(0, r, BLOCK):
             at = np.arange(lo, min(lo + BLOCK, r))
-            t0 = tick()
-            fast, pair, ok, table, slow = self._scan(x, y, rows[at], disp, dmax, ahead)
-            t1 = tick()
-            if fast.size:
-                self._store(decide(rows[at[fast]], pair, ok), table, at[fast], *out)
-            slow_parts.append(at[slow])
-            select += t1 - t0
-            law += tick() - t1
+            for level in range(len(self.levels)):
+                t0 = tick()
+                fast, pair, ok, table, slow = self._scan(x, y, rows[at], level, disp, dmax,
+                                                         ahead)
+                t1 = tick()
+                if fast.size:
+                    self._store(decide(rows[at[fast]], pair, ok), table, at[fast], *out)
+                at = at[slow]
+                select += t1 - t0
+                law += tick() - t1
+                if not at.size:
+                    break
+            slow_parts.append(at)
         slow = np.concatenate(slow_parts) if slow_parts else np.zeros(0, dtype=np.intp)
         t2 = tick()
         if slow.size:
@@ -191,10 +205,11 @@ class NeighbourCache:
         return Decision(velocity=velocity, goal=goal, i1=i1, i2=i2), s1, s2
 
     def _scan(self, x: NDArray[np.float64], y: NDArray[np.float64], rows: NDArray[np.intp],
-              disp: NDArray[np.float64], dmax: float, ahead: NDArray[np.float64] | None
+              level: int, disp: NDArray[np.float64], dmax: float,
+              ahead: NDArray[np.float64] | None
               ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.bool_],
                          NDArray[np.intp], NDArray[np.intp]]:
-        """Rule 3 on the cached lists of ``rows``.
+        """Rule 3 on the first ``self._cols[level]`` cached robots of each of ``rows``.
 
         Returns:
             ``(fast, pair, ok, table, slow)``: positions in ``rows`` of the certified robots,
@@ -202,7 +217,7 @@ class NeighbourCache:
             the positions in ``rows`` of the robots that need their full SR set.
         """
         r = len(rows)
-        cand = self._cand[rows]                                      # (r, K), self = padding
+        cand = self._cand[rows, :self._cols[level]]                  # (r, K), self = padding
         rx = np.take(x, cand)
         rx -= x[rows, None]
         ry = np.take(y, cand)
@@ -232,7 +247,7 @@ class NeighbourCache:
         count = cand.shape[1] - out.sum(axis=1)
         tie = (count >= 1) & ((d <= d1[:, None] * (1.0 + EPS)).sum(axis=1) > 1)
         tie |= (count >= 2) & ((tot <= t2[:, None] * (1.0 + EPS)).sum(axis=1) > 1)
-        cut = self._cut0[rows] - disp[rows] - dmax
+        cut = self._cuts[level][rows] - disp[rows] - dmax
         best = np.where(count >= 2, t2, np.inf)
         good = ((cut > self.sr * (1.0 + EPS)) | (best < cut * (1.0 - EPS))) & ~tie
         fast = np.flatnonzero(good)
