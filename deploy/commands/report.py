@@ -141,7 +141,7 @@ def summarise(times: NDArray[np.float64], positions: NDArray[np.float64], scenar
         "time_to_converge_s": metrics.converged_at(c, tol, window), "window_s": window,
         "min_pair_distance": float(np.nanmin(c.min_distance)),
         "min_obstacle_clearance": None if not len(geo.obstacles) else clearance,
-        "penetration": bool(len(geo.obstacles) and clearance < 0.0),
+        "penetration": bool(len(geo.obstacles) and clearance <= 0.0),  # on or inside a disc
         "curve_stride": step,
     }
     if geo.target is not None:
