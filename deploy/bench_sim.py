@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
               f"(N log N: {nlogn:.1f}x, N: {b['n'] / a['n']:.1f}x)")
     print("in SR = mean robots within SR of a robot; full = robot decisions made on the full SR "
           "set (ties or no certificate); rebuilt = ticks that rebuilt the K-nearest lists")
-    print("phases: index = KD-tree build; query = K-nearest query (K = 16, within SR + SR/8); "
+    print("phases: index = KD-tree build; query = K-nearest query (K = 24, within SR + SR/8); "
           "select = cached-list scan, pair and certificate; law = decide_batch on the pairs; "
           "fallback = ball queries + decide_batch on full SR sets; integrate = the rest of the "
           "tick (obstacles, target, p += v·dt)")

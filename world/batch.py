@@ -73,9 +73,10 @@ class BatchSim:
         ids: Shape ``(n,)``, robot ids ``0..n-1``.
         obstacles: Shape ``(m, 3)``: ``cx, cy, r`` per disc.
         target: Shape ``(2,)``, the flocking target, or None.
-        k0: Robots kept per cached K-nearest list (``world.neighbour_search``), a speed knob
-            that never changes a result; None (default) means everyone when n <= 64, else
-            12 then 32 (24 then 48 in flocking, where only the half disc SA_d counts).
+        k0: Robots kept per cached K-nearest list, or a rising tuple of lengths scanned in turn
+            (``world.neighbour_search``): a speed knob that never changes a result. None
+            (default): everyone when n <= 64, else 24 (24 then 48 in flocking, where
+            only the half disc SA_d counts).
         last_stats: Counters of the last ``decide_all`` (``world.neighbour_search.SearchStats``).
     """
 
@@ -100,7 +101,7 @@ class BatchSim:
                        else np.asarray(scenario.target.position, dtype=np.float64))
         self.t = 0.0
         self.tick = 0
-        self.k0: int | None = None
+        self.k0: int | tuple[int, ...] | None = None
         self.last_stats = SearchStats()
         self.clock: Callable[[], float] | None = None
         self._cache: NeighbourCache | None = None
@@ -146,11 +147,11 @@ class BatchSim:
             ahead = rel_target / np.where(tdist > 0, tdist, 1.0)[:, None]
         n = len(pos)
         if self.k0 is not None:
-            levels: tuple[int, ...] = (self.k0,)
+            levels: tuple[int, ...] = (self.k0,) if isinstance(self.k0, int) else tuple(self.k0)
         elif n <= 64:
             levels = (n - 1,)
         else:
-            levels = (12, 32) if ahead is None else (24, 48)
+            levels = (24,) if ahead is None else (24, 48)
         if self._cache is None or self._cache.levels != tuple(sorted({max(1, k) for k in levels})):
             self._cache = NeighbourCache(self.sr, k=levels)
         stats = SearchStats()

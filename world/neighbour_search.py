@@ -5,17 +5,17 @@ Rules:
    no RNG, no I/O. It owns *which robots a robot's law sees*; the law itself is the caller's
    ``decide`` callable (``agents.controller.decide_batch``), which it never re-implements.
 2. The cache. Every few ticks, ``NeighbourCache`` asks a KD-tree for each robot's K nearest
-   robots (K = 32) within SR + skin, nearest first. Scanning a robot's first c columns, ``cut0``
-   bounds every robot left out of them: column c−1's distance, SR + skin where the query ran
-   out, inf when nobody was left out. Robots have moved by ``disp`` since (``dmax`` the
-   largest), so a robot left out is now at least ``cut = cut0_i − disp_i − dmax`` from robot i.
+   robots (K = 24, or 48) within SR + skin, nearest first. Scanning a robot's first c columns,
+   ``cut0`` bounds every robot left out of them: column c−1's distance, SR + skin where the
+   query ran out, inf when nobody was left out. Robots have moved by ``disp`` since (``dmax``
+   the largest), so a robot left out is now at least ``cut = cut0_i − disp_i − dmax`` away.
    A rebuild comes once ``dmax`` > skin, or once many robots fail rule 3.
 3. Exactness. Among the scanned robots within SR (flocking: within SA_d) robot i's pair
    (s1, s2) is found by the paper's rule (nearest; then least |p_j| + |p_j − p_s1|). It is the
    pair over the *full* SR set when ``cut > SR`` (nobody within SR is missing) or when the best
    path found is < ``cut`` (a missing robot's path is >= its distance >= cut): the certificate
    of ``agents.neighbours.prune_certified``. Fewer than two candidates need ``cut > SR``.
-   Robots that fail are scanned again on more columns (levels, e.g. 12 then 32).
+   Robots that fail are scanned again on more columns (levels, e.g. 24 then 48).
 4. The law decides on what was selected: certified robots give ``decide`` just their pair (two
    columns, nearest first), and ``decide`` selects among them exactly as it would among all.
    A robot whose nearest or best path is tied within 1e-9 (relative) among its scanned robots,
@@ -86,7 +86,7 @@ class NeighbourCache:
             full SR set.
     """
 
-    def __init__(self, sr: float, k: int | tuple[int, ...] = (12, 32), skin: float | None = None,
+    def __init__(self, sr: float, k: int | tuple[int, ...] = 24, skin: float | None = None,
                  rebuild_fraction: float = 0.05) -> None:
         self.sr = float(sr)
         self.levels = tuple(sorted({max(1, int(v)) for v in ((k,) if isinstance(k, int) else k)}))
