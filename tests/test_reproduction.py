@@ -12,6 +12,7 @@ import pytest
 from deploy.commands import reproduce as rp
 from deploy.scenario import load
 from world.batch import simulate
+from world.ensemble import ensemble_runs, simulate_many
 
 SEEDS = list(range(100))
 
@@ -26,12 +27,12 @@ def test_ensemble_equals_independent_runs_bit_for_bit(name: str, n: int | None,
                                                       seeds: list[int],
                                                       duration: float | None) -> None:
     sc = load(name)
-    times, pos = rp._ensemble(sc, seeds, n, duration)
+    times, pos = ensemble_runs(sc, seeds, n, duration)
     for k, seed in enumerate(seeds):
         run = simulate(sc, seed, n=n, duration=duration)
         assert np.array_equal(run.times, times)
         assert np.array_equal(run.positions, pos[k])
-    assert not rp.simulate_many(sc, seeds, n=n, duration=duration).looped
+    assert not simulate_many(sc, seeds, n=n, duration=duration).looped
 
 
 def test_fig3_constant_reaches_band_and_proportional_is_tighter() -> None:

@@ -5,10 +5,8 @@ Rules:
    (figures). It writes ``DIR/<fig>.png`` per figure and ``DIR/checks.md``; the check functions
    (``check_fig3``, ``check_small_swarms``, ``check_fig6``, ``check_flocking``) are the same ones
    ``tests/test_reproduction.py`` runs, sized down.
-2. Many seeds of one scenario run as one ensemble (``simulate_many``): every seed is its own
-   swarm (its robots sense only each other), stepped with the very law and integration of
-   ``world.batch.BatchSim``. It is bit-for-bit the loop of independent ``simulate`` runs; each
-   ensemble checks that on its first seed and falls back to the loop if it ever differs.
+2. Many seeds of one scenario run as one ensemble (``world.ensemble.simulate_many``), bit for
+   bit the loop of independent ``world.batch.simulate`` runs (checked on every ensemble).
 3. Seeds are 0..K-1 (plus ``--seed-base``): same command, same checks.md, bit for bit.
 4. Checks never bend to pass: a failing check is written as FAIL with its measured value (and,
    for flocking, a figure of its first failing seed); the exit status is then 1.
@@ -27,13 +25,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.controller import decide_batch
 from deploy import plots
-from deploy.scenario import Scenario, load
-from protocol.errors import ConfigError, SimulationError
+from deploy.scenario import load
+from protocol.errors import ConfigError
 from world import metrics
-from world.batch import BatchSim, simulate, tick_count
-from world.sensing import obstacle_points
+from world.batch import simulate
+from world.ensemble import simulate_many
 
 HELP = "run the paper's experiments: a PNG per figure and a table of checks"
 EXAMPLE = ("  tfa reproduce --out repro\n  tfa reproduce fig3 fig6 --out repro --seeds 200\n"
@@ -69,81 +66,6 @@ class Check:
     passed: bool
     command: str
     failing_seeds: tuple[int, ...] = ()
-
-
-# -- runs ------------------------------------------------------------------------------------
-
-
-def _ensemble(scenario: Scenario, seeds: Sequence[int], n: int | None,
-              duration: float | None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    sims = [BatchSim(scenario, int(s), n) for s in seeds]
-    first = sims[0]
-    pos = np.stack([s.positions for s in sims])              # (S, n, 2)
-    S, N = pos.shape[:2]
-    params, dt, sr = first.params, first.dt, first.sr
-    obstacles, target = first.obstacles, first.target
-    not_self = ~np.eye(N, dtype=bool)
-    ticks = tick_count(scenario, duration)
-    history = np.empty((ticks + 1, S, N, 2))
-    history[0] = pos
-    for k in range(1, ticks + 1):
-        flat = pos.reshape(S * N, 2)
-        rel = pos[:, None, :, :] - pos[:, :, None, :]         # [s, i, j] = p_j - p_i
-        valid = (np.hypot(rel[..., 0], rel[..., 1]) <= sr) & not_self
-        if len(obstacles):
-            obs_pts, obs_ok = obstacle_points(flat, obstacles, sr)
-        else:
-            obs_pts, obs_ok = np.zeros((S * N, 0, 2)), np.zeros((S * N, 0), bool)
-        tgt = None if target is None else target[None, :] - flat
-        dec = decide_batch(rel.reshape(S * N, N, 2), valid.reshape(S * N, N), obs_pts, obs_ok,
-                           tgt, params)
-        new = flat + dec.velocity * dt
-        if not np.isfinite(new).all():
-            raise SimulationError(f"{scenario.name}: tick {k - 1}: a position became non-finite")
-        pos = new.reshape(S, N, 2)
-        history[k] = pos
-    times = np.arange(ticks + 1) * dt
-    return times, np.moveaxis(history, 1, 0)
-
-
-@dataclass(frozen=True)
-class Ensemble:
-    """Runs of one scenario for many seeds.
-
-    Attributes:
-        times: Shape ``(T,)``, s.
-        positions: Shape ``(S, T, n, 2)``, units, one run per seed.
-        looped: True when the runs were made one by one with ``simulate`` (the ensemble was
-            not applicable, or differed from ``simulate`` on the first seed).
-    """
-
-    times: NDArray[np.float64]
-    positions: NDArray[np.float64]
-    looped: bool
-
-    @property
-    def note(self) -> str:
-        return " (ran seed by seed: the ensemble differed from simulate)" if self.looped else ""
-
-
-def simulate_many(scenario: Scenario, seeds: Sequence[int], *, n: int | None = None,
-                  duration: float | None = None) -> Ensemble:
-    """Independent runs of one scenario for many seeds, as one vectorised ensemble.
-
-    Equal, bit for bit, to ``world.batch.simulate(scenario, seed, n=n, duration=duration)`` for
-    each seed (checked on the first seed; on a mismatch, or with ``batch.update_fraction`` < 1,
-    it loops over ``simulate`` instead).
-    """
-    if not seeds:
-        raise ConfigError("simulate_many needs at least one seed")
-    if scenario.batch.update_fraction >= 1.0:
-        times, pos = _ensemble(scenario, seeds, n, duration)
-        ref = simulate(scenario, int(seeds[0]), n=n, duration=duration)
-        if np.array_equal(ref.times, times) and np.array_equal(ref.positions, pos[0]):
-            return Ensemble(times, pos, looped=False)
-    runs = [simulate(scenario, int(s), n=n, duration=duration) for s in seeds]
-    return Ensemble(runs[0].times, np.stack([r.positions for r in runs]),
-                    looped=scenario.batch.update_fraction >= 1.0)
 
 
 # -- checks ----------------------------------------------------------------------------------
