@@ -123,7 +123,7 @@ class LiveScene:
             raise LaunchError("the live server is not open")
         stamp = time.time_ns() if log_time is None else int(log_time)
         self._state.log(state_json(state), log_time=stamp)
-        if self._scenario is not None and self._gate.due(stamp):
+        if self._scenario is not None and self._gate.due(stamp, len(state.ids)):
             payload = fs.encode_scene(state, self._scenario, stamp)
             if payload is not None:
                 self._scene.log(payload, log_time=stamp)

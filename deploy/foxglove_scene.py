@@ -51,25 +51,36 @@ _EDGE = fm.Color(r=0.17, g=0.63, b=0.17, a=0.8)
 
 
 class SceneGate:
-    """The scene rate limit: at most one scene per slot of ``1/rate_hz`` seconds of log time.
+    """The scene rate limit, in slots of log time.
 
-    Slots (``log_time // period``) rather than a minimum gap, so states arriving at about the
-    rate, with jitter, each get their scene instead of every other one.
+    A state gets a scene when it falls in a later slot than the last scene's. The slot is
+    ``1/rate_hz`` long (0.1 s), and longer for big swarms: at most ``robot_rate`` robots drawn
+    per second of log time (default 5000: 500 robots at 10 Hz, 5000 robots at 1 Hz), so the
+    scene never costs a recording more than about 0.1 s per second of log time. Slots rather
+    than a minimum gap, so states arriving at about the rate, with jitter, mostly get a scene.
 
     Args:
         rate_hz: Scenes per second of log time at most; 0 or less means no limit.
+        robot_rate: Robots drawn per second of log time at most; 0 or less means no limit.
     """
 
-    def __init__(self, rate_hz: float = 10.0) -> None:
-        self._period_ns = int(1e9 / rate_hz) if rate_hz > 0 else 0
-        self._last_slot: int | None = None
+    def __init__(self, rate_hz: float = 10.0, robot_rate: float = 5000.0) -> None:
+        self._period = 1.0 / rate_hz if rate_hz > 0 else 0.0
+        self._robot_rate = robot_rate
+        self._last: int | None = None
 
-    def due(self, log_time_ns: int) -> bool:
+    def period_ns(self, robots: int) -> int:
+        """Slot length for a state of ``robots`` robots, ns (0: no limit)."""
+        by_robots = robots / self._robot_rate if self._robot_rate > 0 else 0.0
+        return int(1e9 * max(self._period, by_robots))
+
+    def due(self, log_time_ns: int, robots: int = 0) -> bool:
         """Whether a state at ``log_time_ns`` gets a scene (and takes its slot if so)."""
-        slot = int(log_time_ns) // self._period_ns if self._period_ns else None
-        if slot is not None and self._last_slot is not None and slot <= self._last_slot:
+        period = self.period_ns(robots)
+        now = int(log_time_ns)
+        if period and self._last is not None and now // period <= self._last // period:
             return False
-        self._last_slot = slot
+        self._last = now
         return True
 
 

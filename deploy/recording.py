@@ -14,10 +14,11 @@ Rules:
 5. Foxglove scene. Once the scenario is known (``scenario(...)``), every ``world_state`` written
    also yields a ``foxglove.SceneUpdate`` (protobuf, schema from foxglove-sdk) on topic
    ``/scene`` (``deploy.foxglove_scene``), at most one per ``1/scene_rate_hz`` (0.1 s) slot
-   of log time, and none for a state of more than ``MAX_SCENE_ROBOTS`` (5000) robots. The msgpack
-   channels are untouched; ``iter_messages`` yields only msgpack (protocol) channels. A scene
-   that cannot be drawn (unparsable scenario, undecodable state) is skipped, never an error:
-   the raw recording comes first. ``scene=False`` turns it off.
+   of log time (longer slots above 500 robots: ``foxglove_scene.SceneGate``), and none for a
+   state of more than ``MAX_SCENE_ROBOTS`` (5000) robots. The msgpack channels are untouched;
+   ``iter_messages`` yields only msgpack (protocol) channels. A scene that cannot be drawn
+   (unparsable scenario, undecodable state) is skipped, never an error: the raw recording
+   comes first. ``scene=False`` turns it off.
 6. Live view. ``serve_live(port)`` also sends every ``world_state`` written (scene + state) to
    a Foxglove WebSocket server on localhost (``deploy.foxglove_live``).
 """
@@ -224,7 +225,7 @@ class McapRecorder:
         from deploy.foxglove_scene import SceneGate, encode_scene
         if self._scene_gate is None:
             self._scene_gate = SceneGate(self._scene_rate_hz)
-        if not self._scene_gate.due(log_time):
+        if not self._scene_gate.due(log_time, len(state.ids)):
             return
         payload = encode_scene(state, self._scene_scenario, log_time)
         if payload is None:

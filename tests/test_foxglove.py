@@ -190,7 +190,7 @@ def _recv_json(ws, op: str) -> dict:
 def test_live_server_advertises_and_sends_scene_and_state() -> None:
     scen = load("flock20")
     states = _states(12, 1, 0.1, seed=5)
-    with LiveScene(port=0, scenario=scen, scene_rate_hz=1e9) as live, \
+    with LiveScene(port=0, scenario=scen) as live, \
             connect(live.url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
         _recv_json(ws, "serverInfo")
         channels = {}
@@ -212,7 +212,7 @@ def test_live_server_advertises_and_sends_scene_and_state() -> None:
         while len(got) < 2:
             assert time.monotonic() < deadline, f"only got subscriptions {sorted(got)}"
             live.publish(states[0], log_time=stamp)
-            stamp += 1
+            stamp += 100_000_000  # a new 0.1 s slot: every publish carries a scene
             try:
                 frame = ws.recv(timeout=0.05)
             except TimeoutError:
@@ -279,3 +279,18 @@ def test_recorder_serves_what_it_records_live(tmp_path: Path) -> None:
                     break
     assert rec.live_url is None  # closed with the recorder
     assert len(list(iter_messages(tmp_path / "live.mcap"))) == stamp
+
+
+def test_scene_gate_slots_scale_with_the_swarm() -> None:
+    gate = fs.SceneGate(10.0, robot_rate=5000.0)
+    assert gate.period_ns(20) == 100_000_000 and gate.period_ns(5000) == 1_000_000_000
+    # 10 Hz states with jitter: most get a scene, never two in one 0.1 s slot.
+    rng = np.random.default_rng(0)
+    times = [round((k * 0.1 + rng.uniform(-0.01, 0.01)) * 1e9) for k in range(1, 201)]
+    picked = [t for t in times if gate.due(t, 20)]
+    slots = [t // 100_000_000 for t in picked]
+    assert len(set(slots)) == len(slots) and len(picked) >= 140
+    # 2000 robots: slots of 0.4 s.
+    big = fs.SceneGate(10.0, robot_rate=5000.0)
+    picked = [t for t in range(0, 4_000_000_000, 50_000_000) if big.due(t, 2000)]
+    assert picked == list(range(0, 4_000_000_000, 400_000_000))
