@@ -55,8 +55,8 @@ class SceneGate:
 
     A state gets a scene when it falls in a later slot than the last scene's. The slot is
     ``1/rate_hz`` long (0.1 s), and longer for big swarms: at most ``robot_rate`` robots drawn
-    per second of log time (default 5000: 500 robots at 10 Hz, 5000 robots at 1 Hz), so the
-    scene never costs a recording more than about 0.1 s per second of log time. Slots rather
+    per second of log time (default 2000: 200 robots at 10 Hz, 1000 at 2 Hz, 5000 at 0.4 Hz),
+    so the scene costs a recording about 0.1 s per second of log time at most. Slots rather
     than a minimum gap, so states arriving at about the rate, with jitter, mostly get a scene.
 
     Args:
@@ -64,7 +64,7 @@ class SceneGate:
         robot_rate: Robots drawn per second of log time at most; 0 or less means no limit.
     """
 
-    def __init__(self, rate_hz: float = 10.0, robot_rate: float = 5000.0) -> None:
+    def __init__(self, rate_hz: float = 10.0, robot_rate: float = 2000.0) -> None:
         self._period = 1.0 / rate_hz if rate_hz > 0 else 0.0
         self._robot_rate = robot_rate
         self._last: int | None = None
