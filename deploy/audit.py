@@ -28,6 +28,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections import defaultdict
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -35,7 +36,7 @@ from numpy.typing import NDArray
 
 from agents.avoidance import repulsion
 from agents.controller import Params, decide_batch
-from deploy.recording import iter_messages, read_metadata
+from deploy.recording import RecordedMessage, iter_messages, read_metadata
 from deploy.scenario import Scenario, parse
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import Command, SenseExchange, SenseReply
@@ -118,8 +119,11 @@ def _swarm_of(topic: str) -> str:
     return parts[1] if len(parts) > 2 else ""
 
 
-def collect_pairs(messages: object) -> tuple[list[Pair], dict[tuple[str, int], int],
-                                             dict[tuple[str, int], list[tuple[int, float]]]]:
+Robot = tuple[str, int]
+
+
+def collect_pairs(messages: Iterable[RecordedMessage]
+                  ) -> tuple[list[Pair], dict[Robot, int], dict[Robot, list[tuple[int, float]]]]:
     """Pairs exchanges with commands (rule 1).
 
     Args:
@@ -134,7 +138,7 @@ def collect_pairs(messages: object) -> tuple[list[Pair], dict[tuple[str, int], i
     pairs: list[Pair] = []
     unpaired: dict[tuple[str, int], int] = defaultdict(int)
     times: dict[tuple[str, int], list[tuple[int, float]]] = defaultdict(list)
-    for msg in messages:  # type: ignore[attr-defined]
+    for msg in messages:
         swarm = _swarm_of(msg.topic)
         try:
             if msg.tfa_type == "sense_exchange":

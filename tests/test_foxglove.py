@@ -25,6 +25,7 @@ from deploy import foxglove_scene as fs
 from deploy.foxglove_live import STATE_TOPIC, LiveScene
 from deploy.recording import McapRecorder, iter_messages
 from deploy.scenario import load
+from protocol.errors import LaunchError
 from protocol.messages import WorldState
 
 STATE_KEY = "tfa/t1/world/state"
@@ -294,3 +295,8 @@ def test_scene_gate_slots_scale_with_the_swarm() -> None:
     big = fs.SceneGate(10.0, robot_rate=5000.0)
     picked = [t for t in range(0, 4_000_000_000, 50_000_000) if big.due(t, 2000)]
     assert picked == list(range(0, 4_000_000_000, 400_000_000))
+
+
+def test_live_port_in_use_is_a_launch_error() -> None:
+    with LiveScene(port=0) as first, pytest.raises(LaunchError, match="cannot serve Foxglove"):
+        LiveScene(port=first.port).open()
