@@ -51,6 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="agent rate (runtime.agent_rate_hz; default: the scenario's)")
     parser.add_argument("--port", type=int, default=None,
                         help="world port (default: a free one)")
+    parser.add_argument("--agent-nice", type=int, default=0, metavar="K",
+                        help="run agents at niceness +K so the world keeps its CPU (default 0)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
@@ -117,7 +119,7 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
     logs = workdir / f"logs-{n}"
     logs.mkdir()
     spec = SwarmSpec(scenario=str(path), n=n, port=port, timing_dir=timing, log_dir=logs,
-                     stop_timeout=30.0)
+                     stop_timeout=30.0, agent_nice=args.agent_nice)
     t_launch = time.monotonic()
     with Launcher(spec) as launcher:
         startup = time.monotonic() - t_launch
@@ -157,7 +159,8 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
     uss = np.array([m["uss"] for m in mem]) / 1024
     codes = launcher.exit_codes
     return {
-        "n": n, "rate_hz": float(scen.runtime.agent_rate_hz), "window_s": window,
+        "n": n, "rate_hz": float(scen.runtime.agent_rate_hz), "agent_nice": args.agent_nice,
+        "window_s": window,
         "startup_s": startup,
         "ticks": len(lat_all), "answered": int(np.isfinite(lat_all).sum()),
         "latency_ms": percentiles(lat_all[np.isfinite(lat_all)] * 1e3),

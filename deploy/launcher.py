@@ -64,6 +64,8 @@ class SwarmSpec:
             next, so that hundreds of interpreters starting at once do not starve the sessions
             already up (their leases expire under such a load spike).
         env: Extra environment of every process.
+        agent_nice: Niceness added to every agent (0: none). With more agents than the cores
+            can run, a positive value keeps the world (which serves them all) responsive.
     """
 
     scenario: str = "flock20"
@@ -78,6 +80,7 @@ class SwarmSpec:
     stop_timeout: float = 15.0
     agent_args: tuple[str, ...] = ()
     wave: int = 25
+    agent_nice: int = 0
     env: tuple[tuple[str, str], ...] = ()
 
     @property
@@ -215,8 +218,11 @@ class Launcher:
     def _env(self) -> dict[str, str]:
         return {**os.environ, "PYTHONUNBUFFERED": "1", **dict(self.spec.env)}
 
-    def _spawn(self, name: str, args: list[str], log: Path | None = None) -> Part:
+    def _spawn(self, name: str, args: list[str], log: Path | None = None,
+               nice: int = 0) -> Part:
         cmd = [sys.executable, "-m", "deploy.cli", *args]
+        if nice:  # nice(1) execs the interpreter: same pid, every later thread inherits it
+            cmd = ["nice", "-n", str(nice), *cmd]
         if log is None:
             popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, text=True, bufsize=1,
@@ -264,7 +270,8 @@ class Launcher:
                         "--seed", str(self.seed), "--connect", ep, *spec.agent_args]
                 if spec.timing_dir is not None:
                     args += ["--timing", str(Path(spec.timing_dir) / f"agent-{i}.json")]
-                self._spawn(f"agent {i}", args, log=self.log_dir / f"agent-{i}.log")
+                self._spawn(f"agent {i}", args, log=self.log_dir / f"agent-{i}.log",
+                            nice=spec.agent_nice)
             self._check_exits()
             self._wait(lambda w=wave: all(i in self.alive for i in w), deadline,
                        lambda: f"{self.n - len(self.alive)} of {self.n} agent tokens")
