@@ -13,6 +13,11 @@ The law, per robot (paper sections III–V):
   (points with p·u > 0, u the unit vector to the target).
   - ≥ 2 robots in SA_d: select (s1, s2) among them, as in aggregation;
   - exactly 1: s1 is a virtual point at ``virtual_distance`` along u and s2 is that robot;
+    the paper says only "an adequate distance". Our default is 1.9·d_u. At d_u a front robot
+    whose lone neighbour ahead is d_u away is already at its goal (it lies d_u from both), so
+    the front of the swarm can freeze: fig9a/fig9b froze in 2 of 30 seeds each. Below 2·d_u
+    the triangle stays regular (the pseudo-code takes the centroid when |p_i s1| > 2·d_u, and
+    exactly 2·d_u would flip on rounding). Set ``virtual_distance = d_u`` for the other reading;
   - none: head for the target itself.
   A flocking robot whose reply carries no target falls back to aggregation.
 * Speed. ``constant``: the paper's unit speed (``v_max``) toward p_g, which gives Fig. 3's
@@ -36,6 +41,8 @@ from agents.tfa import IRREGULAR_RULES, IrregularRule, goal_position
 Mode = Literal["aggregate", "flock"]
 SpeedModel = Literal["constant", "proportional"]
 MODES: tuple[str, ...] = ("aggregate", "flock")
+#: Default distance of the flocking virtual point, in units of d_u (module docstring).
+VIRTUAL_FACTOR = 1.9
 SPEED_MODELS: tuple[str, ...] = ("constant", "proportional")
 
 
@@ -51,7 +58,8 @@ class Params:
         gain: Proportional gain k of ``proportional``, 1/s.
         period: The control period in s: how long a command is held. Caps speed at |p_g|/period.
         margin: Obstacle safety margin d of Eq. (1), units.
-        virtual_distance: Distance of the virtual s1 in flocking, units; None means d_u.
+        virtual_distance: Distance of the virtual s1 in flocking, units; None means
+            ``VIRTUAL_FACTOR`` · d_u (see the module docstring).
         irregular_rule: Which sides trigger the centroid; see ``agents.tfa``.
     """
 
@@ -82,7 +90,9 @@ class Params:
 
     @property
     def flock_distance(self) -> float:
-        return self.d_u if self.virtual_distance is None else float(self.virtual_distance)
+        if self.virtual_distance is None:
+            return VIRTUAL_FACTOR * self.d_u
+        return float(self.virtual_distance)
 
 
 @dataclass(frozen=True)

@@ -57,15 +57,7 @@ def test_fig6_aggregation_count_stays_within_n_over_3() -> None:
     assert len(counts) == len(SEEDS)
 
 
-DEADLOCK = pytest.mark.xfail(strict=True, reason=(
-    "known, reported to the lead: with virtual_distance = d_u two front robots side by side "
-    "each see only the other in SA_d and sit at the apex of (self, virtual point, other), so "
-    "the swarm freezes near the start (seed 9; seeds 9 and 28 of 30). virtual_distance = 2·d_u "
-    "passes 20/20 seeds. Strict: this fails as soon as the scenario or law is fixed."))
-
-
-@pytest.mark.parametrize("name", [pytest.param(f, marks=DEADLOCK) if f in ("fig9a", "fig9b")
-                                  else f for f in rp.FLOCKING])
+@pytest.mark.parametrize("name", rp.FLOCKING)
 def test_flocking_reaches_target_without_penetration(name: str) -> None:
     check = rp.check_flocking(name, list(range(10)))  # the seeds of `tfa reproduce`
     assert check.passed, check.measured
