@@ -2,7 +2,8 @@
 
 Rules:
 1. Each part is its own OS process in its own process group (``start_new_session``), started
-   as ``python -m deploy.cli <command> ...`` with the launcher's interpreter.
+   as ``python -m deploy.child <command> ...`` (``tfa <command>`` that gets SIGTERM if the
+   launcher dies, even by SIGKILL) with the launcher's interpreter.
 2. Readiness comes from signals, never sleeps: the world's ``READY world`` line, then the
    launcher's own Zenoh client sees the world's liveliness token, the recorder's ``READY record``
    line, and one ``Keys.alive(id)`` token per agent; all within a start-up timeout.
@@ -34,6 +35,7 @@ from typing import Any
 
 import zenoh
 
+from deploy.child import PARENT_ENV
 from deploy.scenario import Scenario, load
 from deploy.zenoh_config import session_config
 from protocol.errors import LaunchError, TfaError
@@ -216,11 +218,12 @@ class Launcher:
         return time.monotonic() + (30.0 + 0.4 * self.n if timeout is None else timeout)
 
     def _env(self) -> dict[str, str]:
-        return {**os.environ, "PYTHONUNBUFFERED": "1", **dict(self.spec.env)}
+        return {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid()),
+                **dict(self.spec.env)}
 
     def _spawn(self, name: str, args: list[str], log: Path | None = None,
                nice: int = 0) -> Part:
-        cmd = [sys.executable, "-m", "deploy.cli", *args]
+        cmd = [sys.executable, "-m", "deploy.child", *args]  # deploy.cli that dies with us
         if nice:  # nice(1) execs the interpreter: same pid, every later thread inherits it
             cmd = ["nice", "-n", str(nice), *cmd]
         if log is None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import signal
 import socket
+import time
 from pathlib import Path
 
 import pytest
@@ -83,6 +84,20 @@ def test_ctrl_c_stops_every_process_cleanly() -> None:
     assert "interrupted" in spawn.output
     assert "stopped 4 processes; all exited with code 0" in spawn.output
     assert leftovers(f"127.0.0.1:{port}") == []
+
+
+def test_a_sigkilled_spawn_leaves_no_orphans() -> None:
+    port = free_port()
+    marker = f"127.0.0.1:{port}"
+    with Proc(["spawn", "fig5", "--n", "3", "--duration", "600", "--port", str(port)]) as spawn:
+        spawn.wait_for(r"READY spawn n=3", timeout=60)
+        assert len(leftovers(marker)) == 4
+        spawn.signal(signal.SIGKILL)
+        assert spawn.wait(10) == -signal.SIGKILL
+    deadline = time.monotonic() + 20  # each part stops as on SIGTERM: a bounded, clean exit
+    while leftovers(marker) and time.monotonic() < deadline:
+        time.sleep(0.1)  # polling /proc for absence; there is no signal to wait on
+    assert leftovers(marker) == []
 
 
 def test_launcher_rejects_a_bad_scenario_before_starting_anything(tmp_path: Path) -> None:
