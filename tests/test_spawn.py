@@ -86,18 +86,24 @@ def test_ctrl_c_stops_every_process_cleanly() -> None:
     assert leftovers(f"127.0.0.1:{port}") == []
 
 
-def test_a_sigkilled_spawn_leaves_no_orphans() -> None:
+def test_a_sigkilled_spawn_leaves_no_orphans(tmp_path: Path) -> None:
     port = free_port()
     marker = f"127.0.0.1:{port}"
-    with Proc(["spawn", "fig5", "--n", "3", "--duration", "600", "--port", str(port)]) as spawn:
+    out = tmp_path / "killed.mcap"
+    with Proc(["spawn", "fig5", "--n", "3", "--duration", "600", "--port", str(port),
+               "--record", str(out)]) as spawn:
         spawn.wait_for(r"READY spawn n=3", timeout=60)
-        assert len(leftovers(marker)) == 4
+        spawn.wait_for(r"alive=3/3")
+        assert len(leftovers(marker)) == 5  # world, recorder, 3 agents
         spawn.signal(signal.SIGKILL)
         assert spawn.wait(10) == -signal.SIGKILL
     deadline = time.monotonic() + 20  # each part stops as on SIGTERM: a bounded, clean exit
     while leftovers(marker) and time.monotonic() < deadline:
         time.sleep(0.1)  # polling /proc for absence; there is no signal to wait on
     assert leftovers(marker) == []
+    kinds = {m.tfa_type for m in iter_messages(out)}  # the recorder finalised on SIGTERM
+    assert {"world_state", "command", "liveliness"} <= kinds
+    assert read_metadata(out)["scenario"]["name"] == "fig5"
 
 
 def test_launcher_rejects_a_bad_scenario_before_starting_anything(tmp_path: Path) -> None:

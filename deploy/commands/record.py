@@ -45,7 +45,10 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, handler)
     with Recorder(args.out, args.swarm, config_from_args(args)) as rec:
         print(f"READY record out={args.out}", flush=True)
-        stop.wait()
+        # Timed waits: a signal may land on a Zenoh thread, and the Python handler then only
+        # runs once the main thread is back in the interpreter; an untimed wait never returns.
+        while not stop.wait(0.25):
+            pass
     for error in rec.errors:
         print(f"tfa record: warning: {error}", file=sys.stderr)
     print(f"FINAL record out={args.out} messages={rec.written}", flush=True)
