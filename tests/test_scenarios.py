@@ -84,6 +84,8 @@ def test_flocking_reaches_the_target_without_touching_obstacles(name: str, seed:
     for ob in scen.obstacles:
         dist = np.hypot(run.positions[..., 0] - ob.center[0], run.positions[..., 1] - ob.center[1])
         assert dist.min() > ob.radius, f"a robot entered the disc at {ob.center}"
+        # Nobody is left pinned against a disc: the settled swarm is clear of every margin.
+        assert dist[-1].min() > ob.radius + scen.control.margin
 
 
 @pytest.mark.parametrize(("edit", "needle"), [
