@@ -43,6 +43,7 @@ from protocol.keys import Keys
 
 #: Lines of output kept per process for error messages.
 TAIL = 40
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 @dataclass(frozen=True)
@@ -335,7 +336,21 @@ class Launcher:
 
     # ------------------------------------------------------------------ stopping
     def stop(self) -> dict[str, int]:
-        """Stops everything (see the module rules); returns exit codes by part name."""
+        """Stops everything (see the module rules); returns exit codes by part name.
+
+        A second Ctrl-C (or SIGTERM) while stopping is ignored, so it cannot cut the stop short
+        and leave processes behind.
+        """
+        shield = threading.current_thread() is threading.main_thread()
+        saved = [signal.signal(sig, signal.SIG_IGN) for sig in STOP_SIGNALS] if shield else []
+        try:
+            self._stop_all()
+        finally:
+            for sig, handler in zip(STOP_SIGNALS, saved, strict=False):
+                signal.signal(sig, handler)
+        return dict(self.exit_codes)
+
+    def _stop_all(self) -> None:
         agents = [p for p in self.parts if p.name.startswith("agent")]
         others = [p for p in self.parts if p.name == "world"]
         recorder = [p for p in self.parts if p.name == "recorder"]
@@ -353,7 +368,6 @@ class Launcher:
         clean = all(code == 0 for code in self.exit_codes.values())
         if self._own_logs and clean and self.log_dir != Path() and self.log_dir.exists():
             shutil.rmtree(self.log_dir, ignore_errors=True)
-        return dict(self.exit_codes)
 
     def _stop_group(self, parts: list[Part]) -> None:
         live = [p for p in parts if p.exit_code is None]

@@ -80,6 +80,8 @@ def test_ctrl_c_stops_every_process_cleanly() -> None:
         assert len(leftovers(f"127.0.0.1:{port}")) == 4  # world + 3 agents
         spawn.wait_for(r"alive=3/3")
         spawn.signal(signal.SIGINT)
+        spawn.wait_for(r"spawn: interrupted")
+        spawn.signal(signal.SIGINT)  # an impatient second Ctrl-C must not cut the stop short
         assert spawn.wait(60) == 0, spawn.output
     assert "interrupted" in spawn.output
     assert "stopped 4 processes; all exited with code 0" in spawn.output

@@ -40,6 +40,11 @@ def _interrupt(_signum: int, _frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _ignore_stop_signals() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
 def run(args: argparse.Namespace) -> int:
     from deploy.launcher import Launcher, SwarmSpec
     from deploy.spawn_status import SwarmMonitor, table
@@ -88,7 +93,9 @@ def run(args: argparse.Namespace) -> int:
                         next_line += 1.0
                     failed = [p.name for p in launcher.exited()]
         except KeyboardInterrupt:
+            _ignore_stop_signals()
             print("spawn: interrupted, stopping", flush=True)
+        _ignore_stop_signals()  # from here on the stop runs to its end
         monitor.close()
         if failed:
             print(f"spawn: {', '.join(failed)} exited early; stopping everything", flush=True)
