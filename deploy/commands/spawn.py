@@ -32,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--logs", type=Path, default=None, metavar="DIR",
                         help="keep every agent's output in DIR (default: a temporary folder, "
                              "kept only if something failed)")
+    parser.add_argument("--agent-nice", type=int, default=0, metavar="K",
+                        help="run agents at niceness +K, so that with more agents than the "
+                             "cores can serve the world keeps its CPU (default 0)")
     parser.add_argument("--startup-timeout", type=float, default=None, metavar="SECONDS",
                         help="seconds for everything to be ready (default: 30 + 0.4 per robot)")
 
@@ -60,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         args.logs.mkdir(parents=True, exist_ok=True)
     spec = SwarmSpec(scenario=args.scenario, n=args.n, seed=args.seed, port=args.port,
                      swarm=args.swarm, record=args.record, log_dir=args.logs,
-                     startup_timeout=args.startup_timeout)
+                     startup_timeout=args.startup_timeout, agent_nice=args.agent_nice)
     signal.signal(signal.SIGTERM, _interrupt)
     tty = sys.stdout.isatty()
     launcher = Launcher(spec)
