@@ -144,6 +144,10 @@ class McapRecorder:
             self.scene_off = f"scenario does not parse: {exc}"
         if self._live is not None and self._scene_scenario is not None:
             self._live.set_scenario(self._scene_scenario)
+        if self._scene_on and self._scene_scenario is not None:
+            # Import the scene code (foxglove-sdk, scipy) now, before messages flow: a first
+            # import inside write() would stall the stream (seconds on a loaded machine).
+            from deploy import foxglove_scene  # noqa: F401
 
     def serve_live(self, port: int | None, host: str = "127.0.0.1") -> None:
         """Also serves every ``world_state`` written over the Foxglove WebSocket (rule 6).

@@ -113,17 +113,17 @@ with McapRecorder(sys.argv[1]) as rec:
     rec.scenario(scen.to_toml(), scen.name, 1)
     print("READY writer", flush=True)
     last_print = time.monotonic()
-    start = time.time_ns()
+    start = time.monotonic_ns()
     tick = 0
     while True:
         st = WorldState(t=tick * 0.01, tick=tick, ids=np.arange(20),
                         pos=rng.uniform(-10, 10, (20, 2)), vel=rng.normal(size=(20, 2)),
                         alive=np.ones(20, bool))
-        now = time.time_ns()
+        now = time.monotonic_ns()  # the recorder clock: immune to wall-clock steps
         rec.write("tfa/w/world/state", "world_state", st.encode(), now)
         tick += 1
         if time.monotonic() - last_print >= 0.2:
-            print(f"WROTE {now} {tick}", flush=True)
+            print(f"WROTE {now} {tick} wall={time.time_ns()}", flush=True)
             if now - start >= 2_000_000_000:
                 print("TWO SECONDS WRITTEN", flush=True)
             last_print = time.monotonic()
@@ -150,7 +150,8 @@ def test_sigkilled_writer_loses_at_most_one_second(tmp_path: Path) -> None:
     ticks = [WorldState.decode(m.data).tick for m in states]
     assert ticks == list(range(len(ticks)))  # a gap-free prefix
     lost = reported - states[-1].log_time
-    assert lost <= 1_000_000_000, f"lost {lost / 1e9:.3f} s of messages"
+    assert lost <= 1_000_000_000, (f"lost {lost / 1e9:.3f} s of messages; recovered "
+                                   f"{len(states)} states, writer said:\n{proc.output}")
     assert read_metadata(fixed)["scenario"]["name"] == "flock20"
     with open(fixed, "rb") as stream:
         topics = {c.topic for c in make_reader(stream).get_summary().channels.values()}
