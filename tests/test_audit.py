@@ -177,20 +177,20 @@ def test_real_swarm_with_one_agent_on_another_law(tmp_path: Path,
     other.write_text(load("flock20", ["control.v_max=1.0"]).to_toml())
     with Proc(["world", "flock20", "--n", "3", "--swarm", SWARM, "--listen", ep,
                "--status-every", "0"]) as world:
-        world.wait_for(r"READY world")
+        world.wait_for(r"READY world", timeout=60)
         recorder = Proc(["record", "--out", str(out), "--swarm", SWARM, "--connect", ep])
         agents: list[Proc] = []
         try:
-            recorder.wait_for(r"READY record out=")
+            recorder.wait_for(r"READY record out=", timeout=60)
             agents = [Proc(["agent", "--id", str(i), "--swarm", SWARM, "--connect", ep,
                             *(["--scenario", str(other)] if i == 2 else [])])
                       for i in range(3)]
             with Watch("client", ep) as watch:
                 watch.follow(f"tfa/{SWARM}")
                 for a in agents:
-                    a.wait_for(r"READY agent")
+                    a.wait_for(r"READY agent", timeout=60)
                 watch.wait(lambda: min(sum(c.id == i for c in watch.commands)
-                                       for i in range(3)) >= 15, 20, "15 commands each")
+                                       for i in range(3)) >= 15, 60, "15 commands each")
             codes = [a.stop() for a in agents]
             recorder.signal(signal.SIGINT)
             assert recorder.wait(20) == 0

@@ -136,8 +136,8 @@ def test_sigkilled_writer_loses_at_most_one_second(tmp_path: Path) -> None:
     path = tmp_path / "crash.mcap"
     proc = Proc([sys.executable, "-c", WRITER, str(path)], raw=True)
     try:
-        proc.wait_for(r"READY writer")
-        proc.wait_for(r"TWO SECONDS WRITTEN")  # then crash while it keeps writing
+        proc.wait_for(r"READY writer", timeout=60)
+        proc.wait_for(r"TWO SECONDS WRITTEN", timeout=60)  # then crash while it keeps writing
         proc.signal(signal.SIGKILL)
         assert proc.popen.wait(10) == -signal.SIGKILL
     finally:

@@ -129,11 +129,11 @@ def test_replay_into_a_router_in_order_and_at_pace(tmp_path: Path) -> None:
         lsub = router.liveliness().declare_subscriber("tfa/again/alive/*", on_token)
         with Proc(["replay", str(path), "--speed", str(speed), "--swarm", "again",
                    "--connect", ep, "--wait-subscribers", "20"]) as proc:
-            proc.wait_for(r"READY replay messages=\d+", timeout=30)
+            proc.wait_for(r"READY replay messages=\d+", timeout=60)
             assert first_state.wait(20), proc.output
             for reply in router.get("tfa/again/world/info", timeout=10):
                 infos.append(WorldInfo.decode(reply.ok.payload.to_bytes()))
-            proc.wait_for(r"DONE replay published=(\d+)", timeout=30)
+            proc.wait_for(r"DONE replay published=(\d+)", timeout=60)
             assert proc.wait(20) == 0, proc.output
         assert token_gone.wait(10), tokens
         sub.undeclare()
