@@ -125,3 +125,12 @@ def test_bad_run_arguments() -> None:
         simulate(scen, 0, duration=float("nan"))
     with pytest.raises(ConfigError, match="record_every"):
         simulate(scen, 0, record_every=0)
+
+
+def test_sense_follows_positions_edited_in_place() -> None:
+    sim = BatchSim(load("fig4"), seed=0)  # a 5 x 5 box, SR = 20: everyone senses everyone
+    before = sim.sense(0).neighbours.copy()
+    sim.positions[1] += [0.5, -0.25]
+    after = sim.sense(0).neighbours
+    np.testing.assert_allclose(after, sim.positions[1:] - sim.positions[0])
+    assert not np.array_equal(before, after)

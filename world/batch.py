@@ -105,7 +105,7 @@ class BatchSim:
         self.last_stats = SearchStats()
         self.clock: Callable[[], float] | None = None
         self._cache: NeighbourCache | None = None
-        self._index: tuple[int, SpatialIndex] | None = None
+        self._index: tuple[NDArray[np.float64], SpatialIndex] | None = None
 
     @property
     def n(self) -> int:
@@ -115,8 +115,10 @@ class BatchSim:
 
     def sense(self, i: int) -> SenseReply:
         """What robot ``i`` senses now (``world.sensing.sense_one``), as a reply with seq = tick."""
-        if self._index is None or self._index[0] != self.tick:
-            self._index = (self.tick, SpatialIndex(self.positions))
+        # The index is rebuilt whenever the positions differ from those it was built on (also
+        # after a caller edits ``positions`` in place).
+        if self._index is None or not np.array_equal(self._index[0], self.positions):
+            self._index = (self.positions.copy(), SpatialIndex(self.positions.copy()))
         nb, ob, tg = sense_one(self._index[1], int(i), self.sr, self.obstacles, self.target)
         return SenseReply(id=int(self.ids[i]), seq=self.tick, t=self.t, neighbours=nb,
                           obstacles=ob,
