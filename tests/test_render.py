@@ -85,14 +85,21 @@ def test_robots_are_drawn_where_they_are(tmp_path: Path) -> None:
     path = tmp_path / "r.mcap"
     _recording(path)
     track, scen, title = load(path)
-    r = Renderer(track, scen, title, dpi=60)
+    r = Renderer(track, scen, title, dpi=100)
+    robot = np.array([31, 119, 180])
+
+    def near(rgba: np.ndarray, xy: np.ndarray) -> int:
+        """Smallest colour distance to the robot fill in the 3x3 pixels around ``xy``."""
+        x, y = r.ax.transData.transform(xy)
+        row, col = round(rgba.shape[0] - y), round(x)
+        patch = rgba[row - 1:row + 2, col - 1:col + 2, :3].astype(int).reshape(-1, 3)
+        return int(np.abs(patch - robot).max(axis=1).min())
+
     for k in (0, len(track.times) - 1):
         _overlay, rgba = r.frame(k)
-        h = rgba.shape[0]
         for j in range(9):  # alive robots: filled with the robot colour at their position
-            x, y = r.ax.transData.transform(track.pos[k, j])
-            px = rgba[round(h - y), round(x), :3].astype(int)
-            assert np.abs(px - [31, 119, 180]).max() < 40, (k, j, px)
+            assert near(rgba, track.pos[k, j]) < 30, (k, j)
+        assert near(rgba, np.asarray(scen.obstacles[0].center)) > 100  # no robot there
     w, h = r.size_px
     assert w % 2 == 0 and h % 2 == 0
 
