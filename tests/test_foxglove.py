@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from hypothesis import given
+from hypothesis import strategies as hs
 from mcap.reader import make_reader
 from websockets.sync.client import connect
 
@@ -300,3 +302,16 @@ def test_scene_gate_slots_scale_with_the_swarm() -> None:
 def test_live_port_in_use_is_a_launch_error() -> None:
     with LiveScene(port=0) as first, pytest.raises(LaunchError, match="cannot serve Foxglove"):
         LiveScene(port=first.port).open()
+
+
+@given(times=hs.lists(hs.integers(0, 5 * 10**9), min_size=1, max_size=60),
+       robots=hs.integers(1, 6000))
+def test_scene_gate_properties(times: list[int], robots: int) -> None:
+    gate = fs.SceneGate(10.0, robot_rate=2000.0)
+    period = gate.period_ns(robots)
+    ordered = sorted(times)
+    picked = [t for t in ordered if gate.due(t, robots)]
+    slots = [t // period for t in picked]
+    assert len(set(slots)) == len(slots)  # never two scenes in one slot
+    assert set(slots) == {t // period for t in ordered}  # every slot with a state gets one
+    assert picked == [min(t for t in ordered if t // period == s) for s in slots]  # its first

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as hs
 from PIL import Image
 
 from deploy.cli import main
@@ -158,3 +160,16 @@ def test_user_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
         assert main(["render", *argv]) == 2, argv
         err = capsys.readouterr().err
         assert needle in err and "Traceback" not in err, err
+
+
+@given(steps=hs.lists(hs.floats(0.0, 0.5), min_size=0, max_size=40),
+       fps=hs.floats(1.0, 30.0), speed=hs.floats(0.1, 10.0))
+def test_frame_indices_properties(steps: list[float], fps: float, speed: float) -> None:
+    times = np.cumsum([0.0, *steps])
+    idx = frame_indices(times, fps, speed)
+    assert times[idx[0]] <= times[0] + 1e-9 and idx[-1] == len(times) - 1  # start to end
+    assert np.all(np.diff(idx) >= 0)  # never back in time
+    grid = times[0] + np.arange(len(idx)) * speed / fps
+    for k, i in enumerate(idx[:-1]):  # frame k: the last state at or before its time
+        assert times[i] <= grid[k] + 1e-9
+        assert i == len(times) - 1 or times[i + 1] > grid[k] + 1e-9  # and the last such
