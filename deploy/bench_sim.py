@@ -183,6 +183,6 @@ def run(args: argparse.Namespace) -> int:
           "set (ties or no certificate); rebuilt = ticks that rebuilt the K-nearest lists")
     print("phases: index = KD-tree build; query = K-nearest query (K = 24, within SR + SR/8); "
           "select = cached-list scan, pair and certificate; law = decide_batch on the pairs; "
-          "fallback = ball queries + decide_batch on full SR sets; integrate = the rest of the "
-          "tick (obstacles, target, p += v·dt)")
+          "fallback = K-nearest queries (K doubled) + decide_batch on full SR sets; "
+          "integrate = the rest of the tick (obstacles, target, p += v·dt)")
     return 0
