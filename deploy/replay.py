@@ -147,7 +147,7 @@ class Replayer:
         listener = pub.declare_matching_listener(
             lambda status: matched.set() if status.matching else None)
         try:
-            return pub.matching_status or matched.wait(timeout)
+            return bool(pub.matching_status.matching) or matched.wait(timeout)
         finally:
             listener.undeclare()
 

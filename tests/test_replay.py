@@ -138,6 +138,12 @@ def test_replay_into_a_router_in_order_and_at_pace(tmp_path: Path) -> None:
         assert token_gone.wait(10), tokens
         sub.undeclare()
         lsub.undeclare()
+        # Nobody subscribes to tfa/nobody/**: the wait gives up and says so, then replays.
+        with Proc(["replay", str(path), "--speed", "inf", "--swarm", "nobody",
+                   "--connect", ep, "--wait-subscribers", "0.5"]) as lonely:
+            lonely.wait_for(r"DONE replay published=\d+", timeout=60)
+            assert lonely.wait(20) == 0
+        assert "no subscriber after 0.5 s" in lonely.output
     keys = [(m.topic.replace("tfa/orig/", "tfa/again/"), m.data) for m in data_msgs]
     assert [(k, d) for k, d, _t in got] == keys  # every message, in order, bytes unchanged
     elapsed = got[-1][2] - got[0][2]
