@@ -104,6 +104,7 @@ class LiveScene:
             self._server = foxglove.start_server(name="tfa-swarm", host=self._host,
                                                  port=self._want_port, context=self._context)
         except Exception as exc:  # the SDK raises its own error type with the OS reason
+            self.close()
             raise LaunchError(f"cannot serve Foxglove on {self._host}:{self._want_port}: "
                               f"{exc}") from None
         return self
