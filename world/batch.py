@@ -297,7 +297,7 @@ def simulate(scenario: Scenario, seed: int, *, n: int | None = None,
             sim.step()
             if k % record_every == 0 or k == ticks:
                 record()
-            if bar is not None and task is not None and (k % 16 == 0 or k == ticks):
+            if bar is not None and task is not None:
                 bar.update(task, completed=k)
     finally:
         if bar is not None:
