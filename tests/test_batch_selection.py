@@ -217,3 +217,21 @@ def test_groups_beyond_the_cached_reach_are_seen_when_they_close_in() -> None:
     assert np.hypot(*(sim.positions[1] - sim.positions[2])) < 20.0
     assert sim.decide_all().velocity.any()  # now they sense each other
     assert not sim.last_stats.rebuilt
+
+
+def test_fallback_chunks_do_not_change_the_result(monkeypatch: pytest.MonkeyPatch) -> None:
+    import world.neighbour_search as ns
+
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(0, 40, (400, 2))
+    ref_sim = make_sim(pts, sr=12.0)
+    ref_sim.k0 = 2  # nearly everyone falls back to the full SR set
+    ref = ref_sim.decide_all()
+    assert ref_sim.last_stats.full > 300
+    monkeypatch.setattr(ns, "CHUNK_CELLS", 64)  # a handful of robots per fallback query
+    sim = make_sim(pts, sr=12.0)
+    sim.k0 = 2
+    got = sim.decide_all()
+    assert got.velocity.tobytes() == ref.velocity.tobytes()
+    np.testing.assert_array_equal(got.i2, ref.i2)
+    check_all(sim)

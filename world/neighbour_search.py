@@ -28,7 +28,7 @@ Rules:
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,6 +41,8 @@ from agents.controller import Decision
 EPS = 1e-9
 #: Rows scanned per block: small enough that a block's temporaries stay in cache.
 BLOCK = 4096
+#: Cells (robots x K) per fallback query, about 32 MB per float64 array.
+CHUNK_CELLS = 1 << 22
 #: Below this many query points, threads cost more than they save.
 _THREADS_FROM = 4096
 
@@ -270,41 +272,51 @@ class NeighbourCache:
         s2[at] = _robot_of(table, dec.i2)
 
     def _full_sets(self, pos: NDArray[np.float64], rows: NDArray[np.intp], dmax: float
-                   ) -> list[tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64],
-                                   NDArray[np.bool_]]]:
+                   ) -> Iterator[tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64],
+                                       NDArray[np.bool_]]]:
         """Every robot within SR of each of ``rows`` (rule 4), in increasing index.
 
         The cached tree holds the positions of the last build; a robot within SR now was within
         SR + dmax of the querying robot's current position there. We ask it for the K nearest
-        within that radius, doubling K for the robots whose query did not run out.
+        within that radius, doubling K for the robots whose query did not run out. Queries go
+        in chunks of about ``CHUNK_CELLS`` cells, so even a swarm where everyone senses
+        everyone stays within memory.
 
-        Returns:
+        Yields:
             Groups ``(at, idx, rel, ok)``: positions in ``rows``, robot indices (padding n),
-            relative positions and mask, one group per K tried.
+            relative positions and mask.
         """
         assert self.tree is not None
         n = len(pos)
-        groups = []
         pending = np.arange(len(rows))
         k = 2 * self.k + 1
         while pending.size:
             kq = min(k, n)
-            who = rows[pending]
-            dist, idx = self.tree.query(pos[who], k=kq,
-                                        distance_upper_bound=(self.sr + dmax) * (1.0 + EPS),
-                                        workers=-1 if len(who) >= _THREADS_FROM else 1)
-            dist = np.asarray(dist).reshape(len(who), kq)
-            idx = np.asarray(idx, dtype=np.intp).reshape(len(who), kq)
-            done = np.isinf(dist[:, -1]) | (kq >= n)
-            idx = np.sort(idx[done], axis=1)
-            present = idx < n
-            sub = who[done]
-            rel = pos[np.where(present, idx, 0)] - pos[sub][:, None, :]
-            ok = present & (idx != sub[:, None]) & (np.hypot(rel[..., 0], rel[..., 1]) <= self.sr)
-            groups.append((pending[done], idx, rel, ok))
-            pending = pending[~done]
+            step = max(1, CHUNK_CELLS // kq)
+            later = []
+            for lo in range(0, pending.size, step):
+                part = pending[lo:lo + step]
+                who = rows[part]
+                dist, idx = self.tree.query(pos[who], k=kq,
+                                            distance_upper_bound=(self.sr + dmax) * (1.0 + EPS),
+                                            workers=-1 if len(who) >= _THREADS_FROM else 1)
+                dist = np.asarray(dist).reshape(len(who), kq)
+                idx = np.asarray(idx, dtype=np.intp).reshape(len(who), kq)
+                done = np.isinf(dist[:, -1]) | (kq >= n)
+                later.append(part[~done])
+                if not done.any():
+                    continue
+                idx = np.sort(idx[done], axis=1)  # increasing index; padding (n) last
+                width = max(1, int((idx < n).sum(axis=1).max()))
+                idx = idx[:, :width]
+                present = idx < n
+                sub = who[done]
+                rel = pos[np.where(present, idx, 0)] - pos[sub][:, None, :]
+                ok = (present & (idx != sub[:, None])
+                      & (np.hypot(rel[..., 0], rel[..., 1]) <= self.sr))
+                yield part[done], idx, rel, ok
+            pending = np.concatenate(later)
             k *= 2
-        return groups
 
 
 def _robot_of(idx: NDArray[np.intp], col: NDArray[np.intp]) -> NDArray[np.intp]:

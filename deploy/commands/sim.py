@@ -26,7 +26,8 @@ from world.batch import simulate, tick_count
 
 HELP = "run a scenario in the vectorised batch simulator and record it to MCAP"
 EXAMPLE = ("  tfa sim fig9b --seed 3 --out fig9b.mcap\n"
-           "  tfa sim flock20 --n 100000 --duration 5 --record-every 10 --out big.mcap\n"
+           "  tfa sim flock20 --n 100000 --set 'swarm.box_size=[1400.0, 1400.0]' \\\n"
+           "      --duration 5 --record-every 10 --out big.mcap\n"
            "  tfa sim fig5 --set swarm.d_u=4 --set control.v_max=2 --out fig5.mcap")
 SWARM = "sim"
 
