@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agents.vec import norm
+
 
 def ramp(x: ArrayLike) -> NDArray[np.float64]:
     """The ramp function r(x) = max(x, 0) of Eq. (2), elementwise."""
@@ -40,7 +42,7 @@ def repulsion(obstacle_points: ArrayLike, margin: ArrayLike,
     """
     pts = np.asarray(obstacle_points, dtype=np.float64)
     margin = np.asarray(margin, dtype=np.float64)
-    dist = np.hypot(pts[..., 0], pts[..., 1])
+    dist = norm(pts)
     strength = ramp(1.0 - dist / margin[..., None])
     safe = np.where(dist > 0.0, dist, 1.0)
     push = -pts / safe[..., None] * strength[..., None]

@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from agents.avoidance import repulsion
 from agents.neighbours import select_pairs
 from agents.tfa import IRREGULAR_RULES, IrregularRule, goal_position
+from agents.vec import norm
 
 Mode = Literal["aggregate", "flock"]
 SpeedModel = Literal["constant", "proportional"]
@@ -155,7 +156,7 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     flock = params.mode == "flock" and target is not None
     if flock:
         tgt = np.asarray(target, dtype=np.float64).reshape(n, 2)
-        tdist = np.hypot(tgt[:, 0], tgt[:, 1])
+        tdist = norm(tgt)
         u = tgt / np.where(tdist > 0, tdist, 1.0)[:, None]
         ahead = ok & (np.einsum("nkd,nd->nk", pts, u) > 0.0)
     else:
@@ -182,7 +183,7 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     i1 = np.where(count >= (1 if flock else 2), i1, -1)
     i2 = np.where(has_pair, i2, -1)
 
-    gdist = np.hypot(goal[:, 0], goal[:, 1])
+    gdist = norm(goal)
     if params.speed_model == "constant":
         speed = np.full(n, params.v_max)
     else:
@@ -193,8 +194,8 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     obs = np.asarray(obstacles, dtype=np.float64)
     if obs.size:
         vel = vel + params.v_max * repulsion(obs, params.margin, obstacle_valid)
-    norm = np.hypot(vel[:, 0], vel[:, 1])
-    vel = vel * np.minimum(1.0, params.v_max / np.where(norm > 0, norm, 1.0))[:, None]
+    speed_now = norm(vel)
+    vel = vel * np.minimum(1.0, params.v_max / np.where(speed_now > 0, speed_now, 1.0))[:, None]
     return Decision(velocity=vel, goal=goal, i1=i1.astype(np.intp), i2=i2.astype(np.intp))
 
 

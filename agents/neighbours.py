@@ -23,6 +23,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agents.vec import norm, norm_xy
+
 
 def select_pair(points: ArrayLike) -> tuple[int, int] | None:
     """Selects TFA's two neighbours among sensed points.
@@ -40,7 +42,7 @@ def select_pair(points: ArrayLike) -> tuple[int, int] | None:
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     if len(pts) < 2:
         return None
-    dist = np.hypot(pts[:, 0], pts[:, 1])
+    dist = norm(pts)
     order = np.argsort(dist, kind="stable")  # ties keep index order
     i1 = int(order[0])
     best_total = np.inf
@@ -48,7 +50,7 @@ def select_pair(points: ArrayLike) -> tuple[int, int] | None:
     for j in order[1:]:
         if dist[j] > best_total:  # path >= |p_j| > best: no later candidate can win
             break
-        total = dist[j] + np.hypot(*(pts[j] - pts[i1]))
+        total = dist[j] + norm(pts[j] - pts[i1])
         if total < best_total or (total == best_total and j < best):
             best_total, best = total, int(j)
     return i1, best
@@ -70,10 +72,10 @@ def select_pairs(points: ArrayLike, valid: ArrayLike) -> tuple[NDArray[np.intp],
     if pts.shape[-2] == 0:
         none = np.full(pts.shape[:-2], -1, dtype=np.intp)
         return none, none.copy()
-    dist = np.where(ok, np.hypot(pts[..., 0], pts[..., 1]), np.inf)
+    dist = np.where(ok, norm(pts), np.inf)
     i1 = np.argmin(dist, axis=-1)
     s1 = np.take_along_axis(pts, i1[..., None, None], axis=-2)
-    total = dist + np.hypot(pts[..., 0] - s1[..., 0], pts[..., 1] - s1[..., 1])
+    total = dist + norm_xy(pts[..., 0] - s1[..., 0], pts[..., 1] - s1[..., 1])
     k = pts.shape[-2]
     not_s1 = np.arange(k) != i1[..., None]
     total = np.where(ok & not_s1, total, np.inf)
@@ -97,7 +99,7 @@ def pair_total(points: ArrayLike, i1: ArrayLike, i2: ArrayLike) -> NDArray[np.fl
     i2 = np.asarray(i2)
     s1 = np.take_along_axis(pts, np.maximum(i1, 0)[..., None, None], axis=-2)[..., 0, :]
     s2 = np.take_along_axis(pts, np.maximum(i2, 0)[..., None, None], axis=-2)[..., 0, :]
-    total = np.hypot(s2[..., 0], s2[..., 1]) + np.hypot(*np.moveaxis(s2 - s1, -1, 0))
+    total = norm(s2) + norm(s2 - s1)
     return np.where(i2 >= 0, total, np.inf)
 
 

@@ -30,6 +30,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agents.vec import norm
+
 IrregularRule = Literal["any_side", "neighbour_side"]
 IRREGULAR_RULES: tuple[str, ...] = ("any_side", "neighbour_side")
 
@@ -58,11 +60,10 @@ def goal_position(s1: ArrayLike, s2: ArrayLike, d_u: ArrayLike,
     s2 = np.asarray(s2, dtype=np.float64)
     d_u = np.asarray(d_u, dtype=np.float64)
     seg = s2 - s1
-    length = np.hypot(seg[..., 0], seg[..., 1])
+    length = norm(seg)
     too_far = length > 2.0 * d_u
     if irregular_rule == "any_side":
-        too_far = (too_far | (np.hypot(s1[..., 0], s1[..., 1]) > 2.0 * d_u)
-                   | (np.hypot(s2[..., 0], s2[..., 1]) > 2.0 * d_u))
+        too_far = too_far | (norm(s1) > 2.0 * d_u) | (norm(s2) > 2.0 * d_u)
     elif irregular_rule != "neighbour_side":
         raise ValueError(f"irregular_rule must be one of {IRREGULAR_RULES}, got {irregular_rule!r}")
 

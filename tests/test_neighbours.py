@@ -14,8 +14,9 @@ from agents.neighbours import pair_total, prune_certified, select_pair, select_p
 # Integer-valued coordinates produce many exact ties, which is where tie-breaking can differ.
 grid_points = arrays(np.float64, st.tuples(st.integers(0, 12), st.just(2)),
                      elements=st.integers(-6, 6).map(float))
+# Nanometre resolution: agents.vec.norm reads lengths under ~1e-150 as 0 (documented there).
 real_points = arrays(np.float64, st.tuples(st.integers(0, 12), st.just(2)),
-                     elements=st.floats(-50, 50, allow_nan=False))
+                     elements=st.floats(-50, 50, allow_nan=False).map(lambda x: round(x, 9)))
 
 
 def brute_force(points: np.ndarray) -> tuple[int, int] | None:

@@ -15,13 +15,14 @@ import agents.avoidance
 import agents.controller
 import agents.neighbours
 import agents.tfa
+import agents.vec
 from agents.tfa import goal_position
 
 coord = st.floats(-40, 40, allow_nan=False, allow_infinity=False)
 point = st.tuples(coord, coord)
 d_u = st.floats(0.5, 20, allow_nan=False)
 #: Multiplies the longest side / 2 to give a d_u for which the configuration is regular.
-regular_factor = st.floats(1.0, 4.0, allow_nan=False)
+regular_factor = st.floats(1.0 + 1e-6, 4.0, allow_nan=False)
 
 
 def _regular_du(s1: tuple[float, float], s2: tuple[float, float], factor: float) -> float:
@@ -51,6 +52,10 @@ def test_agrees_with_literal_pseudocode(s1, s2, du, any_side):
     """
     if du < 0:
         du = _regular_du(s1, s2, -du)
+    # A side of exactly 2·d_u is a tie between the centroid and the apex that rounding decides;
+    # the two implementations compute lengths differently, so such ties are left out.
+    sides = (math.dist(s1, s2), math.hypot(*s1), math.hypot(*s2))
+    assume(all(abs(side - 2 * du) > 1e-9 * (1 + side) for side in sides))
     assume(math.dist(s1, s2) > 1e-3)
     assume(abs(_side(s1, s2)) > 1e-6 * (1 + math.hypot(*s1) + math.hypot(*s2)))
     rule = "any_side" if any_side else "neighbour_side"
@@ -157,7 +162,7 @@ def test_rules_differ_only_when_a_robot_side_is_long():
 
 
 @pytest.mark.parametrize("module", [agents.tfa, agents.neighbours, agents.avoidance,
-                                    agents.controller])
+                                    agents.controller, agents.vec])
 def test_docstring_examples(module):
     result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0
