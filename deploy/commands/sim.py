@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from deploy.foxglove_live import add_live_argument
 from deploy.recording import McapRecorder
 from deploy.scenario import load
 from protocol.errors import ConfigError
@@ -28,7 +29,8 @@ HELP = "run a scenario in the vectorised batch simulator and record it to MCAP"
 EXAMPLE = ("  tfa sim fig9b --seed 3 --out fig9b.mcap\n"
            "  tfa sim flock20 --n 100000 --set 'swarm.box_size=[1400.0, 1400.0]' \\\n"
            "      --duration 5 --record-every 10 --out big.mcap\n"
-           "  tfa sim fig5 --set swarm.d_u=4 --set control.v_max=2 --out fig5.mcap")
+           "  tfa sim fig5 --set swarm.d_u=4 --set control.v_max=2 --out fig5.mcap\n"
+           "  tfa sim fig9b --live 8765 --out fig9b.mcap   # watch in Foxglove: ws://127.0.0.1:8765")
 SWARM = "sim"
 
 
@@ -45,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record-every", type=int, default=1, metavar="K",
                         help="record every K-th tick (and always the first and last)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_live_argument(parser)
 
 
 def _overrides(args: argparse.Namespace) -> list[str]:
@@ -74,8 +77,16 @@ def run(args: argparse.Namespace) -> int:
         rec.scenario(scen.to_toml(), scen.name, seed)
         rec.run_info("sim", SWARM, n=scen.n, dt=scen.scenario.dt, ticks=ticks,
                      record_every=args.record_every)
+        rec.serve_live(args.live)
+        if args.live is not None:
+            print(f"tfa sim: live view on ws://127.0.0.1:{args.live} (paced at real time)",
+                  flush=True)
 
         def write(state: WorldState) -> None:
+            if args.live is not None:  # a live viewer wants simulated time at wall pace
+                ahead = started + state.t - time.perf_counter()
+                if ahead > 0:
+                    time.sleep(ahead)
             rec.write(topic, "world_state", state.encode(), round(state.t * 1e9))
             last[:] = [state]
 
