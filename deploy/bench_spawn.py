@@ -14,7 +14,9 @@ Rules:
    * world queries/s: the world's own ``served`` counter (``Keys.stats``) over the window;
    * RSS, PSS and USS per agent: ``/proc/<pid>/status`` and ``smaps_rollup`` mid-window
      (RSS counts shared library pages in every process; PSS shares them out; USS is private);
-   * CPU: utime + stime from ``/proc/<pid>/stat`` over the window, world and all agents.
+   * CPU: utime + stime from ``/proc/<pid>/stat`` over the window, world and all agents;
+   * bare loop: the platform's timer jitter in the same window, from a separate process running
+     only a 10 Hz loop of timed waits (``BASELINE``): what no agent can beat on this machine.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ import argparse
 import json
 import math
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -36,6 +40,23 @@ from deploy.scenario import load
 from protocol.errors import ConfigError
 
 HELP = "latency, ticks on time, world queries/s and memory of N agent processes"
+
+#: The platform's own timer jitter, measured alongside: a bare 10 Hz loop of timed Event
+#: waits (the agents' wait), printing its lateness figures as JSON.
+BASELINE = """
+import json, sys, threading, time
+period, span, limit = 0.1, float(sys.argv[1]), 0.25 * 0.1
+ev, late = threading.Event(), []
+t0 = time.monotonic()
+for k in range(1, int(span / period)):
+    due = t0 + k * period
+    ev.wait(max(0.0, due - time.monotonic()))
+    late.append(time.monotonic() - due)
+late.sort()
+ms = lambda q: 1e3 * late[min(len(late) - 1, int(q * len(late)))]
+print(json.dumps({"lateness_ms": {"p50": ms(0.5), "p99": ms(0.99), "max": 1e3 * late[-1]},
+                  "on_time": sum(x <= limit for x in late) / len(late)}))
+"""
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
@@ -128,6 +149,8 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
         world = next(p for p in launcher.parts if p.name == "world")
         served0 = _world_served(launcher)
         since = time.monotonic()
+        baseline = subprocess.Popen([sys.executable, "-c", BASELINE, str(args.duration)],
+                                    stdout=subprocess.PIPE, text=True)
         cpu0 = [cpu_seconds(p.popen.pid) for p in [world, *agents]]
         time.sleep(args.duration / 2)
         mem = [memory_kib(p.popen.pid) for p in agents]
@@ -138,6 +161,8 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
         cpu1 = [cpu_seconds(p.popen.pid) for p in [world, *agents]]
         load1 = os.getloadavg()[0]
         early = [p.name for p in launcher.exited()]
+        base_out, _ = baseline.communicate(timeout=args.duration + 30)
+    base = json.loads(base_out)
     window = until - since
     lateness, latency, periods = [], [], []
     rates = []
@@ -175,6 +200,7 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
         "cpu_world_pct": float(100 * cpu[0] / window),
         "cpu_agents_pct": float(100 * np.nansum(cpu[1:]) / window),
         "cpu_per_agent_pct": float(100 * np.nanmean(cpu[1:]) / window),
+        "baseline_lateness_ms": base["lateness_ms"], "baseline_on_time": base["on_time"],
         "loadavg_1min": load1, "cores": os.cpu_count(),
         "exited_early": early,
         "nonzero_exits": {k: v for k, v in codes.items() if v != 0},
@@ -182,7 +208,8 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
 
 
 COLUMNS = ("N", "Hz", "lat p50 ms", "lat p99 ms", "late p99 ms", "on time", "queries/s",
-           "RSS MiB", "PSS MiB", "USS MiB", "CPU world", "CPU agents", "start s")
+           "RSS MiB", "PSS MiB", "USS MiB", "CPU world", "CPU agents", "start s",
+           "bare loop late p99", "bare on time")
 
 
 def table(results: list[dict[str, Any]]) -> str:
@@ -194,7 +221,9 @@ def table(results: list[dict[str, Any]]) -> str:
                      f"{100 * r['on_time']:.2f}%", f"{r['world_queries_per_s']:.0f}",
                      f"{r['rss_mib']['mean']:.1f}", f"{r['pss_mib']['mean']:.1f}",
                      f"{r['uss_mib']['mean']:.1f}", f"{r['cpu_world_pct']:.0f}%",
-                     f"{r['cpu_agents_pct']:.0f}%", f"{r['startup_s']:.1f}"))
+                     f"{r['cpu_agents_pct']:.0f}%", f"{r['startup_s']:.1f}",
+                     f"{r['baseline_lateness_ms']['p99']:.2f}",
+                     f"{100 * r['baseline_on_time']:.2f}%"))
     widths = [max(len(row[i]) for row in rows) for i in range(len(COLUMNS))]
     lines = ["  ".join(cell.rjust(w) for cell, w in zip(row, widths, strict=True))
              for row in rows]
@@ -219,7 +248,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(table(results))
         print(f"on time: command out within {ON_TIME_FRACTION:g} of a period of the due time; "
-              f"RSS counts shared libraries in each process, PSS shares them, USS is private.")
+              f"RSS counts shared libraries in each process, PSS shares them, USS is private; "
+              f"bare loop: a process doing nothing but 10 Hz timed waits, same window.")
         for r in results:
             if r["exited_early"] or r["nonzero_exits"]:
                 print(f"N={r['n']}: exited early {r['exited_early']}, "
