@@ -36,8 +36,8 @@ from numpy.typing import NDArray
 
 from agents.avoidance import repulsion
 from agents.controller import Params, decide_batch
-from deploy.recording import RecordedMessage, iter_messages, read_metadata
-from deploy.scenario import Scenario, parse
+from deploy.recording import RecordedMessage, iter_messages, read_scenario
+from deploy.scenario import Scenario
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import Command, SenseExchange, SenseReply
 
@@ -295,15 +295,8 @@ def audit_recording(path: str, tol: float = DEFAULT_TOL, slack: float = DEFAULT_
         RecordingError: for a missing or foreign file, a recording without scenario metadata,
             or one without any sense-exchange/command pair.
     """
-    meta = read_metadata(path)
-    toml = meta.get("scenario", {}).get("toml")
-    if not toml:
-        raise RecordingError(f"{path} has no scenario metadata: the audit needs the control "
-                             f"parameters the agents ran with")
-    try:
-        scenario = parse(toml, f"scenario of {path}")
-    except ConfigError as exc:
-        raise RecordingError(f"{path}: its scenario metadata does not parse: {exc}") from None
+    scenario = read_scenario(path, why="the audit needs the control parameters the agents "
+                                       "ran with")
     pairs, unpaired, times = collect_pairs(
         iter_messages(path, types=("sense_exchange", "command")))
     if not pairs:

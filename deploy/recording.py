@@ -36,7 +36,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from deploy.scenario import parse
+from deploy.scenario import Scenario, parse
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import PROTOCOL_VERSION, WorldState
 
@@ -269,6 +269,30 @@ def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
         except (McapError, ValueError, EOFError) as exc:
             raise RecordingError(f"{path}: cannot read metadata ({exc}); if the file was cut "
                                  f"off by a crash, rebuild it first") from None
+
+
+def read_scenario(path: str | Path, meta: dict[str, dict[str, str]] | None = None,
+                  why: str = "") -> Scenario:
+    """The scenario a recording was made with, from its ``scenario`` metadata.
+
+    Args:
+        path: The MCAP file (for messages, and to read the metadata when ``meta`` is None).
+        meta: Its metadata, if the caller has already read it.
+        why: What the caller needs it for, appended to the error (e.g. "to draw it").
+
+    Raises:
+        RecordingError: when the metadata is missing or does not parse.
+    """
+    meta = read_metadata(path) if meta is None else meta
+    toml = meta.get("scenario", {}).get("toml")
+    if not toml:
+        raise RecordingError(f"{path} has no scenario metadata (d_u, SR, obstacles)"
+                             f"{': ' + why if why else ''}; record with 'tfa sim' or "
+                             f"'tfa spawn --record'")
+    try:
+        return parse(toml, f"{path} (scenario metadata)")
+    except ConfigError as exc:
+        raise RecordingError(f"{path}: its scenario metadata does not parse: {exc}") from None
 
 
 def iter_messages(path: str | Path,

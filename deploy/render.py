@@ -36,8 +36,8 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from deploy.plots import Geometry, Trace, draw_scene, extent
-from deploy.recording import RecordedMessage, iter_messages, read_metadata
-from deploy.scenario import Scenario, parse
+from deploy.recording import RecordedMessage, iter_messages, read_metadata, read_scenario
+from deploy.scenario import Scenario
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import WorldState
 from world import metrics
@@ -274,14 +274,7 @@ class Renderer:
 def load(path: str | Path) -> tuple[Track, Scenario, str]:
     """The track, scenario and a title of a recording (rule 4)."""
     meta = read_metadata(path)
-    toml = meta.get("scenario", {}).get("toml")
-    if not toml:
-        raise RecordingError(f"{path} has no scenario metadata (SR, d_u, obstacles): cannot "
-                             f"draw it")
-    try:
-        scenario = parse(toml, f"scenario of {path}")
-    except ConfigError as exc:
-        raise RecordingError(f"{path}: its scenario metadata does not parse: {exc}") from None
+    scenario = read_scenario(path, meta, why="cannot draw it")
     track = load_track(iter_messages(path, types=("world_state",)))
     if not len(track.times):
         raise RecordingError(f"{path} holds no world_state messages to draw")

@@ -180,7 +180,7 @@ def test_mcap_without_world_state(tmp_path: Path, capsys: pytest.CaptureFixture[
 
 def test_mcap_without_scenario(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = write_run(tmp_path / "bare.mcap", translating_run(), scenario=None)
-    assert "no 'scenario' metadata" in _error_of(["report", str(path)], capsys)
+    assert "no scenario metadata" in _error_of(["report", str(path)], capsys)
 
 
 def test_bad_png_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

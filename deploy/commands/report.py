@@ -23,8 +23,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deploy import plots
-from deploy.recording import iter_messages, read_metadata
-from deploy.scenario import Scenario, parse
+from deploy.recording import iter_messages, read_metadata, read_scenario
+from deploy.scenario import Scenario
 from protocol.errors import ProtocolError, RecordingError
 from protocol.messages import WorldState
 from world import metrics
@@ -82,12 +82,8 @@ def load_recording(path: str | Path) -> Recording:
     if not frames:
         raise RecordingError(f"{p} has no world_state messages (tfa_type 'world_state'); "
                              f"record a swarm with 'tfa sim' or 'tfa spawn --record'")
-    scen_meta = meta.get("scenario")
-    if not scen_meta or not scen_meta.get("toml"):
-        raise RecordingError(f"{p} has no 'scenario' metadata, so d_u, SR and obstacles are "
-                             f"unknown; record with 'tfa sim' or 'tfa spawn --record'")
-    scenario = parse(scen_meta["toml"], f"{p} (scenario metadata)")
-    seed_text = scen_meta.get("seed", "")
+    scenario = read_scenario(p, meta)
+    seed_text = meta["scenario"].get("seed", "")
     ids = np.unique(np.concatenate([f.ids for f in frames])).astype(np.int64)
     pos = np.full((len(frames), len(ids), 2), np.nan)
     for k, f in enumerate(frames):
