@@ -35,6 +35,8 @@ from protocol.messages import Command, SenseReply, SenseRequest, WorldInfo
 DEFAULT_TIMEOUT_FRACTION = 0.5
 #: Seconds between WorldInfo queries while waiting for the world to appear.
 INFO_RETRY = 0.5
+#: Seconds between attempts to open the session while the router is not there yet.
+CONNECT_RETRY = 0.25
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,8 @@ class AgentOptions:
         scenario: Control parameters from a local scenario; None reads them from the world's
             ``WorldInfo.scenario``.
         sense_timeout: Seconds to wait for a sense reply; None means half the agent's period.
+        connect_wait: Seconds to keep trying to reach the world's router when the agent starts
+            first (a Zenoh client cannot open a session without one); 0 tries once.
     """
 
     robot_id: int
@@ -55,10 +59,13 @@ class AgentOptions:
     seed: int = 0
     scenario: Scenario | None = None
     sense_timeout: float | None = None
+    connect_wait: float = 30.0
 
     def __post_init__(self) -> None:
         check_robot_id(self.robot_id)
         Keys(self.swarm)
+        if not (self.connect_wait >= 0 and np.isfinite(self.connect_wait)):
+            raise ValueError(f"connect wait must be >= 0 s, got {self.connect_wait!r}")
         if self.sense_timeout is not None and not self.sense_timeout > 0:
             raise ValueError(f"sense timeout must be > 0 s, got {self.sense_timeout!r}")
 
@@ -76,14 +83,17 @@ class Agent:
         options: What to run.
         config: The Zenoh config (a client of the world's router, normally).
         say: Where status lines go (``READY agent id=<id>`` and hold/resume notices).
+        stop: Set to give up waiting for the router (``run`` then returns at once).
 
     Raises:
-        LaunchError: on ``__enter__`` when the session cannot be opened.
+        LaunchError: on ``__enter__`` when no session opened within ``connect_wait``.
     """
 
     def __init__(self, options: AgentOptions, config: zenoh.Config,
-                 say: Callable[[str], None] = print) -> None:
+                 say: Callable[[str], None] = print,
+                 stop: threading.Event | None = None) -> None:
         self.options = options
+        self._stop = stop or threading.Event()
         self.keys = Keys(options.swarm)
         self._config = config
         self._say = say
@@ -97,12 +107,21 @@ class Agent:
         self.holding = False
 
     def __enter__(self) -> Agent:
-        try:
-            self._session = zenoh.open(self._config)
-        except Exception as exc:  # zenoh raises ZError with the cause
-            raise LaunchError(f"agent {self.options.robot_id}: cannot open a zenoh session: "
-                              f"{exc}") from None
         rid = self.options.robot_id
+        deadline = time.monotonic() + self.options.connect_wait
+        waiting = False
+        while self._session is None:
+            try:
+                self._session = zenoh.open(self._config)
+            except Exception as exc:  # zenoh raises ZError with the cause
+                if time.monotonic() >= deadline:
+                    raise LaunchError(f"agent {rid}: cannot open a zenoh session: {exc}") from None
+                if not waiting:
+                    self._say(f"agent {rid}: no router yet, holding still and retrying for up "
+                              f"to {self.options.connect_wait:g} s")
+                    waiting = True
+                if self._stop.wait(CONNECT_RETRY):
+                    return self  # stopped before the world appeared: run() returns at once
         self._publisher = self._session.declare_publisher(self.keys.cmd(rid))
         self._token = self._session.liveliness().declare_token(self.keys.alive(rid))
         return self
@@ -170,6 +189,8 @@ class Agent:
         Returns:
             The per-tick timing, or None when stopped before the parameters were known.
         """
+        if self._session is None and self._stop.is_set():
+            return None  # stopped while waiting for the router
         session = self._require()
         opts = self.options
         scenario = opts.scenario or self.scenario_from_world(stop)

@@ -167,6 +167,28 @@ def test_agent_resumes_when_the_world_process_returns() -> None:
         assert world.stop() == 0
 
 
+@pytest.mark.integration
+def test_agent_started_before_the_world_waits_for_it() -> None:
+    """A Zenoh client cannot open without its router: the agent retries until the world is up."""
+    ep = endpoint(free_port())
+    with Proc(["agent", "--id", "1", "--swarm", "early", "--connect", ep]) as agent:
+        agent.wait_for(r"no router yet, holding still")
+        with Proc(["world", "fig5", "--n", "3", "--swarm", "early", "--listen", ep,
+                   "--status-every", "0"]) as world:
+            world.wait_for(r"READY world")
+            agent.wait_for(r"READY agent id=1", timeout=30)
+            assert agent.stop() == 0
+            assert world.stop() == 0
+
+
+def test_agent_that_never_finds_a_router_fails_clearly() -> None:
+    ep = endpoint(free_port())
+    with Proc(["agent", "--id", "1", "--connect", ep, "--connect-wait", "0.5"]) as agent:
+        code = agent.wait(30)
+    assert code == 2, agent.output
+    assert "cannot open a zenoh session" in agent.output and "Traceback" not in agent.output
+
+
 def _stats(session: zenoh.Session, keys: Keys) -> dict | None:
     for reply in session.get(keys.stats, timeout=2.0):
         if reply.ok is not None:

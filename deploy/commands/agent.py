@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run seed; with the id it draws rate, phase and jitter")
     parser.add_argument("--sense-timeout", type=float, default=None, metavar="SECONDS",
                         help="sense query timeout (default: half the agent's period)")
+    parser.add_argument("--connect-wait", type=float, default=30.0, metavar="SECONDS",
+                        help="when started before the world, keep trying to reach its router "
+                             "this long (default 30; 0 tries once)")
     parser.add_argument("--timing", type=Path, default=None, metavar="FILE",
                         help="write per-tick timing (JSON, with raw per-tick arrays) on exit")
     parser.add_argument("--report-timing", action="store_true",
@@ -54,13 +57,14 @@ def run(args: argparse.Namespace) -> int:
     scenario = load(args.scenario) if args.scenario else None
     try:
         options = AgentOptions(robot_id=args.robot_id, swarm=args.swarm, seed=args.seed,
-                               scenario=scenario, sense_timeout=args.sense_timeout)
+                               scenario=scenario, sense_timeout=args.sense_timeout,
+                               connect_wait=args.connect_wait)
     except ValueError as exc:  # a bad id or swarm is a ProtocolError, printed as it is
         raise ConfigError(str(exc)) from None
     stop = threading.Event()
     stop_on_signals(stop)
     config = config_from_args(args)
-    with Agent(options, config, say=lambda line: print(line, flush=True)) as agent:
+    with Agent(options, config, say=lambda line: print(line, flush=True), stop=stop) as agent:
         log = agent.run(stop)
     if log is not None:
         if args.timing is not None:
