@@ -57,6 +57,8 @@ class SwarmSpec:
         port: TCP port of the world's router on 127.0.0.1.
         swarm: Swarm name.
         record: MCAP file for a recorder, or None for no recorder.
+        live: Port of a Foxglove WebSocket live view served by the recorder (one is started,
+            recording into the log folder, when ``record`` is None), or None.
         timing_dir: Folder for each agent's ``--timing`` JSON, or None.
         log_dir: Folder for each process's output; None uses a temporary folder, removed after a
             clean stop.
@@ -77,6 +79,7 @@ class SwarmSpec:
     port: int = 7447
     swarm: str = "default"
     record: Path | None = None
+    live: int | None = None
     timing_dir: Path | None = None
     log_dir: Path | None = None
     startup_timeout: float | None = None
@@ -263,8 +266,10 @@ class Launcher:
         world.wait_line("READY world", deadline)
         self._open_session()
         self._wait(lambda: self.world_alive, deadline, "the world's liveliness token")
-        if spec.record is not None:
-            rec = self._spawn("recorder", ["record", "--out", str(spec.record),
+        if spec.record is not None or spec.live is not None:
+            out = spec.record if spec.record is not None else self.log_dir / "live.mcap"
+            live = [] if spec.live is None else ["--live", str(spec.live)]
+            rec = self._spawn("recorder", ["record", "--out", str(out), *live,
                                            "--swarm", spec.swarm, "--connect", ep])
             rec.wait_line("READY record", deadline)
         for first in range(0, self.n, spec.wave):

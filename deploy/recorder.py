@@ -88,13 +88,18 @@ class Recorder:
         out: The MCAP file to write.
         swarm: The swarm name.
         config: The Zenoh config (a client of the world's router, normally).
+        live: Also serve what is recorded over the Foxglove WebSocket on this port of
+            127.0.0.1 (``--live``); None for no live view.
 
     Raises:
-        RecordingError: when ``out`` cannot be written; LaunchError when no session opens.
+        RecordingError: when ``out`` cannot be written; LaunchError when no session opens or
+            the live port is taken.
     """
 
-    def __init__(self, out: str | Path, swarm: str, config: zenoh.Config) -> None:
+    def __init__(self, out: str | Path, swarm: str, config: zenoh.Config,
+                 live: int | None = None) -> None:
         self.out = Path(out)
+        self._live_port = live
         self.keys = Keys(swarm)
         self._config = config
         self._queue: queue.SimpleQueue[_Item | tuple[str, dict[str, Any]] | None] = (
@@ -112,6 +117,11 @@ class Recorder:
 
     def __enter__(self) -> Recorder:
         self._mcap.__enter__()
+        try:
+            self._mcap.serve_live(self._live_port)  # None: no live view
+        except BaseException:
+            self._mcap.close()
+            raise
         self._writer.start()
         try:
             self._session = zenoh.open(self._config)

@@ -1,4 +1,4 @@
-"""``--live`` on the command line: a real ``tfa sim`` process serves the Foxglove WebSocket."""
+"""``--live``: real ``tfa sim`` and ``tfa spawn`` processes serve the Foxglove WebSocket."""
 
 from __future__ import annotations
 
@@ -22,36 +22,55 @@ def _recv_json(ws, op: str) -> dict:
                 return msg
 
 
+def live_states(port: int, count: int, timeout: float = 30.0) -> tuple[set[str], list[dict]]:
+    """Connects as a Foxglove client; returns the advertised topics and ``count`` world states."""
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
+                 open_timeout=20) as ws:
+        _recv_json(ws, "serverInfo")
+        channels: dict[str, dict] = {}
+        while not {"/scene", "/world_state"} <= set(channels):
+            for ch in _recv_json(ws, "advertise")["channels"]:
+                channels[ch["topic"]] = ch
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": 7, "channelId": channels["/world_state"]["id"]}]}))
+        deadline = time.monotonic() + timeout
+        states: list[dict] = []
+        while len(states) < count:
+            assert time.monotonic() < deadline, f"only {len(states)} live world states arrived"
+            frame = ws.recv(timeout=timeout)
+            if isinstance(frame, bytes) and frame[0] == 1:  # opcode 1: message data
+                sub_id, _ = struct.unpack_from("<IQ", frame, 1)
+                assert sub_id == 7
+                states.append(json.loads(frame[13:]))
+    return set(channels), states
+
+
 def test_tfa_sim_live_serves_scene_and_state(tmp_path: Path) -> None:
     port = free_port()
     out = tmp_path / "live.mcap"
     with Proc(["sim", "fig4", "--duration", "20", "--live", str(port), "--quiet",
                "--out", str(out)]) as sim:
         sim.wait_for(r"live view on ws://127\.0\.0\.1:\d+", timeout=60)
-        with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
-                     open_timeout=20) as ws:
-            _recv_json(ws, "serverInfo")
-            channels: dict[str, dict] = {}
-            while not {"/scene", "/world_state"} <= set(channels):
-                for ch in _recv_json(ws, "advertise")["channels"]:
-                    channels[ch["topic"]] = ch
-            ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-                {"id": 7, "channelId": channels["/world_state"]["id"]}]}))
-            deadline = time.monotonic() + 20
-            states = []
-            while len(states) < 3:
-                assert time.monotonic() < deadline, "no live world states arrived"
-                frame = ws.recv(timeout=20)
-                if isinstance(frame, bytes) and frame[0] == 1:
-                    sub_id, _ = struct.unpack_from("<IQ", frame, 1)
-                    assert sub_id == 7
-                    states.append(json.loads(frame[13:]))
+        topics, states = live_states(port, 3)
+        assert {"/scene", "/world_state"} <= topics
         assert len(states[-1]["ids"]) == 3
-        # Paced at real time: successive states advance in simulated time.
-        assert states[-1]["t"] > states[0]["t"]
+        assert states[-1]["t"] > states[0]["t"]  # paced: simulated time moves on
         code = sim.stop()
     assert code == 130, sim.output  # Ctrl-C: the documented exit status
     assert "Traceback" not in sim.output
     # Interrupted, the recording is still finished and readable up to where it stopped.
-    recorded = list(iter_messages(out, types=["world_state"]))
-    assert len(recorded) >= 3
+    assert len(list(iter_messages(out, types=["world_state"]))) >= 3
+
+
+def test_tfa_spawn_live_serves_the_running_swarm(tmp_path: Path) -> None:
+    port, live = free_port(), free_port()
+    with Proc(["spawn", "fig5", "--n", "3", "--duration", "60", "--port", str(port),
+               "--live", str(live)]) as spawn:
+        spawn.wait_for(r"spawn: t=", timeout=90)  # the first status line: everything is up
+        topics, states = live_states(live, 3)
+        assert {"/scene", "/world_state"} <= topics
+        assert sorted(states[-1]["ids"]) == [0, 1, 2]
+        assert states[-1]["t"] > states[0]["t"]
+        code = spawn.stop(timeout=60)
+    assert code == 0, spawn.output
+    assert "all exited with code 0" in spawn.output

@@ -12,6 +12,7 @@ import sys
 import threading
 from pathlib import Path
 
+from deploy.foxglove_live import add_live_argument
 from deploy.zenoh_config import add_zenoh_arguments, config_from_args
 
 HELP = "record every message of a swarm to MCAP"
@@ -22,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, metavar="FILE",
                         help="the MCAP file to write (overwritten)")
     parser.add_argument("--swarm", default="default", help="swarm name (default: default)")
+    add_live_argument(parser)
     add_zenoh_arguments(parser, "client")
 
 
@@ -43,8 +45,9 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
-    with Recorder(args.out, args.swarm, config_from_args(args)) as rec:
-        print(f"READY record out={args.out}", flush=True)
+    with Recorder(args.out, args.swarm, config_from_args(args), live=args.live) as rec:
+        live = f" live=ws://127.0.0.1:{args.live}" if args.live is not None else ""
+        print(f"READY record out={args.out}{live}", flush=True)
         # Timed waits: a signal may land on a Zenoh thread, and the Python handler then only
         # runs once the main thread is back in the interpreter; an untimed wait never returns.
         while not stop.wait(0.25):

@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+from deploy.foxglove_live import add_live_argument
+
 HELP = "start a world, N agents and a recorder from a scenario (the main job)"
 EXAMPLE = ("  tfa spawn                                  # flock20: 20 robots, obstacles\n"
            "  tfa spawn flock20 --duration 30 --record run.mcap\n"
@@ -37,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "cores can serve the world keeps its CPU (default 0)")
     parser.add_argument("--startup-timeout", type=float, default=None, metavar="SECONDS",
                         help="seconds for everything to be ready (default: 30 + 0.4 per robot)")
+    add_live_argument(parser)
 
 
 def _interrupt(_signum: int, _frame: object) -> None:
@@ -62,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if args.logs is not None:
         args.logs.mkdir(parents=True, exist_ok=True)
     spec = SwarmSpec(scenario=args.scenario, n=args.n, seed=args.seed, port=args.port,
-                     swarm=args.swarm, record=args.record, log_dir=args.logs,
+                     swarm=args.swarm, record=args.record, live=args.live, log_dir=args.logs,
                      startup_timeout=args.startup_timeout, agent_nice=args.agent_nice)
     signal.signal(signal.SIGTERM, _interrupt)
     tty = sys.stdout.isatty()
