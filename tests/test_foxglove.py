@@ -21,6 +21,7 @@ from hypothesis import given
 from hypothesis import strategies as hs
 from mcap.reader import make_reader
 from websockets.sync.client import connect
+from ws_client import recv_json
 
 from agents.neighbours import select_pair
 from deploy import foxglove_scene as fs
@@ -181,24 +182,15 @@ def test_iter_messages_skips_the_scene_channel(tmp_path: Path) -> None:
     assert [m.tfa_type for m in got] == ["world_state"] * 5
 
 
-def _recv_json(ws, op: str) -> dict:
-    while True:
-        frame = ws.recv(timeout=10)
-        if isinstance(frame, str):
-            msg = json.loads(frame)
-            if msg.get("op") == op:
-                return msg
-
-
 def test_live_server_advertises_and_sends_scene_and_state() -> None:
     scen = load("flock20")
     states = _states(12, 1, 0.1, seed=5)
     with LiveScene(port=0, scenario=scen) as live, \
             connect(live.url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
-        _recv_json(ws, "serverInfo")
+        recv_json(ws, "serverInfo")
         channels = {}
         while set(channels) != {fs.SCENE_TOPIC, STATE_TOPIC}:
-            for ch in _recv_json(ws, "advertise")["channels"]:
+            for ch in recv_json(ws, "advertise")["channels"]:
                 channels[ch["topic"]] = ch
         scene_ch, state_ch = channels[fs.SCENE_TOPIC], channels[STATE_TOPIC]
         assert scene_ch["encoding"] == "protobuf"
@@ -262,7 +254,7 @@ def test_recorder_serves_what_it_records_live(tmp_path: Path) -> None:
         with connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
             channels = {}
             while STATE_TOPIC not in channels:
-                for ch in _recv_json(ws, "advertise")["channels"]:
+                for ch in recv_json(ws, "advertise")["channels"]:
                     channels[ch["topic"]] = ch
             ws.send(json.dumps({"op": "subscribe", "subscriptions": [
                 {"id": 7, "channelId": channels[STATE_TOPIC]["id"]}]}))

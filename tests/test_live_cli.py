@@ -9,27 +9,19 @@ from pathlib import Path
 
 from procs import Proc, free_port
 from websockets.sync.client import connect
+from ws_client import recv_json
 
 from deploy.recording import iter_messages
-
-
-def _recv_json(ws, op: str) -> dict:
-    while True:
-        frame = ws.recv(timeout=20)
-        if isinstance(frame, str):
-            msg = json.loads(frame)
-            if msg.get("op") == op:
-                return msg
 
 
 def live_states(port: int, count: int, timeout: float = 30.0) -> tuple[set[str], list[dict]]:
     """Connects as a Foxglove client; returns the advertised topics and ``count`` world states."""
     with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
                  open_timeout=20) as ws:
-        _recv_json(ws, "serverInfo")
+        recv_json(ws, "serverInfo")
         channels: dict[str, dict] = {}
         while not {"/scene", "/world_state"} <= set(channels):
-            for ch in _recv_json(ws, "advertise")["channels"]:
+            for ch in recv_json(ws, "advertise")["channels"]:
                 channels[ch["topic"]] = ch
         ws.send(json.dumps({"op": "subscribe", "subscriptions": [
             {"id": 7, "channelId": channels["/world_state"]["id"]}]}))
