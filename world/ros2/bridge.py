@@ -1,0 +1,205 @@
+"""The ROS 2 bridge: our world protocol to the agents, rmw_zenoh topics to real robots.
+
+Rules:
+1. To the agents it is the world service: ``BridgeService`` is a ``world.service.WorldService``
+   whose core (``BridgeCore``) takes positions from the robots' pose topics instead of
+   integrating them. Sensing, commands, info, state, stats and liveliness are the service's own
+   code (``world.core``, ``world.sensing``), unchanged.
+2. ``WorldState.pos`` is the latest measured position; ``WorldState.vel`` the measured velocity
+   (Odometry's twist rotated to the compass frame, or the pose's finite difference): what the
+   robot does, not what it was told.
+3. Each tick the applied compass velocity (speed limit, command watchdog, gone agent, and a pose
+   older than ``stale_after`` all give zero) becomes a body-frame Twist (``world.ros2.drive``)
+   put on the robot's ``cmd_vel`` with rmw_zenoh's attachment. Leaving the service puts a zero
+   Twist to every robot before the session closes.
+4. ROS names, tokens and attachments come from ``world.ros2.keys``; CDR from ``world.ros2.cdr``.
+   The bridge declares a node token and one MP/MS token per topic so ROS tools see it.
+5. The bridge is ready only once every robot has sent a pose (``pose_wait`` seconds at most);
+   before that no tick runs, so no state ever shows a made-up position.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, TextIO
+
+import numpy as np
+import zenoh
+from numpy.typing import NDArray
+
+from protocol.errors import LaunchError, ProtocolError
+from world import physics
+from world.core import GONE, WorldCore
+from world.ros2 import cdr, drive
+from world.ros2.config import BridgeConfig
+from world.ros2.keys import (
+    Node,
+    encode_attachment,
+    gid_of,
+    topic_key,
+    topic_key_any_hash,
+)
+from world.service import WorldService
+
+
+class BridgeCore(WorldCore):
+    """A ``WorldCore`` whose bodies are real robots: poses in, body twists out.
+
+    Args:
+        config: The bridge config (its scenario gives SR, tick, limits, obstacles, target).
+    """
+
+    def __init__(self, config: BridgeConfig) -> None:
+        super().__init__(config.scenario, config.swarm, int(config.scenario.scenario.seed))
+        self.config = config
+        n = self.n
+        self.pos = np.full((n, 2), np.nan)
+        self.yaw = np.zeros(n)
+        self.meas_vel = np.zeros((n, 2))
+        self.pose_at = np.full(n, -math.inf)
+        self._stamp = np.full(n, math.nan)
+        self.holonomic = np.array([r.drive == "holonomic" for r in config.robots])
+        self.poses_seen = threading.Event()
+        #: Called after each tick with the ``(n, 3)`` body twists (the shell puts them).
+        self.on_twists: Callable[[NDArray[np.float64]], None] | None = None
+
+    def handle_pose(self, i: int, payload: bytes, now: float) -> cdr.Pose2D:
+        """Takes robot ``i``'s pose message (CDR of its configured type) received at ``now``.
+
+        Raises:
+            ProtocolError: bad-cdr.
+        """
+        pose = cdr.decode_pose(payload, cdr.POSE_TYPES[self.config.robots[i].pose_type])
+        with self.lock:
+            xy = np.array([pose.x, pose.y])
+            if pose.vel is not None:
+                self.meas_vel[i] = pose.vel
+            elif pose.stamp > self._stamp[i]:  # NaN compares False: first pose keeps zero
+                self.meas_vel[i] = (xy - self.pos[i]) / (pose.stamp - self._stamp[i])
+            self._stamp[i] = pose.stamp
+            self.pos[i] = xy
+            self.yaw[i] = pose.yaw
+            self.pose_at[i] = now
+            if np.isfinite(self.pose_at).all():
+                self.poses_seen.set()
+        return pose
+
+    def step(self, now: float) -> None:
+        """One tick: sample the poses into the state and the index, decide the body twists."""
+        with self.lock:
+            fresh = (now - self.pose_at) <= self.config.stale_after
+            self.applied = physics.applied_velocity(self.cmd_vel, now - self.cmd_at,
+                                                    (self.status != GONE) & fresh, self.v_max,
+                                                    self.watchdog)
+            self.vel = np.where(fresh[:, None], self.meas_vel, 0.0)
+            self.tick += 1
+            self._index = self._make_index()
+            twists = self.body_twists(self.applied, self.yaw)
+        if self.on_twists is not None:
+            self.on_twists(twists)
+
+    def body_twists(self, vel: NDArray[np.float64], yaw: NDArray[np.float64]
+                    ) -> NDArray[np.float64]:
+        """Shape ``(n, 3)`` body twists ``(vx, vy, wz)`` for compass velocities ``vel``."""
+        uni = drive.unicycle(vel, yaw, self.config.drive)
+        hol = drive.holonomic(vel, yaw)
+        return np.where(self.holonomic[:, None], hol, uni)
+
+
+class BridgeService(WorldService):
+    """``tfa bridge ros2``: the world service over a ``BridgeCore`` plus the ROS 2 side.
+
+    Args:
+        config: The validated bridge config.
+        status_every: Seconds between status lines; 0 disables them.
+        log: Where log lines go.
+    """
+
+    def __init__(self, config: BridgeConfig, status_every: float = 5.0,
+                 log: TextIO | None = None) -> None:
+        super().__init__(config.scenario, config.swarm, int(config.scenario.scenario.seed),
+                         config.zenoh_config(), status_every=status_every, log=log)
+        self.config = config
+        self.core = BridgeCore(config)
+        self.keys = self.core.keys
+        self._cmd_pubs: list[zenoh.Publisher] = []
+        self._gids: list[bytes] = []
+        self._seq = [0] * self.core.n
+        self._ros_lock = threading.Lock()
+        self.core.on_twists = self.put_twists
+
+    def __enter__(self) -> BridgeService:
+        try:
+            self._session = zenoh.open(self._conf)
+        except Exception as exc:  # zenoh.ZError: endpoint in use, unreachable router, ...
+            raise LaunchError(f"cannot open the zenoh session: {exc}") from None
+        try:
+            self._declare_ros(self._session)
+            if not self.core.poses_seen.wait(self.config.pose_wait):
+                missing = [r.pose_topic for r in self.config.robots
+                           if not math.isfinite(self.core.pose_at[r.id])]
+                raise LaunchError(f"no pose within {self.config.pose_wait}s on: "
+                                  f"{', '.join(missing)}")
+            self._declare(self._session)
+        except BaseException:
+            self._session.close()
+            raise
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(10)
+        if self._session is not None:
+            self.send_zero()
+        super().__exit__(*exc)
+
+    # ---------------------------------------------------------------------------- ROS side
+    def _declare_ros(self, s: zenoh.Session) -> None:
+        zid = str(s.info.zid())
+        node = Node(self.config.domain, zid, 0, self.config.node)
+        held: list[Any] = [s.liveliness().declare_token(node.token())]
+        eid = 1
+        for r in self.config.robots:
+            pose_type = cdr.POSE_TYPES[r.pose_type]
+            self._cmd_pubs.append(s.declare_publisher(
+                topic_key(self.config.domain, r.cmd_topic, cdr.TWIST)))
+            self._gids.append(gid_of(zid, eid))
+            held.append(s.liveliness().declare_token(
+                node.endpoint_token(eid, "MP", r.cmd_topic, cdr.TWIST)))
+            held.append(s.declare_subscriber(
+                topic_key_any_hash(self.config.domain, r.pose_topic, pose_type),
+                self._guard("pose", self._on_pose(r.id))))
+            held.append(s.liveliness().declare_token(
+                node.endpoint_token(eid + 1, "MS", r.pose_topic, pose_type)))
+            eid += 2
+        self._held += held
+
+    def _on_pose(self, i: int) -> Any:
+        def take(sample: zenoh.Sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            try:
+                self.core.handle_pose(i, sample.payload.to_bytes(), time.monotonic())
+            except ProtocolError as exc:
+                self.counters.reject("pose", exc, str(sample.key_expr))
+                return
+            self.counters.count("poses")
+        return take
+
+    def put_twists(self, twists: NDArray[np.float64]) -> None:
+        """Puts one Twist per robot on its cmd_vel, with rmw_zenoh's attachment."""
+        with self._ros_lock:
+            for i, pub in enumerate(self._cmd_pubs):
+                self._seq[i] += 1
+                att = encode_attachment(self._seq[i], time.time_ns(), self._gids[i])
+                pub.put(cdr.encode_twist(*twists[i]), attachment=att)
+        self.counters.count("twists", len(self._cmd_pubs))
+
+    def send_zero(self) -> None:
+        """A zero Twist to every robot (on exit)."""
+        self.put_twists(np.zeros((self.core.n, 3)))
