@@ -47,13 +47,15 @@ def _rule(rule_id: str, messages: list[str], flows: list[str], keys: list[str]) 
             "key_exprs": keys}
 
 
-def acl_config(swarm: str, n: int, users: Users = Users()) -> dict:
+def acl_config(swarm: str, n: int, users: Users = Users(), by: str = "usernames") -> dict:
     """The ``access_control`` section for a swarm of robots ``0..n-1``.
 
     Args:
         swarm: The swarm name.
         n: The number of robots (ids 0..n-1), n >= 0.
         users: The user names.
+        by: What identifies a subject: ``usernames`` (user/password authentication) or
+            ``cert_common_names`` (mutual TLS; the certificate's CN is the user name).
 
     Returns:
         A JSON-able dict with ``enabled``, ``default_permission``, ``rules``, ``subjects``
@@ -62,6 +64,8 @@ def acl_config(swarm: str, n: int, users: Users = Users()) -> dict:
     """
     if isinstance(n, bool) or not isinstance(n, int) or n < 0:
         raise ValueError(f"n must be an int >= 0, got {n!r}")
+    if by not in ("usernames", "cert_common_names"):
+        raise ValueError(f"by must be usernames or cert_common_names, got {by!r}")
     k = Keys(swarm)
     rules = [
         _rule("world", list(ALL_MESSAGES), ["ingress", "egress"], [k.everything]),
@@ -71,8 +75,8 @@ def acl_config(swarm: str, n: int, users: Users = Users()) -> dict:
               ["ingress", "egress"], [k.info]),
         _rule("recorder-out", ["put", "delete", "liveliness_token"], ["egress"], [k.everything]),
     ]
-    subjects = [{"id": "world", "usernames": [users.world]},
-                {"id": "recorder", "usernames": [users.recorder]}]
+    subjects = [{"id": "world", by: [users.world]},
+                {"id": "recorder", by: [users.recorder]}]
     policies = [{"id": "world", "rules": ["world"], "subjects": ["world"]},
                 {"id": "recorder", "rules": ["recorder-in", "recorder-info", "recorder-out"],
                  "subjects": ["recorder"]}]
@@ -89,7 +93,7 @@ def acl_config(swarm: str, n: int, users: Users = Users()) -> dict:
             _rule(own[4], ["declare_queryable", "declare_subscriber"], ["egress"],
                   [k.sense(i), k.sense_all, k.info, k.cmd(i), k.cmd_all]),
         ]
-        subjects.append({"id": r, "usernames": [users.robot(i)]})
+        subjects.append({"id": r, by: [users.robot(i)]})
         policies.append({"id": r, "rules": own, "subjects": [r]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}

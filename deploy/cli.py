@@ -32,7 +32,8 @@ COMMANDS: dict[str, str] = {
     "audit": "recompute every recorded command with the TFA law and flag robots that deviate",
     "render": "draw an animation (GIF, or MP4 with ffmpeg) of a recording in the paper's style",
     "bridge": "replace the world by ROS 2 robots over rmw_zenoh: 'tfa bridge ros2 CONFIG'",
-    "router": "run a standalone Zenoh router (profiles local or secure; no zenohd needed)",
+    "router": "run a standalone Zenoh router (profiles local, secure or tls; no zenohd needed)",
+    "certs": "create a CA and per-process certificates (CN = robot id) for the tls profile",
 }
 
 

@@ -10,6 +10,8 @@ Rules:
 5. The ``secure`` profile: a client must name ``--user`` and ``--password-file``; a router
    needs its authentication and access-control sections (``extra``), which ``tfa router``
    builds with ``deploy.acl``.
+6. The ``tls`` profile: every process names ``--certs DIR`` (from ``tfa certs``) and its
+   identity ``--user NAME``, and uses ``DIR/ca.pem``, ``DIR/NAME.pem`` and ``DIR/NAME.key``.
 """
 
 from __future__ import annotations
@@ -61,6 +63,9 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, default_mode: str) -> N
                        help="user name for zenoh user/password authentication")
     group.add_argument("--password-file", type=Path, default=None, metavar="FILE",
                        help="file holding the password of --user (first line)")
+    group.add_argument("--certs", type=Path, default=None, metavar="DIR",
+                       help="tls profile: the folder of 'tfa certs' (--user names the "
+                            "certificate)")
 
 
 def read_password(path: Path) -> str:
@@ -74,11 +79,26 @@ def read_password(path: Path) -> str:
     return lines[0].strip()
 
 
+def _tls_paths(certs: Path | None, name: str | None) -> dict[str, str]:
+    """The tls section for identity ``name`` from a ``tfa certs`` folder (checked to exist)."""
+    if certs is None or name is None:
+        raise ConfigError("profile tls: give --certs DIR and --user NAME (the certificate)")
+    paths = {"root_ca_certificate": certs / "ca.pem", "connect_certificate": certs / f"{name}.pem",
+             "connect_private_key": certs / f"{name}.key"}
+    paths |= {"listen_certificate": paths["connect_certificate"],
+              "listen_private_key": paths["connect_private_key"]}
+    missing = sorted({str(p) for p in paths.values() if not p.is_file()})
+    if missing:
+        raise ConfigError(f"profile tls: missing {', '.join(missing)} (make them with tfa certs)")
+    return {k: str(p.resolve()) for k, p in paths.items()}
+
+
 def session_config(mode: str, listen: list[str] | None = None,
                    connect: list[str] | None = None, config_file: Path | None = None,
                    lease: float | None = None, profile: str = DEFAULT_PROFILE,
                    user: str | None = None, password: str | None = None,
-                   extra: dict[str, object] | None = None) -> zenoh.Config:
+                   extra: dict[str, object] | None = None,
+                   certs: Path | None = None) -> zenoh.Config:
     """Builds a zenoh config.
 
     Args:
@@ -92,6 +112,7 @@ def session_config(mode: str, listen: list[str] | None = None,
         password: The password of ``user``.
         extra: More config sections, path -> JSON value (e.g. ``{"access_control": {...}}``),
             inserted after the file and before the flags.
+        certs: The ``tfa certs`` folder (tls profile); ``user`` names the certificate.
 
     Raises:
         ConfigError: for an unknown mode or profile, a bad endpoint, an unreadable config file,
@@ -100,14 +121,17 @@ def session_config(mode: str, listen: list[str] | None = None,
     if mode not in MODES:
         raise ConfigError(f"zenoh mode must be one of {MODES}, got {mode!r}")
     base = config_file if config_file else profile_path(profile)
-    if (user is None) != (password is None):
+    if (user is None) != (password is None) and profile != "tls":
         raise ConfigError("--user and --password-file go together")
+    tls = _tls_paths(certs, user) if profile == "tls" and config_file is None else {}
     if profile == "secure" and config_file is None:
         if mode == "router" and not extra:
             raise ConfigError("profile secure: run the router with 'tfa router --profile secure'"
                               " (it adds the users and the access rules); others are clients")
         if mode != "router" and user is None:
             raise ConfigError("profile secure: give --user and --password-file")
+    if tls and mode == "router" and not extra:
+        raise ConfigError("profile tls: run the router with 'tfa router --profile tls'")
     try:
         conf = zenoh.Config.from_file(str(base))
     except Exception as exc:  # zenoh raises ZError with a message
@@ -121,7 +145,9 @@ def session_config(mode: str, listen: list[str] | None = None,
         conf.insert_json5("scouting/multicast/enabled", "false")
         for path, value in (extra or {}).items():
             conf.insert_json5(path, json.dumps(value))
-        if user is not None:
+        for path, value in tls.items():
+            conf.insert_json5(f"transport/link/tls/{path}", json.dumps(value))
+        if user is not None and password is not None:
             conf.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
             conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
         if listen:
@@ -140,7 +166,8 @@ def session_config(mode: str, listen: list[str] | None = None,
 
 
 def config_from_args(args: argparse.Namespace,
-                     extra: dict[str, object] | None = None) -> zenoh.Config:
+                     extra: dict[str, object] | None = None,
+                   certs: Path | None = None) -> zenoh.Config:
     """``session_config`` from the flags of ``add_zenoh_arguments``.
 
     Args:
@@ -150,4 +177,5 @@ def config_from_args(args: argparse.Namespace,
     password = read_password(password_file) if password_file is not None else None
     return session_config(args.mode, args.listen, args.connect, args.zenoh_config, args.lease,
                           profile=getattr(args, "profile", DEFAULT_PROFILE),
-                          user=getattr(args, "user", None), password=password, extra=extra)
+                          user=getattr(args, "user", None), password=password, extra=extra,
+                          certs=getattr(args, "certs", None))

@@ -5,6 +5,8 @@ Rules:
    until SIGINT or SIGTERM, then closed; exit code 0.
 2. ``--profile secure`` adds user/password authentication (``--users FILE``, a ``user:password``
    dictionary) and the swarm's access-control rules from ``deploy.acl`` (``--swarm``, ``--n``).
+   ``--profile tls`` adds the same rules keyed on certificate common names (``--certs DIR``;
+   the router's own certificate is ``DIR/router.pem`` unless ``--user`` names another).
 3. Prints exactly one ``READY router profile=<p> listen=<endpoints>`` line once the session is
    open.
 """
@@ -20,7 +22,7 @@ from deploy.zenoh_config import DEFAULT_ENDPOINT, add_zenoh_arguments, config_fr
 from protocol.errors import ConfigError
 from protocol.keys import check_swarm
 
-HELP = "run a standalone Zenoh router (profiles local or secure; no zenohd needed)"
+HELP = "run a standalone Zenoh router (profiles local, secure or tls; no zenohd needed)"
 EXAMPLE = ("  tfa router --listen tcp/0.0.0.0:7447\n"
            "  tfa router --profile secure --swarm default --n 20 --users users.txt "
            "--listen tcp/0.0.0.0:7447")
@@ -37,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(parser, "router")
 
 
-def _secure_extra(args: argparse.Namespace) -> dict[str, object]:
+def _secure_extra(args: argparse.Namespace, by: str = "usernames") -> dict[str, object]:
     from pathlib import Path
 
     from deploy.acl import acl_config
@@ -48,6 +50,8 @@ def _secure_extra(args: argparse.Namespace) -> dict[str, object]:
         raise ConfigError(f"--swarm: {exc}") from None
     if args.n is None or args.n < 0:
         raise ConfigError("profile secure: give --n (the number of robots, >= 0)")
+    if by == "cert_common_names":
+        return {"access_control": acl_config(args.swarm, args.n, by=by)}
     if args.users is None or not Path(args.users).is_file():
         raise ConfigError(f"profile secure: --users FILE must be a file, got {args.users!r}")
     return {"transport/auth/usrpwd/dictionary_file": str(Path(args.users).resolve()),
@@ -59,7 +63,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.mode != "router":
         raise ConfigError("tfa router runs in --mode router only")
-    extra = _secure_extra(args) if args.profile == "secure" else None
+    extra = None
+    if args.profile == "secure":
+        extra = _secure_extra(args)
+    elif args.profile == "tls":  # the router's own certificate is DIR/router.pem
+        args.user = args.user or "router"
+        extra = _secure_extra(args, "cert_common_names")
     conf = config_from_args(args, extra)
     listen = args.listen or [DEFAULT_ENDPOINT]
     stop = threading.Event()
