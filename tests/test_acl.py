@@ -9,6 +9,7 @@ fail.
 
 from __future__ import annotations
 
+import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -300,4 +301,4 @@ def test_without_rules_the_same_attacks_get_through() -> None:
             victim.put(KEYS.state, b"state")
             heard.wait(lambda xs: 1 in xs, 10, "a state at the attacker")
             del held
-        assert router.stop() == 0, router.output
+        assert router.stop(sig=signal.SIGTERM) == 0, router.output  # SIGTERM: also a clean 0

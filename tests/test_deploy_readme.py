@@ -1,0 +1,76 @@
+"""Every command of ``deploy/README.md``, run as written (on a free port, in a temp folder).
+
+Each ``## `profile` `` section's ``bash`` blocks are run line by line: ``tfa ...`` lines as real
+processes (router, world, agent and record waited for by their ``READY`` line, the others to
+exit 0), other lines by bash. Then the agent, recorder, world and router are stopped with
+SIGINT, and must exit 0 after the world applied the agent's commands and the recorder wrote.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from tests.procs import REPO, Proc, free_port
+
+README = REPO / "deploy" / "README.md"
+SERVING = ("router", "world", "agent", "record")
+
+
+def sections() -> dict[str, list[str]]:
+    """``profile -> command lines`` of the README's bash blocks, in order."""
+    out: dict[str, list[str]] = {}
+    for part in re.split(r"^## ", README.read_text(encoding="utf-8"), flags=re.M)[1:]:
+        name = re.match(r"`(\w+)`", part)
+        blocks = re.findall(r"```bash\n(.*?)```", part, flags=re.S)
+        if name and blocks:
+            out[name.group(1)] = [ln for b in blocks for ln in b.splitlines() if ln.strip()]
+    return out
+
+
+def test_readme_has_a_block_per_profile() -> None:
+    from deploy.zenoh_config import profiles
+
+    found = sections()
+    assert set(found) == set(profiles()), found.keys()
+    for lines in found.values():
+        assert {shlex.split(ln)[1] for ln in lines if ln.startswith("tfa ")} >= set(SERVING)
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("profile", sorted(sections()))
+def test_readme_commands_run(profile: str, tmp_path: Path) -> None:
+    port = free_port()
+    running: dict[str, Proc] = {}
+    try:
+        for line in sections()[profile]:
+            line = line.replace(":7447", f":{port}")
+            if not line.startswith("tfa "):
+                done = subprocess.run(["bash", "-c", line], cwd=tmp_path, capture_output=True,
+                                      text=True, timeout=60)
+                assert done.returncode == 0, (line, done.stderr)
+                continue
+            args = shlex.split(line)[1:]
+            proc = Proc(args, cwd=tmp_path)
+            if args[0] in SERVING:
+                running[args[0]] = proc
+                proc.wait_for(rf"^READY {args[0]}", 60)
+            else:
+                with proc:
+                    assert proc.wait(60) == 0, (line, proc.output)
+        procs = dict(running)
+        codes = {name: running.pop(name).stop() for name in ("agent", "record", "world",
+                                                              "router")}
+    finally:
+        for proc in reversed(list(running.values())):  # only after a failure above
+            proc.stop()
+    assert codes == dict.fromkeys(codes, 0), {n: procs[n].output for n in codes}
+    final = procs["world"].wait_for(r"^FINAL world stats=(.*)$", 5).group(1)
+    assert json.loads(final)["traffic"].get("commands", 0) >= 1, final  # the agent got through
+    written = procs["record"].wait_for(r"^FINAL record out=(\S+) messages=(\d+)", 5)
+    assert int(written.group(2)) > 0 and (tmp_path / written.group(1)).stat().st_size > 0
