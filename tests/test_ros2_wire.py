@@ -183,3 +183,15 @@ def test_stale_pose_and_gone_agent_get_zero_twist(tmp_path: Path) -> None:
     assert not got[-1].any()
     state = core.state()
     assert not state.vel.any() and state.pos.tolist() == [[0.0, 0.0], [1.0, 0.0]]
+
+
+def test_readme_worked_config_parses(tmp_path: Path) -> None:
+    """The three-TurtleBot config of deploy/bridges/README.md is valid as printed."""
+    text = (Path(__file__).resolve().parents[1] / "deploy/bridges/README.md").read_text()
+    blocks = re.findall(r"```toml\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 2, "README should hold the scenario and the bridge config"
+    (tmp_path / "lab3.toml").write_text(blocks[0], encoding="utf-8")
+    cfg = parse(blocks[1], "<README>", tmp_path)
+    assert [r.pose_topic for r in cfg.robots] == [f"/vrpn_mocap/tb{k}/pose" for k in (1, 2, 3)]
+    assert cfg.scenario.n == 3 and cfg.zenoh["mode"] == "client"
+    assert cfg.scenario.control.v_max <= cfg.drive.max_linear
