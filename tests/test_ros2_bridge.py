@@ -76,3 +76,67 @@ def test_config_file_is_valid(tmp_path: Path) -> None:
     (tmp_path / "contract.toml").write_text(SCENARIO, encoding="utf-8")
     cfg = parse(bridge_toml("tcp/127.0.0.1:1"), "<t>", tmp_path)
     assert [r.id for r in cfg.robots] == list(range(N)) and cfg.scenario.n == N
+
+
+@pytest.mark.integration
+def test_graph_tokens_and_zero_twist_on_exit(tmp_path: Path) -> None:
+    """The bridge shows in the ROS graph (node, MP and MS tokens, as ``ros2 topic list`` reads
+    them), moves a commanded robot, and on SIGINT leaves every robot's last Twist at zero.
+
+    The test's own session is the router, so it still hears the bridge's last puts.
+    """
+    import threading
+
+    import zenoh
+
+    from protocol import Command, Keys
+    from world.ros2 import cdr
+
+    (tmp_path / "contract.toml").write_text(SCENARIO, encoding="utf-8")
+    ep = endpoint(free_port())
+    cfg = tmp_path / "bridge.toml"
+    cfg.write_text(bridge_toml(ep).replace('mode = "router"', 'mode = "client"')
+                   .replace("listen = ", "connect = "), encoding="utf-8")
+    cond = threading.Condition()
+    last: dict[str, tuple[float, float, float]] = {}
+    moved: set[str] = set()
+
+    def on_twist(sample: zenoh.Sample) -> None:
+        robot = str(sample.key_expr).split("/")[1]
+        twist = cdr.decode_twist(sample.payload.to_bytes())
+        with cond:
+            last[robot] = twist
+            if any(twist):
+                moved.add(robot)
+            cond.notify_all()
+
+    with zenoh.open(session_config("router", listen=[ep])) as router:
+        sub = router.declare_subscriber("0/*/cmd_vel/geometry_msgs::msg::dds_::Twist_/*", on_twist)
+        with Proc([sys.executable, "-m", "tests.ros2_sim", str(cfg), "--connect", ep],
+                  raw=True) as sim, \
+             Proc(["bridge", "ros2", str(cfg), "--status-every", "0"]) as bridge:
+            sim.wait_for(r"^READY ros2_sim n=8")
+            bridge.wait_for(r"^READY bridge swarm=contract n=8 domain=0")
+            tokens = [str(r.ok.key_expr) for r in router.liveliness().get("@ros2_lv/0/**",
+                                                                          timeout=5.0)]
+            mine = [t for t in tokens if "/tfa_bridge" in t]
+            assert sum("/NN/" in t for t in mine) == 1, mine
+            assert sum("/MP/" in t and "%r3%cmd_vel/geometry_msgs::msg::dds_::Twist_/RIHS01_"
+                       in t for t in mine) == 1, mine
+            assert sum("/MS/" in t and "%r3%odom/nav_msgs::msg::dds_::Odometry_/" in t
+                       for t in mine) == 1, mine
+            keys = Keys("contract")
+            told = False
+            for seq in range(1, 200):  # a fresh command each round until r3 is told to move
+                router.put(keys.cmd(3), Command(id=3, seq=seq, t=0.0, vel=(0.5, 0.0)).encode())
+                with cond:
+                    if cond.wait_for(lambda: "r3" in moved, timeout=0.05):
+                        told = True
+                        break
+            assert told, "the bridge never sent r3 a moving Twist"
+            assert bridge.stop() == 0, bridge.output
+            with cond:
+                assert cond.wait_for(lambda: len(last) == 8 and not any(
+                    any(t) for t in last.values()), timeout=5.0), last
+            assert sim.stop() == 0, sim.output
+        sub.undeclare()
