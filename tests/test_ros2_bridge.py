@@ -39,13 +39,20 @@ def bridge_toml(listen: str, drive: str = "unicycle", pose_type: str = "Odometry
     return "\n".join(lines)
 
 
-@pytest.fixture(scope="module")
-def bridge_port(tmp_path_factory: pytest.TempPathFactory) -> Iterator[contract.ZenohPort]:
+#: (drive, pose type) of the robots behind the bridge: unicycles with Odometry (TurtleBot-like),
+#: holonomic robots under motion capture (PoseStamped, velocity by finite differences).
+ROBOTS = {"unicycle-odometry": ("unicycle", "Odometry"),
+          "holonomic-posestamped": ("holonomic", "PoseStamped")}
+
+
+@pytest.fixture(scope="module", params=list(ROBOTS))
+def bridge_port(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+                ) -> Iterator[contract.ZenohPort]:
     folder = tmp_path_factory.mktemp("ros2")
     (folder / "contract.toml").write_text(SCENARIO, encoding="utf-8")
     ep = endpoint(free_port())
     config = folder / "bridge.toml"
-    config.write_text(bridge_toml(ep), encoding="utf-8")
+    config.write_text(bridge_toml(ep, *ROBOTS[request.param]), encoding="utf-8")
     with Proc(["bridge", "ros2", str(config), "--status-every", "0"]) as bridge, \
          Proc([sys.executable, "-m", "tests.ros2_sim", str(config), "--connect", ep],
               raw=True) as sim:
