@@ -238,17 +238,21 @@ def test_impostor_queryable_gets_no_query(secure_swarm: tuple[str, Path]) -> Non
 @pytest.mark.integration
 def test_robot_hears_nothing_and_cannot_fake_a_token(secure_swarm: tuple[str, Path]) -> None:
     ep, _ = secure_swarm
-    heard, recorded = Inbox(), Inbox()
+    heard, recorded, payloads = Inbox(), Inbox(), Inbox()
     with _client(ep, "robot-0") as attacker, _client(ep, "robot-0") as faker, \
             _client(ep, "recorder") as recorder, _client(ep, "robot-1") as robot1:
         held = [attacker.declare_subscriber(KEYS.everything, lambda s: heard.add(s.key_expr)),
                 attacker.liveliness().declare_subscriber(KEYS.everything,
                                                           lambda s: heard.add(s.key_expr)),
                 recorder.declare_subscriber(KEYS.everything, lambda s: recorded.add(
-                    str(s.key_expr)))]
+                    str(s.key_expr))),
+                recorder.declare_subscriber(KEYS.everything, lambda s: payloads.add(
+                    s.payload.to_bytes()))]
         # Impersonating robot 1 from another session (a session hears its own token locally).
         token = faker.liveliness().declare_token(KEYS.alive(1))
         assert len(_sense(attacker, 0)) == 1 and len(_sense(faker, 0)) == 1  # barriers
+        for key in (KEYS.state, KEYS.served(0), KEYS.cmd(1)):  # posing as the world, robot 1
+            faker.put(key, b"forged by robot 0")
         robot1.put(KEYS.cmd(1), Command(id=1, seq=0, t=0.0, vel=(0.0, 0.0)).encode())
         recorded.wait(lambda xs: KEYS.cmd(1) in xs and KEYS.state in xs
                       and KEYS.cmd(2) in xs, 30, "robot 1's command, agent 2's and a state")
@@ -258,6 +262,7 @@ def test_robot_hears_nothing_and_cannot_fake_a_token(secure_swarm: tuple[str, Pa
         assert tokens == [KEYS.alive(2)]  # the real agent's, not the fake one
         del held, token
     assert heard.items == []
+    assert b"forged by robot 0" not in payloads.items
 
 
 @pytest.mark.integration
