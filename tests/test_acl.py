@@ -307,3 +307,25 @@ def test_without_rules_the_same_attacks_get_through() -> None:
             heard.wait(lambda xs: 1 in xs, 10, "a state at the attacker")
             del held
         assert router.stop(sig=signal.SIGTERM) == 0, router.output  # SIGTERM: also a clean 0
+
+
+@pytest.mark.integration
+def test_agents_token_comes_and_goes_through_the_rules(secure_swarm: tuple[str, Path]) -> None:
+    """A real agent's token and its removal pass the rules (the world tracks deaths by it)."""
+    ep, tmp = secure_swarm
+    events = Inbox()
+    with _client(ep, "recorder") as recorder, _client(ep, "world") as admin:
+        held = recorder.liveliness().declare_subscriber(
+            KEYS.alive(0), lambda s: events.add(s.kind == zenoh.SampleKind.PUT))
+        gone = _stats(admin)["gone"]
+        with Proc(["agent", "--id", "0", "--swarm", SWARM, "--profile", "secure",
+                   "--connect", ep, "--user", "robot-0", "--password-file",
+                   str(tmp / "robot-0.pw")]) as agent:
+            agent.wait_for(r"^READY agent id=0", 60)
+            events.wait(lambda xs: True in xs, 30, "agent 0's token")
+            assert agent.stop() == 0, agent.output
+        events.wait(lambda xs: xs[-1] is False, 30, "agent 0's token going away")
+        deadline = time.monotonic() + 10
+        while _stats(admin)["gone"] <= gone:  # the world saw it too (a query per round)
+            assert time.monotonic() < deadline, "the world never saw agent 0 go"
+        del held
