@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
@@ -105,6 +106,10 @@ class Agent:
         self.params: Params | None = None
         self.ready = False
         self.holding = False
+        #: Sense replies this agent refused, by reason: a ``ProtocolError`` reason of the
+        #: decoder, ``error-reply`` (the world answered with an error), ``not-mine`` (a valid
+        #: reply for another robot or another seq). Only the loop's thread writes it.
+        self.rejected: Counter[str] = Counter()
 
     def __enter__(self) -> Agent:
         rid = self.options.robot_id
@@ -172,13 +177,16 @@ class Agent:
         try:
             for reply in querier.get(payload=request):
                 if reply.ok is None:
+                    self.rejected["error-reply"] += 1
                     continue
                 try:
                     sensed = SenseReply.decode(reply.ok.payload.to_bytes())
-                except ProtocolError:
+                except ProtocolError as exc:
+                    self.rejected[exc.reason] += 1
                     continue
                 if sensed.id == rid and sensed.seq == seq:
                     return sensed
+                self.rejected["not-mine"] += 1
         except Exception:  # zenoh errors (session closing, no route): the world is not there
             return None
         return None

@@ -69,11 +69,12 @@ def run(args: argparse.Namespace) -> int:
     if log is not None:
         if args.timing is not None:
             report = {"id": args.robot_id, "rate_hz": 1.0 / log.period,
-                      **log.summary(raw=True)}
+                      **log.summary(raw=True), "rejected": dict(agent.rejected)}
             try:
                 args.timing.write_text(json.dumps(report), encoding="utf-8")
             except OSError as exc:
                 raise ConfigError(f"cannot write --timing {args.timing}: {exc.strerror}") from None
         if args.report_timing:
-            print(json.dumps({"id": args.robot_id, **log.summary()}), file=sys.stderr)
+            print(json.dumps({"id": args.robot_id, **log.summary(),
+                              "rejected": dict(agent.rejected)}), file=sys.stderr)
     return 0

@@ -1,0 +1,198 @@
+"""Seeded hostile payloads for the world's and the agents' inputs (pure: no I/O, no clock).
+
+Rules:
+1. ``generate(seed, count, message, key_ids)`` yields ``Hostile`` items: the robot id of the key
+   the payload goes to, the bytes, and the kind of damage. The same seed gives the same items.
+2. Every item is invalid for a receiver of ``message`` on that key: the decoder rejects it, or
+   its id is not the key's (``wrong-id``). ``expected_reason`` says why, with the protocol's own
+   decoders, so a test can compare a receiver's counts with what was sent.
+3. Kinds: random bytes, truncated msgpack, wrong types, NaN and inf, huge arrays, unknown
+   versions, oversized messages (rare: > ``MAX_MESSAGE_BYTES``), unknown and missing fields,
+   out-of-range numbers, a wrong type tag, not a map, and ids that are not the key's.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from protocol.errors import ProtocolError
+from protocol.messages import MAX_MESSAGE_BYTES, MAX_SENSED, Command, SenseReply, SenseRequest
+
+#: The message a receiver expects on each input, by name.
+MESSAGES: dict[str, type] = {"command": Command, "sense_request": SenseRequest,
+                             "sense_reply": SenseReply}
+#: Values wrong for every field of every message (no field is null, a map, bytes or a string
+#: other than the type tag).
+WRONG_VALUES: tuple[Any, ...] = (None, "x", {"k": 1}, b"\x00", "")
+NOT_FINITE = (math.nan, math.inf, -math.inf)
+#: One oversized payload per this many items (each is ~1 MiB on the wire).
+OVERSIZED_EVERY = 5000
+
+
+@dataclass(frozen=True)
+class Hostile:
+    """One hostile payload.
+
+    Attributes:
+        key_id: The robot id of the key it is sent on (``.../cmd/<id>``, ``.../sense/<id>``).
+        payload: The bytes.
+        kind: What is wrong with it (one of ``KINDS`` or ``oversized``).
+    """
+
+    key_id: int
+    payload: bytes
+    kind: str
+
+
+def _pack(obj: Any) -> bytes:
+    return msgpack.packb(obj, use_bin_type=True)
+
+
+def valid_map(message: str, rid: int, seq: int) -> dict[str, Any]:
+    """A valid wire map of ``message`` for robot ``rid`` (the base that kinds damage)."""
+    if message == "command":
+        msg: Any = Command(id=rid, seq=seq, t=1.0, vel=(0.5, -0.25))
+    elif message == "sense_request":
+        msg = SenseRequest(id=rid, seq=seq, t=1.0)
+    else:
+        msg = SenseReply(id=rid, seq=seq, t=1.0, neighbours=np.array([[1.0, 2.0]]),
+                         obstacles=np.zeros((0, 2)), target=(3.0, 4.0))
+    return {"type": message, "v": 1, **msg.to_map()}
+
+
+def _fields(base: dict[str, Any]) -> list[str]:
+    """The required fields of the base's message (an optional one may be null or absent)."""
+    return list(MESSAGES[base["type"]].REQUIRED)
+
+
+def _random_bytes(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
+    return rng.bytes(int(rng.integers(0, 96)))
+
+
+def _truncated(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
+    whole = _pack(base)
+    return whole[: int(rng.integers(0, len(whole)))]
+
+
+def _wrong_type(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
+    field = _fields(base)[int(rng.integers(len(_fields(base))))]
+    return _pack({**base, field: WRONG_VALUES[int(rng.integers(len(WRONG_VALUES)))]})
+
+
+def _not_finite(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
+    bad = NOT_FINITE[int(rng.integers(3))]
+    if "vel" in base and rng.random() < 0.5:
+        vel = list(base["vel"])
+        vel[int(rng.integers(2))] = bad
+        return _pack({**base, "vel": vel})
+    if "neighbours" in base and rng.random() < 0.5:
+        return _pack({**base, "neighbours": np.array([[bad, 1.0]], "<f8").tobytes()})
+    return _pack({**base, "t": bad})
+
+
+def _huge_array(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
+    size = int(rng.integers(3, 2_000))
+    if "neighbours" in base and rng.random() < 0.5:  # more rows than a reply may carry
+        rows = MAX_SENSED + int(rng.integers(1, 100))
+        return _pack({**base, "neighbours": np.zeros((rows, 2), "<f8").tobytes()})
+    field = "vel" if "vel" in base else ("target" if "target" in base else "t")
+    return _pack({**base, field: [0.0] * size})
+
+
+def _unknown_version(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
+    version = int(rng.choice([0, 2, 3, 255, -1, 2**40]))
+    return _pack({**base, "v": version})
+
+
+def _unknown_field(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
+    return _pack({**base, f"extra{int(rng.integers(100))}": 1})
+
+
+def _missing_field(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
+    drop = _fields(base)[int(rng.integers(len(_fields(base))))]
+    return _pack({k: val for k, val in base.items() if k != drop})
+
+
+def _out_of_range(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
+    choice = int(rng.integers(3))
+    if choice == 0:
+        return _pack({**base, "seq": -int(rng.integers(1, 1000))})
+    if choice == 1 and "vel" in base:
+        return _pack({**base, "vel": [float(rng.uniform(1e4, 1e300)), 0.0]})
+    return _pack({**base, "t": float(rng.uniform(1e13, 1e300))})
+
+
+def _wrong_tag(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
+    tags = [m for m in ("command", "sense_request", "sense_reply", "world_state", "nope")
+            if m != base["type"]]
+    return _pack({**base, "type": tags[int(rng.integers(len(tags)))]})
+
+
+def _not_a_map(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
+    values = [list(base.values()), int(rng.integers(-2**31, 2**31)), "command", 1.5, None]
+    return _pack(values[int(rng.integers(len(values)))])
+
+
+def _wrong_id(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
+    other = int(rng.integers(0, 1000))
+    other = other if other != rid else other + 1
+    return _pack({**base, "id": other})
+
+
+KINDS: dict[str, Callable[[np.random.Generator, dict[str, Any], int], bytes]] = {
+    "random-bytes": _random_bytes, "truncated": _truncated, "wrong-type": _wrong_type,
+    "not-finite": _not_finite, "huge-array": _huge_array, "unknown-version": _unknown_version,
+    "unknown-field": _unknown_field, "missing-field": _missing_field,
+    "out-of-range": _out_of_range, "wrong-tag": _wrong_tag, "not-a-map": _not_a_map,
+    "wrong-id": _wrong_id,
+}
+
+
+def oversized(rng: np.random.Generator, base: dict[str, Any]) -> bytes:
+    """A well-formed map padded past ``MAX_MESSAGE_BYTES``."""
+    pad = int(rng.integers(1, 4096))
+    return _pack({**base, "pad": b"\x00" * (MAX_MESSAGE_BYTES + pad)})
+
+
+def generate(seed: int, count: int, message: str, key_ids: Sequence[int]) -> Iterator[Hostile]:
+    """Yields ``count`` hostile payloads for receivers of ``message``.
+
+    Args:
+        seed: Seed of the generator (``numpy.random.default_rng``).
+        count: How many to yield.
+        message: ``command``, ``sense_request`` or ``sense_reply``.
+        key_ids: Robot ids of the keys to spread them over (picked uniformly).
+    """
+    if message not in MESSAGES:
+        raise ValueError(f"message must be one of {sorted(MESSAGES)}, got {message!r}")
+    rng = np.random.default_rng(seed)
+    names = list(KINDS)
+    ids = list(key_ids)
+    for k in range(count):
+        rid = ids[int(rng.integers(len(ids)))]
+        base = valid_map(message, rid, k + 1)
+        if k % OVERSIZED_EVERY == OVERSIZED_EVERY - 1:
+            yield Hostile(rid, oversized(rng, base), "oversized")
+            continue
+        kind = names[int(rng.integers(len(names)))]
+        yield Hostile(rid, KINDS[kind](rng, base, rid), kind)
+
+
+def expected_reason(message: str, item: Hostile) -> str | None:
+    """Why a receiver of ``message`` on ``item.key_id``'s key rejects ``item``, or None.
+
+    The reason is the decoder's ``ProtocolError.reason``, or ``id-mismatch`` for a valid
+    message whose id is not the key's. None means the payload would be accepted (a bug in the
+    generator: the tests assert it never happens).
+    """
+    try:
+        decoded = MESSAGES[message].decode(item.payload)
+    except ProtocolError as exc:
+        return exc.reason
+    return "id-mismatch" if decoded.id != item.key_id else None
