@@ -40,10 +40,10 @@ QUERIES = 10_000                  # of which sense queries (the rest: command pu
 WARMUP = 0.2                      # share of both sent before the first RSS reading
 #: RSS growth allowed from the end of the warm-up (20% of the payloads, every kind, oversized
 #: ones included) to the end of the flood (the other 80 000). The world keeps nothing per
-#: message (fixed counters, one latest command per robot). The warm-up grows RSS by ~27 MB
-#: here (Zenoh buffer pools and allocator arenas sized by the ~1 MiB oversized messages); later
-#: rounds of the same mix stay within ~1 MB of each other. A leak of 200 bytes per message
-#: would add 16 MB over the 80 000, so this bound catches it.
+#: message (fixed counters, one latest command per robot). The first 20 000 grow RSS by ~25 MB
+#: here (Zenoh buffer pools and allocator arenas, sized by the ~1 MiB oversized messages); the
+#: 80 000 after them added 2-8 MB in repeated runs, and rounds of 33 000 in a row added 0.1,
+#: 0.2, 2.3 MB (no trend). A leak of 150 bytes per message would add 12 MB over the 80 000.
 RSS_BOUND_MB = 12.0
 
 
