@@ -5,8 +5,10 @@ kinematic unicycles publishing Odometry and taking Twist on rmw_zenoh keys), and
 ``ZenohPort`` client. The contract scenario is ``tests.test_world_contract.SCENARIO``.
 
 Tolerance: the bridge samples real(istic) poses, published every 10 ms by another process, so a
-position in a state is up to one pose period plus transport latency old; the port's tolerance is
-``TOLERANCE`` units (robots move at most 2 units/s), not the simulators' 1e-9.
+position in a state is up to one pose period plus transport and scheduling latency old; the
+port's tolerance is ``TOLERANCE`` units, i.e. 50 ms of latency at the contract's 2 units/s (on
+this shared 2-core machine 0.06 units failed about 1 run in 6 with two busy loops beside it),
+not the simulators' 1e-9.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from tests import world_contract as contract
 from tests.procs import Proc, endpoint, free_port
 from tests.test_world_contract import SCENARIO
 
-TOLERANCE = 0.06
+TOLERANCE = 0.1
 N = 8
 
 
@@ -30,8 +32,8 @@ def bridge_toml(listen: str, drive: str = "unicycle", pose_type: str = "Odometry
     lines = ['[bridge]', 'swarm = "contract"', 'scenario = "contract.toml"',
              'stale_after = 0.5', 'pose_wait = 30.0', '',
              '[zenoh]', 'mode = "router"', f'listen = ["{listen}"]', '',
-             '[drive]', 'max_linear = 2.5', 'max_angular = 6.0', 'k_turn = 8.0',
-             'align_angle = 0.1', '']
+             '[drive]', 'max_linear = 2.5', 'max_angular = 8.0', 'k_turn = 8.0',
+             'align_angle = 0.3', '']
     for i in range(N):
         lines += ['[[robots]]', f'id = {i}', f'pose_topic = "/r{i}/odom"',
                   f'pose_type = "{pose_type}"', f'cmd_topic = "/r{i}/cmd_vel"',

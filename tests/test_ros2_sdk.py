@@ -95,7 +95,7 @@ def test_sdk_pose_in_twist_out(registry: object, bridge: tuple[Proc, str]) -> No
             cond.notify_all()
 
     stop = threading.Event()
-    pub = sub = None
+    pub = sub = streamer = None
     try:
         # Definitions come from the registry (the .msg files above), nested types included.
         pub = ROS2Publisher("/mocap/r0/pose", cdr.POSE_STAMPED, node_name="mocap",
@@ -136,6 +136,8 @@ def test_sdk_pose_in_twist_out(registry: object, bridge: tuple[Proc, str]) -> No
         assert vx == pytest.approx(0.5, abs=1e-12) and abs(vy) < 1e-12 and wz == 0.0
     finally:
         stop.set()
+        if streamer is not None:
+            streamer.join(5)  # no publish may race the publisher's close
         for end in (pub, sub):
             if end is not None:
                 end.close()

@@ -10,8 +10,9 @@ Rules:
    robot does, not what it was told.
 3. Each tick the applied compass velocity (speed limit, command watchdog, gone agent, and a pose
    older than ``stale_after`` all give zero) becomes a body-frame Twist (``world.ros2.drive``)
-   put on the robot's ``cmd_vel`` with rmw_zenoh's attachment. Leaving the service puts a zero
-   Twist to every robot before the session closes.
+   put on the robot's ``cmd_vel`` with rmw_zenoh's attachment (express: not batched). Leaving
+   the service puts a zero Twist to every robot, three times 50 ms apart, before the session
+   closes.
 4. ROS names, tokens and attachments come from ``world.ros2.keys``; CDR from ``world.ros2.cdr``.
    The bridge declares a node token and one MP/MS token per topic so ROS tools see it.
 5. The bridge is ready only once every robot has sent a pose (``pose_wait`` seconds at most);
@@ -166,8 +167,8 @@ class BridgeService(WorldService):
         eid = 1
         for r in self.config.robots:
             pose_type = cdr.POSE_TYPES[r.pose_type]
-            self._cmd_pubs.append(s.declare_publisher(
-                topic_key(self.config.domain, r.cmd_topic, cdr.TWIST)))
+            self._cmd_pubs.append(s.declare_publisher(  # express: no batching delay
+                topic_key(self.config.domain, r.cmd_topic, cdr.TWIST), express=True))
             self._gids.append(gid_of(zid, eid))
             held.append(s.liveliness().declare_token(
                 node.endpoint_token(eid, "MP", r.cmd_topic, cdr.TWIST)))
@@ -200,6 +201,10 @@ class BridgeService(WorldService):
                 pub.put(cdr.encode_twist(*twists[i]), attachment=att)
         self.counters.count("twists", len(self._cmd_pubs))
 
-    def send_zero(self) -> None:
-        """A zero Twist to every robot (on exit)."""
-        self.put_twists(np.zeros((self.core.n, 3)))
+    def send_zero(self, rounds: int = 3, gap: float = 0.05) -> None:
+        """A zero Twist to every robot, ``rounds`` times ``gap`` s apart (on exit): the last
+        word a robot hears must be stop, even if one put is lost as the session closes."""
+        for k in range(rounds):
+            self.put_twists(np.zeros((self.core.n, 3)))
+            if k + 1 < rounds:
+                time.sleep(gap)
