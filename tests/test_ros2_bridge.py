@@ -22,7 +22,14 @@ import pytest
 from deploy.zenoh_config import session_config
 from tests import world_contract as contract
 from tests.procs import Proc, endpoint, free_port
-from tests.test_world_contract import SCENARIO
+from tests.test_world_contract import SCENARIO as WORLD_SCENARIO
+
+#: The contract scenario with a 2 s command watchdog: a contract check sends one command and
+#: waits for the body to move with it; a unicycle first turns in place (up to ~0.6 s, longer
+#: when this shared machine stalls its processes), and with 1 s it sometimes had too little of
+#: the watchdog left to be seen moving.
+assert "watchdog = 1.0" in WORLD_SCENARIO
+SCENARIO = WORLD_SCENARIO.replace("watchdog = 1.0", "watchdog = 2.0")
 
 TOLERANCE = 0.1
 N = 8
