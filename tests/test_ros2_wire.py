@@ -1,7 +1,8 @@
 """Wire compatibility of the ROS 2 bridge, and its pure parts.
 
 No ROS 2 installation runs here (the live interop with zenoh-ros2-sdk, an rmw_zenoh client we
-did not write, is ``tests/test_ros2_sdk.py``); this file checks compatibility against (a) the key, token and type-hash strings that rmw_zenoh's ``docs/design.md``
+did not write, is ``tests/test_ros2_sdk.py``); this file checks compatibility against (a) the
+key, token and type-hash strings that rmw_zenoh's ``docs/design.md``
 documents for the ``demo_nodes_cpp`` talker/listener, (b) its documented attachment layout, and
 zenoh-ext's own serialiser (``zenoh.ext.z_serialize``), and (c) CDR byte vectors: the XCDR1
 little-endian layout of a Twist, and messages built and serialised by rosbags' own API.
