@@ -76,6 +76,7 @@ class WorldService:
         except Exception as exc:  # zenoh.ZError: endpoint in use, unreachable router, ...
             raise LaunchError(f"cannot open the zenoh session: {exc}") from None
         try:
+            self._prepare(self._session)
             self._declare(self._session)
         except BaseException:
             self._session.close()
@@ -87,6 +88,8 @@ class WorldService:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(10)
+        if self._session is not None:
+            self._before_close()
         self.write_snapshot()
         if self._session is not None:
             self._held.clear()
@@ -100,6 +103,14 @@ class WorldService:
     def wait(self, timeout: float | None = None) -> bool:
         """Blocks until ``stop`` was called (or ``timeout``); returns True if stopped."""
         return self._stop.wait(timeout)
+
+    def _prepare(self, s: zenoh.Session) -> None:
+        """Hook: runs on the open session before the protocol is declared (bridges wait for
+        their robots here). The world service needs nothing."""
+
+    def _before_close(self) -> None:
+        """Hook: runs after the physics loop stopped, before the session closes (bridges
+        send their robots a last zero command here). The world service needs nothing."""
 
     def _declare(self, s: zenoh.Session) -> None:
         k = self.keys

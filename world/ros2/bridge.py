@@ -132,32 +132,18 @@ class BridgeService(WorldService):
         self._ros_lock = threading.Lock()
         self.core.on_twists = self.put_twists
 
-    def __enter__(self) -> BridgeService:
-        try:
-            self._session = zenoh.open(self._conf)
-        except Exception as exc:  # zenoh.ZError: endpoint in use, unreachable router, ...
-            raise LaunchError(f"cannot open the zenoh session: {exc}") from None
-        try:
-            self._declare_ros(self._session)
-            if not self.core.poses_seen.wait(self.config.pose_wait):
-                missing = [r.pose_topic for r in self.config.robots
-                           if not math.isfinite(self.core.pose_at[r.id])]
-                raise LaunchError(f"no pose within {self.config.pose_wait}s on: "
-                                  f"{', '.join(missing)}")
-            self._declare(self._session)
-        except BaseException:
-            self._session.close()
-            raise
-        self._thread.start()
-        return self
+    def _prepare(self, s: zenoh.Session) -> None:
+        """Declares the ROS side, then waits for every robot's first pose (the world's
+        protocol is declared only once every body has a position)."""
+        self._declare_ros(s)
+        if not self.core.poses_seen.wait(self.config.pose_wait):
+            missing = [r.pose_topic for r in self.config.robots
+                       if not math.isfinite(self.core.pose_at[r.id])]
+            raise LaunchError(f"no pose within {self.config.pose_wait}s on: "
+                              f"{', '.join(missing)}")
 
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(10)
-        if self._session is not None:
-            self.send_zero()
-        super().__exit__(*exc)
+    def _before_close(self) -> None:
+        self.send_zero()  # physics has stopped: nothing can overwrite the last zero Twist
 
     # ---------------------------------------------------------------------------- ROS side
     def _declare_ros(self, s: zenoh.Session) -> None:
