@@ -13,6 +13,7 @@ import sys
 import threading
 from pathlib import Path
 
+from deploy.cli_args import add_swarm_argument
 from deploy.zenoh_config import add_zenoh_arguments, config_from_args
 
 HELP = "run one robot as its own process: sense, decide (TFA), command"
@@ -23,7 +24,7 @@ EXAMPLE = ("  tfa agent --id 3 --swarm default --connect tcp/127.0.0.1:7447\n"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--id", type=int, required=True, dest="robot_id",
                         help="robot id (non-negative integer)")
-    parser.add_argument("--swarm", default="default", help="swarm name (default: default)")
+    add_swarm_argument(parser)
     parser.add_argument("--scenario", default=None, metavar="FILE_OR_NAME",
                         help="read control parameters from this scenario instead of the world's")
     parser.add_argument("--seed", type=int, default=0,

@@ -12,6 +12,7 @@ import sys
 import threading
 from pathlib import Path
 
+from deploy.cli_args import add_swarm_argument
 from deploy.foxglove_live import add_live_argument
 from deploy.zenoh_config import add_zenoh_arguments, config_from_args
 
@@ -22,7 +23,7 @@ EXAMPLE = "  tfa record --out run.mcap --swarm default --connect tcp/127.0.0.1:7
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, metavar="FILE",
                         help="the MCAP file to write (overwritten)")
-    parser.add_argument("--swarm", default="default", help="swarm name (default: default)")
+    add_swarm_argument(parser)
     add_live_argument(parser)
     add_zenoh_arguments(parser, "client")
 
@@ -30,12 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from deploy.recorder import Recorder
     from protocol.errors import ConfigError
-    from protocol.keys import check_swarm
 
-    try:
-        check_swarm(args.swarm)
-    except Exception as exc:
-        raise ConfigError(f"--swarm: {exc}") from None
     if not args.out.parent.is_dir():
         raise ConfigError(f"--out {args.out}: folder {args.out.parent} does not exist")
     stop = threading.Event()

@@ -13,6 +13,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from deploy.cli_args import swarm_name
 from deploy.zenoh_config import add_zenoh_arguments, config_from_args
 
 HELP = "re-publish a recording over Zenoh at the recorded pace"
@@ -24,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recording", type=Path, help="the MCAP file to replay")
     parser.add_argument("--speed", type=float, default=1.0,
                         help="replay speed factor (default 1; 'inf' for no pacing)")
-    parser.add_argument("--swarm", default=None, metavar="NAME",
+    parser.add_argument("--swarm", default=None, type=swarm_name, metavar="NAME",
                         help="publish under tfa/NAME/... instead of the recorded swarm")
     parser.add_argument("--wait-subscribers", type=float, default=0.0, metavar="SECONDS",
                         help="wait up to SECONDS for a subscriber of the first key before "

@@ -18,9 +18,9 @@ import signal
 import threading
 from types import FrameType
 
+from deploy.cli_args import swarm_name
 from deploy.zenoh_config import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
 from protocol.errors import ConfigError
-from protocol.keys import check_swarm
 
 HELP = "run a standalone Zenoh router (profiles local, secure or tls; no zenohd needed)"
 EXAMPLE = ("  tfa router --listen tcp/0.0.0.0:7447\n"
@@ -29,7 +29,7 @@ EXAMPLE = ("  tfa router --listen tcp/0.0.0.0:7447\n"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--swarm", default="default",
+    parser.add_argument("--swarm", default="default", type=swarm_name,
                         help="swarm whose access rules the secure profile enforces")
     parser.add_argument("--n", type=int, default=None,
                         help="number of robots (ids 0..n-1) the secure profile admits")
@@ -44,10 +44,6 @@ def _secure_extra(args: argparse.Namespace, by: str = "usernames") -> dict[str, 
 
     from deploy.acl import acl_config
 
-    try:
-        check_swarm(args.swarm)
-    except Exception as exc:
-        raise ConfigError(f"--swarm: {exc}") from None
     if args.n is None or args.n < 0:
         raise ConfigError("profile secure: give --n (the number of robots, >= 0)")
     if by == "cert_common_names":

@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from deploy.cli_args import add_overrides_argument
 from deploy.foxglove_live import add_live_argument
 from deploy.recording import McapRecorder
 from deploy.scenario import load
@@ -42,8 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n", type=int, default=None, help="number of robots (scenario.n)")
     parser.add_argument("--duration", type=float, default=None,
                         help="simulated seconds (scenario.duration)")
-    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        dest="overrides", help="override a scenario value (repeatable)")
+    add_overrides_argument(parser)
     parser.add_argument("--record-every", type=int, default=1, metavar="K",
                         help="record every K-th tick (and always the first and last)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")

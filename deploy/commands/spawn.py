@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+from deploy.cli_args import add_swarm_argument
 from deploy.foxglove_live import add_live_argument
 
 HELP = "start a world, N agents and a recorder from a scenario (the main job)"
@@ -30,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="record everything to this MCAP file")
     parser.add_argument("--seed", type=int, default=None, help="run seed")
     parser.add_argument("--port", type=int, default=7447, help="world router port on 127.0.0.1")
-    parser.add_argument("--swarm", default="default", help="swarm name (default: default)")
+    add_swarm_argument(parser)
     parser.add_argument("--logs", type=Path, default=None, metavar="DIR",
                         help="keep every agent's output in DIR (default: a temporary folder, "
                              "kept only if something failed)")

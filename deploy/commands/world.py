@@ -19,9 +19,9 @@ from pathlib import Path
 from types import FrameType
 
 from deploy import scenario as scenarios
+from deploy.cli_args import add_overrides_argument, add_swarm_argument
 from deploy.zenoh_config import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
 from protocol.errors import ConfigError
-from protocol.keys import check_swarm
 
 HELP = "run the world service (ground truth, sensing, physics) over Zenoh"
 EXAMPLE = ("  tfa world flock20                       # router on tcp/127.0.0.1:7447\n"
@@ -31,13 +31,12 @@ EXAMPLE = ("  tfa world flock20                       # router on tcp/127.0.0.1:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", nargs="?", default="flock20",
                         help="scenario name or .toml path (default: flock20)")
-    parser.add_argument("--swarm", default="default", help="swarm name (default: default)")
+    add_swarm_argument(parser)
     parser.add_argument("--n", type=int, default=None, help="number of robots (default: the "
                                                              "scenario's scenario.n)")
     parser.add_argument("--seed", type=int, default=None,
                         help="seed of start positions and sensor model (default: scenario.seed)")
-    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        dest="overrides", help="override a scenario value (repeatable)")
+    add_overrides_argument(parser)
     parser.add_argument("--status-every", type=float, default=5.0, metavar="SECONDS",
                         help="seconds between status log lines on stderr; 0 = none")
     parser.add_argument("--snapshot", type=Path, default=None, metavar="FILE",
@@ -51,10 +50,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from world.service import WorldService  # heavy imports only once the flags are fine
 
-    try:
-        check_swarm(args.swarm)
-    except Exception as exc:
-        raise ConfigError(f"--swarm: {exc}") from None
     overrides = list(args.overrides)
     if args.n is not None:
         overrides.append(f"scenario.n={args.n}")
