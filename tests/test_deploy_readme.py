@@ -91,8 +91,9 @@ def test_readme_commands_run(profile: str, tmp_path: Path) -> None:
 
 
 def _wait_for_traffic(record_args: list[str], cwd: Path) -> None:
-    """Opens a session with the recorder's own flags; waits for agent 0's command and its
-    sense exchange (the world publishes those only while a recorder listens)."""
+    """Opens a session with the recorder's own flags; waits for agent 0's command, its sense
+    exchange (the world publishes those only while a recorder listens) and a world state:
+    every topic the test then looks for in the recording."""
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     args = parser.parse_args(record_args[1:])
@@ -109,8 +110,8 @@ def _wait_for_traffic(record_args: list[str], cwd: Path) -> None:
             cond.notify_all()
 
     with zenoh.open(config_from_args(args)) as session:
-        held = [session.declare_subscriber(keys.cmd(0), on_sample),
-                session.declare_subscriber(keys.served(0), on_sample)]
+        wanted = {keys.cmd(0), keys.served(0), keys.state}
+        held = [session.declare_subscriber(key, on_sample) for key in wanted]
         with cond:
-            assert cond.wait_for(lambda: {keys.cmd(0), keys.served(0)} <= seen, 30), seen
+            assert cond.wait_for(lambda: wanted <= seen, 30), seen
         del held
