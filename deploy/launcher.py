@@ -1,18 +1,27 @@
-"""Starts and stops the processes of one swarm: a world, an optional recorder, N agents.
+"""Starts and stops the processes of one swarm: a world, an optional recorder, N agents, and
+under the ``secure`` and ``tls`` profiles the router they all connect to.
 
 Rules:
 1. Each part is its own OS process in its own process group (``start_new_session``), started
    as ``python -m deploy.child <command> ...`` (``tfa <command>`` that gets SIGTERM if the
    launcher dies, even by SIGKILL) with the launcher's interpreter.
-2. Readiness comes from signals, never sleeps: the world's ``READY world`` line, then the
-   launcher's own Zenoh client sees the world's liveliness token, the recorder's ``READY record``
-   line, and one ``Keys.alive(id)`` token per agent; all within a start-up timeout.
+2. Readiness comes from signals, never sleeps: the router's ``READY router`` line (secure,
+   tls), the world's ``READY world`` line, then the launcher's own Zenoh client sees the world's
+   liveliness token, the recorder's ``READY record`` line, and one ``Keys.alive(id)`` token per
+   agent; all within a start-up timeout.
 3. All or nothing: if any part fails to start (bad scenario, port in use, a process exits
    early, the timeout passes), everything already started is stopped and ``LaunchError`` names
    what failed, with its last lines of output.
 4. Stopping: SIGINT to every process group (agents, then world, then recorder, so the recording
-   sees the tokens vanish), a bounded wait, SIGKILL as the fallback; every exit code is kept.
-5. Knows nothing of the control law; it only starts, watches and stops processes.
+   sees the tokens vanish, then the router), a bounded wait, SIGKILL as the fallback; every exit
+   code is kept.
+5. Under ``secure`` and ``tls`` (``deploy.credentials``) the world is a client of a ``tfa router``
+   started first, and every part, the launcher's own session too, has its own identity: the
+   world ``world``, the recorder ``recorder``, agent i ``robot-<i>``. The launcher's session
+   uses ``recorder``, the least-privileged identity its liveliness and status subscribers pass
+   (``deploy.acl``: it may subscribe, query ``world/info``, and publish nothing). A temporary
+   credentials folder is removed after a clean stop or a failed start-up.
+6. Knows nothing of the control law; it only starts, watches and stops processes.
 """
 
 from __future__ import annotations
@@ -21,14 +30,12 @@ import contextlib
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -36,13 +43,13 @@ from typing import Any
 import zenoh
 
 from deploy.child import PARENT_ENV
+from deploy.credentials import Credentials
+from deploy.credentials import endpoint as profile_endpoint
+from deploy.launch_part import Part, port_free
 from deploy.scenario import Scenario, load
-from deploy.zenoh_config import session_config
 from protocol.errors import LaunchError, TfaError
 from protocol.keys import Keys
 
-#: Lines of output kept per process for error messages.
-TAIL = 40
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -54,7 +61,7 @@ class SwarmSpec:
         scenario: Scenario name or ``.toml`` path.
         n: Number of robots (None: the scenario's).
         seed: Run seed (None: the scenario's); agents get it too.
-        port: TCP port of the world's router on 127.0.0.1.
+        port: TCP port of the swarm's router (the world's under ``local``) on 127.0.0.1.
         swarm: Swarm name.
         record: MCAP file for a recorder, or None for no recorder.
         live: Port of a Foxglove WebSocket live view served by the recorder (one is started,
@@ -71,6 +78,11 @@ class SwarmSpec:
         env: Extra environment of every process.
         agent_nice: Niceness added to every agent (0: none). With more agents than the cores
             can run, a positive value keeps the world (which serves them all) responsive.
+        profile: ``local`` (the world is the router), ``secure`` or ``tls`` (a ``tfa router``
+            with the swarm's access rules; see ``deploy.credentials``).
+        secrets: The credentials folder of ``secure``/``tls`` (kept), or None for a temporary
+            one.
+        certs: ``tls`` only: an existing ``tfa certs`` folder instead of new certificates.
     """
 
     scenario: str = "flock20"
@@ -88,87 +100,14 @@ class SwarmSpec:
     wave: int = 25
     agent_nice: int = 0
     env: tuple[tuple[str, str], ...] = ()
+    profile: str = "local"
+    secrets: Path | None = None
+    certs: Path | None = None
 
     @property
     def endpoint(self) -> str:
-        return f"tcp/127.0.0.1:{self.port}"
+        return profile_endpoint(self.profile, self.port)
 
-
-@dataclass
-class Part:
-    """One launched process.
-
-    Attributes:
-        name: ``world``, ``recorder`` or ``agent <id>``.
-        popen: The process.
-        log: The file its output goes to (agents), or None when read through a pipe.
-        tail: Its last lines (pipe-read parts).
-        exit_code: Set once it has exited; -9 when it had to be killed.
-    """
-
-    name: str
-    popen: subprocess.Popen[str]
-    log: Path | None = None
-    tail: deque[str] = field(default_factory=lambda: deque(maxlen=TAIL))
-    exit_code: int | None = None
-    killed: bool = False
-    ready_lines: list[str] = field(default_factory=list)
-    _lines: threading.Condition = field(default_factory=threading.Condition)
-    _reader: threading.Thread | None = None
-
-    def last_output(self) -> str:
-        """The process's last lines of output."""
-        if self.log is not None:
-            try:
-                lines = self.log.read_text(encoding="utf-8", errors="replace").splitlines()
-            except OSError:
-                return "(no output)"
-            return "\n".join(lines[-TAIL:]) or "(no output)"
-        with self._lines:
-            return "\n".join(self.tail) or "(no output)"
-
-    def start_reader(self) -> None:
-        def read() -> None:
-            assert self.popen.stdout is not None
-            for line in self.popen.stdout:
-                with self._lines:
-                    self.tail.append(line.rstrip("\n"))
-                    if line.startswith("READY"):
-                        self.ready_lines.append(line.rstrip("\n"))
-                    self._lines.notify_all()
-            with self._lines:
-                self._lines.notify_all()
-        self._reader = threading.Thread(target=read, name=f"read {self.name}", daemon=True)
-        self._reader.start()
-
-    def wait_line(self, prefix: str, deadline: float) -> None:
-        """Blocks until a line starting with ``prefix`` is read; LaunchError otherwise."""
-        with self._lines:
-            while not any(line.startswith(prefix) for line in self.ready_lines):
-                if self.popen.poll() is not None and not (self._reader and
-                                                          self._reader.is_alive()):
-                    raise LaunchError(f"{self.name} exited with code {self.popen.returncode} "
-                                      f"before it was ready; its last output:\n"
-                                      f"{self._tail_text()}")
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise LaunchError(f"{self.name} was not ready in time (no '{prefix}' line); "
-                                      f"its last output:\n{self._tail_text()}")
-                self._lines.wait(min(left, 0.2))
-
-    def _tail_text(self) -> str:
-        return "\n".join(self.tail) or "(no output)"
-
-
-def port_free(port: int) -> bool:
-    """True if nothing listens on 127.0.0.1:``port`` (a bind test; a race is still caught later)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # TIME_WAIT is no listener
-        try:
-            sock.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
 
 
 class Launcher:
@@ -180,7 +119,8 @@ class Launcher:
     Attributes:
         scenario: The validated scenario (with ``n`` and ``seed`` applied).
         session: The launcher's own Zenoh client (for status), open inside the block.
-        parts: Every process started, world first.
+        parts: Every process started, router (if any) and world first.
+        creds: The identities of the parts (``secure``, ``tls``).
     """
 
     def __init__(self, spec: SwarmSpec) -> None:
@@ -192,6 +132,7 @@ class Launcher:
         self.scenario: Scenario = load(spec.scenario, overrides)
         self.n = self.scenario.n
         self.seed = int(self.scenario.scenario.seed)
+        self.creds = Credentials(spec.profile, self.n, spec.secrets, spec.certs)
         self.session: zenoh.Session | None = None
         self.parts: list[Part] = []
         self.alive: set[int] = set()
@@ -208,6 +149,7 @@ class Launcher:
             self.start()
         except BaseException as exc:
             self.stop()
+            self.creds.remove()  # a failed start-up keeps no temporary credentials
             if isinstance(exc, TfaError | KeyboardInterrupt):
                 raise
             raise LaunchError(f"start-up failed: {type(exc).__name__}: {exc}") from exc
@@ -258,11 +200,17 @@ class Launcher:
         if self._own_logs:
             self.log_dir = Path(tempfile.mkdtemp(prefix="tfa-spawn-"))
         deadline = self._deadline()
-        ep = spec.endpoint
+        ep, creds, users = spec.endpoint, self.creds, self.creds.users
+        where = ["--listen", ep]
+        if creds.needed:
+            creds.create()
+            router = self._spawn("router", ["router", *creds.router_args(), "--swarm",
+                                            spec.swarm, "--n", str(self.n), "--listen", ep])
+            router.wait_line("READY router", deadline)
+            where = ["--mode", "client", "--connect", ep, *creds.client_args(users.world)]
         world = self._spawn("world", ["world", spec.scenario, "--swarm", spec.swarm,
                                       "--n", str(self.n), "--seed", str(self.seed),
-                                      "--set", f"scenario.seed={self.seed}",
-                                      "--listen", ep])
+                                      "--set", f"scenario.seed={self.seed}", *where])
         world.wait_line("READY world", deadline)
         self._open_session()
         self._wait(lambda: self.world_alive, deadline, "the world's liveliness token")
@@ -270,13 +218,15 @@ class Launcher:
             out = spec.record if spec.record is not None else self.log_dir / "live.mcap"
             live = [] if spec.live is None else ["--live", str(spec.live)]
             rec = self._spawn("recorder", ["record", "--out", str(out), *live,
-                                           "--swarm", spec.swarm, "--connect", ep])
+                                           "--swarm", spec.swarm, "--connect", ep,
+                                           *creds.client_args(users.recorder)])
             rec.wait_line("READY record", deadline)
         for first in range(0, self.n, spec.wave):
             wave = range(first, min(first + spec.wave, self.n))
             for i in wave:
                 args = ["agent", "--id", str(i), "--swarm", spec.swarm,
-                        "--seed", str(self.seed), "--connect", ep, *spec.agent_args]
+                        "--seed", str(self.seed), "--connect", ep,
+                        *creds.client_args(users.robot(i)), *spec.agent_args]
                 if spec.timing_dir is not None:
                     args += ["--timing", str(Path(spec.timing_dir) / f"agent-{i}.json")]
                 self._spawn(f"agent {i}", args, log=self.log_dir / f"agent-{i}.log",
@@ -286,7 +236,7 @@ class Launcher:
                        lambda: f"{self.n - len(self.alive)} of {self.n} agent tokens")
 
     def _open_session(self) -> None:
-        conf = session_config("client", connect=[self.spec.endpoint])
+        conf = self.creds.session_config(self.creds.users.recorder, self.spec.endpoint)
         try:
             self.session = zenoh.open(conf)
         except Exception as exc:
@@ -367,12 +317,15 @@ class Launcher:
             self._held.clear()
             self.session.close()
             self.session = None
+        self._stop_group([p for p in self.parts if p.name == "router"])
         for part in self.parts:
             if part.exit_code is not None:
                 self.exit_codes[part.name] = part.exit_code
         clean = all(code == 0 for code in self.exit_codes.values())
         if self._own_logs and clean and self.log_dir != Path() and self.log_dir.exists():
             shutil.rmtree(self.log_dir, ignore_errors=True)
+        if clean:
+            self.creds.remove()
 
     def _stop_group(self, parts: list[Part]) -> None:
         live = [p for p in parts if p.exit_code is None]

@@ -1,6 +1,8 @@
 """``tfa spawn``: a world, N agents and a recorder from a scenario, each its own process.
 
 Thin shell over ``deploy.launcher`` (processes) and ``deploy.spawn_status`` (what is shown).
+``--profile secure|tls`` adds a ``tfa router`` with the swarm's access rules and gives every
+process its own identity (``deploy.credentials``: fresh passwords, or certificates).
 Exit status: 0 when every process stopped with code 0, 1 otherwise, 2 when start-up failed.
 """
 
@@ -18,7 +20,9 @@ from deploy.foxglove_live import add_live_argument
 HELP = "start a world, N agents and a recorder from a scenario (the main job)"
 EXAMPLE = ("  tfa spawn                                  # flock20: 20 robots, obstacles\n"
            "  tfa spawn flock20 --duration 30 --record run.mcap\n"
-           "  tfa spawn fig5 --n 10 --seed 3 --port 7500")
+           "  tfa spawn fig5 --n 10 --seed 3 --port 7500\n"
+           "  tfa spawn fig5 --n 3 --profile secure       # router, ACL, a password each\n"
+           "  tfa spawn fig5 --n 3 --profile tls          # router, ACL, mutual TLS")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +34,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", type=Path, default=None, metavar="FILE",
                         help="record everything to this MCAP file")
     parser.add_argument("--seed", type=int, default=None, help="run seed")
-    parser.add_argument("--port", type=int, default=7447, help="world router port on 127.0.0.1")
+    parser.add_argument("--port", type=int, default=7447,
+                        help="router port on 127.0.0.1 (localhost under tls)")
+    parser.add_argument("--profile", default="local", metavar="NAME",
+                        help="local (default: the world is the router), secure (a router "
+                             "with passwords and access rules) or tls (the same with mutual "
+                             "TLS); see deploy/README.md")
+    parser.add_argument("--secrets", type=Path, default=None, metavar="DIR",
+                        help="secure/tls: write the users file, passwords or certificates "
+                             "in DIR (mode 0700) and keep them (default: a temporary folder, "
+                             "removed after a clean stop)")
+    parser.add_argument("--certs", type=Path, default=None, metavar="DIR",
+                        help="tls: use the certificates of 'tfa certs --out DIR' (for at "
+                             "least --n robots and host localhost) instead of new ones")
     add_swarm_argument(parser)
     parser.add_argument("--logs", type=Path, default=None, metavar="DIR",
                         help="keep every agent's output in DIR (default: a temporary folder, "
@@ -67,17 +83,24 @@ def run(args: argparse.Namespace) -> int:
         args.logs.mkdir(parents=True, exist_ok=True)
     spec = SwarmSpec(scenario=args.scenario, n=args.n, seed=args.seed, port=args.port,
                      swarm=args.swarm, record=args.record, live=args.live, log_dir=args.logs,
-                     startup_timeout=args.startup_timeout, agent_nice=args.agent_nice)
+                     startup_timeout=args.startup_timeout, agent_nice=args.agent_nice,
+                     profile=args.profile, secrets=args.secrets, certs=args.certs)
+    launcher = Launcher(spec)  # checks the scenario and the profile; starts nothing
     signal.signal(signal.SIGTERM, _interrupt)
     tty = sys.stdout.isatty()
-    launcher = Launcher(spec)
     duration = float(args.duration or launcher.scenario.scenario.duration)
-    print(f"spawn: starting {launcher.scenario.name}: world on {spec.endpoint}, "
+    where = (f"world on {spec.endpoint}" if spec.profile == "local" else
+             f"profile {spec.profile}, router on {spec.endpoint}, world")
+    print(f"spawn: starting {launcher.scenario.name}: {where}, "
           f"{launcher.n} agents" + (f", recording to {args.record}" if args.record else ""),
           flush=True)
     failed: list[str] = []
     with launcher:
         assert launcher.session is not None
+        creds = launcher.creds
+        if creds.folder is not None:
+            print(f"spawn: credentials in {creds.folder} ("
+                  + ("removed after a clean stop)" if creds.temporary else "kept)"), flush=True)
         print(f"READY spawn n={launcher.n} port={spec.port}", flush=True)
         monitor = SwarmMonitor(launcher.session, launcher.keys, launcher.scenario,
                                lambda: len(launcher.alive))
@@ -118,6 +141,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"--- last output of {part.name}:\n{part.last_output()}", file=sys.stderr)
     if bad and launcher.log_dir != Path() and launcher.log_dir.exists():
         print(f"spawn: agent logs kept in {launcher.log_dir}", file=sys.stderr)
+    if bad and launcher.creds.temporary:
+        print(f"spawn: credentials kept in {launcher.creds.folder}", file=sys.stderr)
     if args.record:
         print(f"spawn: recording written to {args.record}", flush=True)
     return 0 if not bad else 1
