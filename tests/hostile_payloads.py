@@ -9,6 +9,12 @@ Rules:
 3. Kinds: random bytes, truncated msgpack, wrong types, NaN and inf, huge arrays, unknown
    versions, oversized messages (rare: > ``MAX_MESSAGE_BYTES``), unknown and missing fields,
    out-of-range numbers, a wrong type tag, not a map, and ids that are not the key's.
+4. ``generate_queries`` yields queries for the world's ``world/info`` and ``world/stats``
+   queryables (which take nothing): each carries a payload, an attachment or selector
+   parameters, on the plain keys or on odd selectors (wildcards) that also reach them.
+5. ``generate_tokens`` yields distinct liveliness key tails under ``alive/`` that name no robot
+   of an ``n``-robot world (not an id, negative, leading zero, huge, beyond ``n``, nested,
+   wildcards); ``token_reason`` says how the world rejects each one.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import msgpack
 import numpy as np
 
 from protocol.errors import ProtocolError
+from protocol.keys import MAX_ROBOT_ID, Keys
 from protocol.messages import MAX_MESSAGE_BYTES, MAX_SENSED, Command, SenseReply, SenseRequest
 
 #: The message a receiver expects on each input, by name.
@@ -196,3 +203,110 @@ def expected_reason(message: str, item: Hostile) -> str | None:
     except ProtocolError as exc:
         return exc.reason
     return "id-mismatch" if decoded.id != item.key_id else None
+
+
+# ------------------------------------------------------------------------------ info and stats
+#: Selectors (under ``tfa/<swarm>/``) that reach the info or the stats queryable, or both.
+QUERY_KEYS = ("world/info", "world/stats", "world/*", "world/**", "**", "*/info", "*/stats",
+              "world/info/**", "*/*")
+#: Selector parameters (after the ``?``), odd and long ones included. Zenoh drops empty ones
+#: on the way (``;;;`` and ``=`` arrive as no parameters at all), so none of these is empty.
+PARAMETERS = ("a=b", "_time=[now(-1s)..]", ";;;a", "=x", "k=v;k=w", "%00=\xff", "\u00e9=\u00fc",
+              "id=3;seq=-1", "x" * 4096)
+QUERY_KINDS = ("payload", "attachment", "parameters", "everything")
+
+
+@dataclass(frozen=True)
+class HostileQuery:
+    """One hostile query for the world's info and stats queryables.
+
+    Attributes:
+        selector: Key expression and parameters under ``tfa/<swarm>/`` (``world/info?a=b``).
+        payload: The query's payload, or None.
+        attachment: The query's attachment, or None.
+        kind: What it carries (one of ``QUERY_KINDS``); never nothing.
+    """
+
+    selector: str
+    payload: bytes | None
+    attachment: bytes | None
+    kind: str
+
+    @property
+    def key(self) -> str:
+        """The key expression part of ``selector`` (under ``tfa/<swarm>/``)."""
+        return self.selector.split("?", 1)[0]
+
+
+def _query_payload(rng: np.random.Generator, k: int) -> bytes:
+    choice = int(rng.integers(4))
+    if k % OVERSIZED_EVERY == OVERSIZED_EVERY - 1:
+        return b"\x00" * (MAX_MESSAGE_BYTES + 1)
+    if choice == 0:
+        return b""
+    if choice == 1:
+        return _pack(valid_map("sense_request", int(rng.integers(0, 10)), k + 1))
+    return rng.bytes(int(rng.integers(1, 96)))
+
+
+def generate_queries(seed: int, count: int) -> Iterator[HostileQuery]:
+    """Yields ``count`` hostile info/stats queries (seeded like ``generate``)."""
+    rng = np.random.default_rng(seed)
+    for k in range(count):
+        key = QUERY_KEYS[int(rng.integers(len(QUERY_KEYS)))]
+        kind = QUERY_KINDS[int(rng.integers(len(QUERY_KINDS)))]
+        every = kind == "everything"
+        payload = _query_payload(rng, k) if every or kind == "payload" else None
+        attachment = (rng.bytes(int(rng.integers(0, 64))) if every or kind == "attachment"
+                      else None)
+        params = (PARAMETERS[int(rng.integers(len(PARAMETERS)))]
+                  if every or kind == "parameters" else "")
+        yield HostileQuery(f"{key}?{params}" if params else key, payload, attachment, kind)
+
+
+# ------------------------------------------------------------------------------ liveliness
+_LETTERS = "abcxyzXYZ_-.~+"
+
+
+def _token_tail(rng: np.random.Generator, n: int) -> str:
+    choice = int(rng.integers(10))
+    if choice == 0:   # not an integer
+        return "".join(_LETTERS[int(i)] for i in rng.integers(len(_LETTERS),
+                                                               size=int(rng.integers(1, 12))))
+    if choice == 1:   # negative
+        return f"-{int(rng.integers(1, 10**6))}"
+    if choice == 2:   # a leading zero
+        return f"0{int(rng.integers(0, 10**6))}"
+    if choice == 3:   # past MAX_ROBOT_ID (up to 30 digits)
+        return str(MAX_ROBOT_ID + 1 + int(rng.integers(0, 10**9)) * 10**int(rng.integers(0, 21)))
+    if choice in (4, 5):  # well-formed, not in this world
+        return str(int(rng.integers(n, MAX_ROBOT_ID + 1)))
+    if choice == 6:   # nested under a valid id
+        return f"{int(rng.integers(0, n))}/{int(rng.integers(0, 10**6))}"
+    if choice == 7:   # number-like but not decimal
+        forms = ("{}.0", "{}e0", "+{}", "0x{:x}", " {}", "{} ", "\u0661{}")
+        return forms[int(rng.integers(len(forms)))].format(int(rng.integers(0, n)))
+    if choice == 8:   # sub-chunk wildcards
+        return f"{int(rng.integers(0, 10**6))}$*"
+    return ("*", "**")[int(rng.integers(2))]  # chunk wildcards
+
+
+def generate_tokens(seed: int, count: int, n: int) -> list[str]:
+    """``count`` distinct key tails for liveliness tokens ``tfa/<swarm>/alive/<tail>``.
+
+    None names a robot of an ``n``-robot world (``token_reason`` is never None for them).
+    """
+    rng = np.random.default_rng(seed)
+    tails: dict[str, None] = {}
+    while len(tails) < count:
+        tails.setdefault(_token_tail(rng, n), None)
+    return list(tails)
+
+
+def token_reason(keys: Keys, tail: str, n: int) -> str | None:
+    """Why a world of ``n`` robots rejects the token ``alive/<tail>`` (None: a robot's own)."""
+    try:
+        robot = keys.robot_id_of(f"{keys.prefix}/alive/{tail}", "alive")
+    except ProtocolError as exc:
+        return exc.reason
+    return "unknown-robot" if robot >= n else None

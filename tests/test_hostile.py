@@ -1,12 +1,20 @@
 """Hostile input: 1e5 generated payloads at a real world, and garbage sense replies at an agent.
 
-The payloads come from the seeded pure generator ``tests.hostile_payloads``. The world test sends
-the bulk as puts on the command keys (cheap, congestion control BLOCK, so none is dropped on
-the way) and a smaller share as sense queries (pipelined through one Querier per key). It
-reads the world's stats queryable and checks that every payload was rejected, counted under
-the reason the protocol's own decoder gives, that the world's RSS stayed bounded, and that a
-small fig5-like swarm still converges afterwards. The agent test is a fake world (a router
-session in this process) that answers each of the agent's sense queries with a hostile reply.
+The payloads come from the seeded pure generator ``tests.hostile_payloads``. The world test
+sends them to every key the world listens on: command puts (the bulk: cheap; congestion
+control BLOCK, so none is dropped on the way, see ``_flood_commands``), sense queries
+(pipelined through one Querier per key), queries on ``world/info`` and ``world/stats`` with a
+payload, an attachment or selector parameters (on the plain keys and on wildcard selectors
+that also reach the sense queryable), and liveliness tokens under ``alive/`` that name no robot
+of the world. It reads the world's stats queryable and checks that every payload was rejected,
+counted under the reason the protocol gives, that the world's RSS stayed bounded, and that a
+small fig5-like swarm still converges afterwards, while an impostor declares the live robots'
+own tokens and drops them again (the world must not count a robot gone). The agent test is a
+fake world (a router session in this process) that answers each of the agent's sense queries
+with a hostile reply. The agent declares no subscriber, queryable or liveliness subscriber:
+its only inputs are replies to its own queries (``world/info`` at start, ``sense/<id>``).
+
+Reproduce the figures: ``/opt/tfa-venv/bin/python -m pytest tests/test_hostile.py -s``.
 """
 
 from __future__ import annotations
@@ -27,17 +35,31 @@ from hypothesis import strategies as st
 from deploy.scenario import load
 from deploy.zenoh_config import session_config
 from protocol import Command, Keys, SenseRequest
-from tests.hostile_payloads import KINDS, OVERSIZED_EVERY, Hostile, expected_reason, generate
-from tests.procs import Proc, endpoint, free_port
+from tests.hostile_payloads import (
+    KINDS,
+    OVERSIZED_EVERY,
+    QUERY_KEYS,
+    Hostile,
+    HostileQuery,
+    expected_reason,
+    generate,
+    generate_queries,
+    generate_tokens,
+    token_reason,
+)
+from tests.procs import REPO, Proc, endpoint, free_port
 from tests.swarm_helpers import Watch
 from world.counters import decode_stats
 from world.metrics import aggregations, edge_fraction_within, select_neighbours
 
 N = 5
 SR, D_U = 20.0, 5.0               # fig5
-TOTAL = 100_000                   # payloads at the world
-QUERIES = 10_000                  # of which sense queries (the rest: command puts)
-WARMUP = 0.2                      # share of both sent before the first RSS reading
+TOTAL = 100_000                   # payloads at the world, of which:
+QUERIES = 10_000                  # sense queries
+INFO_QUERIES = 6_000              # queries on world/info and world/stats
+TOKENS = 1_500                    # liveliness tokens under alive/
+COMMANDS = TOTAL - QUERIES - INFO_QUERIES - TOKENS  # command puts
+WARMUP = 0.2                      # share of each sent before the first RSS reading
 #: RSS growth allowed from the end of the warm-up (20% of the payloads, every kind, oversized
 #: ones included) to the end of the flood (the other 80 000). The world keeps nothing per
 #: message (fixed counters, one latest command per robot). The first 20 000 grow RSS by ~25 MB
@@ -70,7 +92,56 @@ def test_generator_covers_every_kind_including_oversized() -> None:
         {"id-mismatch"}
 
 
+def test_query_and_token_generators_are_seeded_and_every_item_is_refused() -> None:
+    keys = Keys("hw")
+    queries = list(generate_queries(1, 2_000))
+    assert queries == list(generate_queries(1, 2_000)) != list(generate_queries(2, 2_000))
+    assert {q.key for q in queries} == set(QUERY_KEYS)
+    for q in queries:  # each carries what info and stats refuse, on a key that reaches one
+        assert q.payload is not None or q.attachment is not None or "?" in q.selector, q
+        assert reached(keys, q) & {"info", "stats"}, q.key
+    tails = generate_tokens(1, 1_000, N)
+    assert tails == generate_tokens(1, 1_000, N) and len(set(tails)) == 1_000
+    for tail in tails:
+        zenoh.KeyExpr(f"{keys.prefix}/alive/{tail}")  # a valid key expression
+        assert token_reason(keys, tail, N) in ("bad-key", "unknown-robot"), tail
+    assert token_reason(keys, "4", N) is None and token_reason(keys, "5", N) == "unknown-robot"
+    assert {t for t in tails if not delivered(keys, t)} == {t for t in tails if "/" in t}
+
+
+def test_protocol_readme_lists_the_info_and_stats_rejections() -> None:
+    text = (REPO / "protocol" / "README.md").read_text(encoding="utf-8")
+    assert "| `bad-query` |" in text and "`info/<reason>`, `stats/<reason>`" in text
+
+
 # ------------------------------------------------------------------------------ world
+def reached(keys: Keys, query: HostileQuery) -> set[str]:
+    """Which of the world's queryables (``info``, ``stats``, ``sense``) the query reaches."""
+    expr = zenoh.KeyExpr(f"{keys.prefix}/{query.key}")
+    return {name for name, key in (("info", keys.info), ("stats", keys.stats),
+                                   ("sense", keys.sense_all))
+            if expr.intersects(zenoh.KeyExpr(key))}
+
+
+def query_rejections(keys: Keys, queries: list[HostileQuery]) -> Counter[str]:
+    """What the world counts for them: info and stats refuse each (``bad-query``); a wildcard
+    that reaches the sense queryable names no robot (``bad-key``)."""
+    return Counter({"info": "info/bad-query", "stats": "stats/bad-query",
+                    "sense": "sense/bad-key"}[name] for q in queries for name in reached(keys, q))
+
+
+def delivered(keys: Keys, tail: str) -> bool:
+    """Whether a token ``alive/<tail>`` reaches the world's liveliness subscriber (alive/*)."""
+    return zenoh.KeyExpr(f"{keys.prefix}/alive/{tail}").intersects(zenoh.KeyExpr(keys.alive_all))
+
+
+def token_rejections(keys: Keys, tails: list[str]) -> Counter[str]:
+    """Each delivered token is rejected twice: when it appears and when it vanishes. A nested
+    key (``alive/1/x``) never reaches the world's ``alive/*`` subscription: Zenoh drops it."""
+    return Counter(f"alive/{token_reason(keys, t, N)}" for t in tails if delivered(keys, t)
+                   for _ in ("appears", "vanishes"))
+
+
 def rss_mb(pid: int) -> float:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
@@ -104,14 +175,18 @@ def world() -> Iterator[tuple[Proc, str]]:
         assert proc.stop() == 0, proc.output[-3000:]
 
 
-def _flood_commands(session: zenoh.Session, keys: Keys, items: list[Hostile], counted: int,
-                    window: int = 5_000) -> None:
-    """Puts every item on its command key, at most ``window`` ahead of the world's count.
+def _flood_commands(session: zenoh.Session, keys: Keys, items: list[Hostile]) -> None:
+    """Puts every item on its command key, unpaced, with congestion control BLOCK.
 
-    ``counted`` is the world's ``rejected_total`` before the first put. The window keeps
-    Zenoh's queues short: unpaced floods on this loaded 2-core machine lost a few puts in
-    transport now and then (cause not pinned down), and a lost put never reaches the world's
-    counters. Waiting for each publisher to match the world's subscriber comes first.
+    Measured here (``put`` default DROP vs BLOCK, 90 000 of these payloads unpaced at a real
+    world, counted on its stats): DROP lost 63 981-67 562 of them in each of 5 runs (the put
+    returns at once and the message is dropped when the session's tx queue is full, ~0.15 s
+    for all 90 000); BLOCK lost none in 15 runs, 6 of them with four other busy processes on
+    the 2 cores (1.2-3.4 s for all). The puts an earlier version of this test lost (15-1033,
+    when it paced them) were DROP's. Agents keep DROP on purpose: a command is latest-wins
+    and held by the world's watchdog, so under congestion dropping a stale one is right, and
+    blocking the control loop would delay the next. Waiting for each publisher to match the
+    world's subscriber comes first.
     """
     pubs = {i: session.declare_publisher(keys.cmd(i),
                                          congestion_control=zenoh.CongestionControl.BLOCK,
@@ -120,10 +195,8 @@ def _flood_commands(session: zenoh.Session, keys: Keys, items: list[Hostile], co
     try:
         for pub in pubs.values():  # a publisher drops puts until it knows the world's subscriber
             _wait_matching(pub)
-        for k, item in enumerate(items, 1):
+        for item in items:
             pubs[item.key_id].put(item.payload)
-            if k % window == 0:
-                wait_rejected(session, keys, counted + k - window)
     finally:
         for pub in pubs.values():
             pub.undeclare()
@@ -159,48 +232,102 @@ def _flood_queries(session: zenoh.Session, keys: Keys, items: list[Hostile],
     return got
 
 
+def _flood_info(session: zenoh.Session, keys: Keys, items: list[HostileQuery],
+                batch: int = 250) -> Counter[str]:
+    """Sends every item as a query (all replies kept); returns the replies by ok/err."""
+    got: Counter[str] = Counter()
+    for start in range(0, len(items), batch):
+        handlers = [session.get(f"{keys.prefix}/{q.selector}", payload=q.payload,
+                                attachment=q.attachment, timeout=20.0,
+                                consolidation=zenoh.ConsolidationMode.NONE)
+                    for q in items[start:start + batch]]
+        for handler in handlers:
+            for reply in handler:
+                got["ok" if reply.ok is not None else "err"] += 1
+    return got
+
+
+def _flood_tokens(session: zenoh.Session, keys: Keys, tails: list[str], counted: int) -> int:
+    """Declares a token on each ``alive/<tail>``, waits until the world counted their arrival,
+    then drops them all; returns the world's ``rejected_total`` to wait for after that."""
+    live = session.liveliness()
+    tokens = [live.declare_token(f"{keys.prefix}/alive/{t}") for t in tails]
+    arrived = counted + sum(1 for t in tails if delivered(keys, t))
+    assert wait_rejected(session, keys, arrived)["rejected_total"] == arrived
+    for token in tokens:
+        token.undeclare()
+    return arrived + arrived - counted
+
+
 @pytest.mark.integration
 def test_world_rejects_1e5_hostile_payloads_counts_each_stays_bounded_and_still_works(
         world: tuple[Proc, str]) -> None:
     proc, ep = world
     keys = Keys("hw")
-    cmds = list(generate(6, TOTAL - QUERIES, "command", range(N)))
-    queries = list(generate(7, QUERIES, "sense_request", range(N)))
+    cmds = list(generate(6, COMMANDS, "command", range(N)))
+    sense = list(generate(7, QUERIES, "sense_request", range(N)))
+    info = list(generate_queries(9, INFO_QUERIES))
+    tails = generate_tokens(10, TOKENS, N)
     expected = Counter(f"cmd/{expected_reason('command', i)}" for i in cmds)
-    expected += Counter(f"sense/{expected_reason('sense_request', i)}" for i in queries)
-    w_cmds, w_queries = int(WARMUP * len(cmds)), int(WARMUP * len(queries))
+    expected += Counter(f"sense/{expected_reason('sense_request', i)}" for i in sense)
+    expected += query_rejections(keys, info) + token_rejections(keys, tails)
+    cut = {name: int(WARMUP * len(items)) for name, items in
+           (("cmds", cmds), ("sense", sense), ("info", info), ("tails", tails))}
+
+    def flood(warm: bool) -> tuple[Counter[str], Counter[str], dict[str, float]]:
+        """Sends the warm-up (or the rest) of each kind, waits until the world counted it all;
+        returns the replies (sense, info) and the seconds each step took."""
+        sl = {name: slice(None, at) if warm else slice(at, None) for name, at in cut.items()}
+        counted = world_stats(session, keys)["rejected_total"]
+        t0 = time.monotonic()
+        _flood_commands(session, keys, cmds[sl["cmds"]])
+        t1 = time.monotonic()
+        got_sense = _flood_queries(session, keys, sense[sl["sense"]])
+        t2 = time.monotonic()
+        got_info = _flood_info(session, keys, info[sl["info"]])
+        t3 = time.monotonic()
+        after = counted + len(cmds[sl["cmds"]]) + len(sense[sl["sense"]]) + \
+            sum(query_rejections(keys, info[sl["info"]]).values())
+        assert wait_rejected(session, keys, after)["rejected_total"] == after
+        t4 = time.monotonic()
+        final = _flood_tokens(session, keys, tails[sl["tails"]], after)
+        assert wait_rejected(session, keys, final)["rejected_total"] == final
+        return got_sense, got_info, {"puts": t1 - t0, "sense queries": t2 - t1,
+                                     "info/stats queries": t3 - t2, "all counted": t4 - t0,
+                                     "tokens up and down": time.monotonic() - t4}
+
+    total = sum(expected.values())
     with zenoh.open(session_config("client", connect=[ep])) as session:
-        warm = _flood_queries(session, keys, queries[:w_queries])
-        _flood_commands(session, keys, cmds[:w_cmds], w_queries)
-        assert wait_rejected(session, keys, w_cmds + w_queries)["rejected_total"] == \
-            w_cmds + w_queries
+        warm_sense, warm_info, _ = flood(warm=True)
         rss0 = rss_mb(proc.popen.pid)
-        started = time.monotonic()
-        _flood_commands(session, keys, cmds[w_cmds:], w_cmds + w_queries)
-        put_s = time.monotonic() - started
-        replies = warm + _flood_queries(session, keys, queries[w_queries:])
-        sent_s = time.monotonic() - started
-        stats = wait_rejected(session, keys, TOTAL)
-        done_s = time.monotonic() - started
+        rest_sense, rest_info, secs = flood(warm=False)
+        stats = world_stats(session, keys)
         rss1 = rss_mb(proc.popen.pid)
-    assert replies == Counter({"err": QUERIES})  # every query answered, with an error
-    short = {k: n - stats["rejected"].get(k, 0) for k, n in expected.items()
-             if stats["rejected"].get(k, 0) != n}
-    assert stats["rejected"] == dict(expected), short  # each under the decoder's reason
-    assert stats["rejected_total"] == TOTAL
-    assert "commands" not in stats["traffic"] and "served" not in stats["traffic"]
-    assert stats["waiting"] == N                  # nothing was taken for a robot
-    assert rss1 - rss0 < RSS_BOUND_MB, (rss0, rss1)
-    n_after = TOTAL - w_cmds - w_queries
-    print(f"\nhostile: {TOTAL} payloads ({TOTAL - QUERIES} command puts, {QUERIES} sense "
-          f"queries); after the warm-up, {n_after}: {len(cmds) - w_cmds} puts in {put_s:.1f} s, "
-          f"all sent in {sent_s:.1f} s, all counted in {done_s:.1f} s; world RSS "
-          f"{rss0:.1f} -> {rss1:.1f} MB")
-    _swarm_converges(ep, keys)
+        assert warm_sense + rest_sense == Counter({"err": QUERIES})  # each answered: an error
+        assert warm_info + rest_info == Counter({"err": sum(query_rejections(keys, info).values())})
+        short = {k: n - stats["rejected"].get(k, 0) for k, n in expected.items()
+                 if stats["rejected"].get(k, 0) != n}
+        assert stats["rejected"] == dict(expected), short  # each under the protocol's reason
+        assert stats["rejected_total"] == total
+        for name in ("commands", "served", "info_answered", "tokens_up", "tokens_down"):
+            assert name not in stats["traffic"], name  # nothing hostile was taken
+        assert stats["waiting"] == N                  # nothing was taken for a robot
+        assert rss1 - rss0 < RSS_BOUND_MB, (rss0, rss1)
+        print(f"\nhostile: {TOTAL} payloads: {COMMANDS} command puts, {QUERIES} sense queries, "
+              f"{INFO_QUERIES} info/stats queries, {TOKENS} liveliness tokens "
+              f"({sum(1 for t in tails if not delivered(keys, t))} nested: never delivered); "
+              f"{total} rejections counted: {dict(sorted(expected.items()))}")
+        print("hostile: after the warm-up (80%): "
+              + ", ".join(f"{k} {v:.1f} s" for k, v in secs.items())
+              + f"; world RSS {rss0:.1f} -> {rss1:.1f} MB (+{rss1 - rss0:.1f})")
+        _swarm_converges(session, ep, keys, stats["rejected"])
 
 
-def _swarm_converges(ep: str, keys: Keys) -> None:
-    """Five agents on the flooded world reach one aggregation with every edge within ±5%."""
+def _swarm_converges(session: zenoh.Session, ep: str, keys: Keys,
+                     rejected: dict[str, int]) -> None:
+    """Five agents on the flooded world reach one aggregation with every edge within ±5%,
+    while an impostor declares their own tokens and drops them (no robot may count as gone)."""
+    started = time.monotonic()
     agents = [Proc(["agent", "--id", str(i), "--swarm", "hw", "--connect", ep])
               for i in range(N)]
     try:
@@ -208,6 +335,11 @@ def _swarm_converges(ep: str, keys: Keys) -> None:
             watch.follow(keys.prefix)
             for a in agents:
                 a.wait_for(r"READY agent", timeout=60)
+            deadline = time.monotonic() + 20
+            while world_stats(session, keys)["alive"] < N:
+                assert time.monotonic() < deadline, "the world never saw every agent's token"
+            live = session.liveliness()
+            impostors = [live.declare_token(keys.alive(i)) for i in range(N)]
 
             def converged() -> bool:
                 if not watch.states or not watch.states[-1].alive.all():
@@ -217,6 +349,19 @@ def _swarm_converges(ep: str, keys: Keys) -> None:
                 return (edge_fraction_within(pos, i1, i2, D_U) == 1.0
                         and aggregations(pos, SR, D_U) == 1)
             watch.wait(converged, 40, "the swarm to converge after the flood")
+            converged_s = time.monotonic() - started
+            for token in impostors:
+                token.undeclare()
+            marker = live.declare_token(f"{keys.prefix}/alive/marker")  # ordered after them
+            marker.undeclare()
+            total = sum(rejected.values()) + 2
+            stats = wait_rejected(session, keys, total)
+            assert stats["rejected"] == dict(Counter(rejected) + Counter({"alive/bad-key": 2}))
+            assert (stats["alive"], stats["gone"]) == (N, 0)
+            assert stats["traffic"]["tokens_up"] == N and "tokens_down" not in stats["traffic"]
+            print(f"hostile: swarm converged {converged_s:.1f} s after its agents started, "
+                  f"with an impostor holding every robot's token (dropped after: nothing "
+                  f"counted, no robot gone)")
     finally:
         for a in agents:
             a.signal(signal.SIGINT)

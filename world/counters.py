@@ -3,7 +3,8 @@
 Rules:
 1. Thread-safe: Zenoh callbacks on several threads count concurrently.
 2. Rejections are counted by ``ProtocolError.reason`` (``protocol.validate.REASONS``) and by the
-   channel they came in on (``cmd`` or ``sense``); traffic by name (``commands``, ``served``...).
+   channel they came in on (``cmd``, ``sense``, ``alive``, ``info``, ``stats``); traffic by name
+   (``commands``, ``served``...).
 3. Logging is rate-limited: at most one line per reason per ``log_every`` seconds, carrying
    how many rejections that line stands for; nothing is lost from the counts.
 4. The stats reply (``tfa/<swarm>/world/stats``) is one msgpack map, see ``encode_stats``.
@@ -56,7 +57,8 @@ class Counters:
         """Counts one rejected message and logs it unless its reason was logged just now.
 
         Args:
-            channel: ``"cmd"`` or ``"sense"`` (what kind of input it was).
+            channel: ``"cmd"``, ``"sense"``, ``"alive"``, ``"info"`` or ``"stats"`` (what kind
+                of input it was).
             error: The rejection.
             key: The key expression it came on, for the log line.
 

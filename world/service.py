@@ -5,7 +5,9 @@ Rules:
    between Zenoh and the core, counts, logs and keeps time.
 2. One queryable on ``Keys.sense_all`` answers every robot (the id is parsed from the key);
    a rejected query gets ``reply_err("<reason>: <detail>")``. Nothing a peer sends can raise out
-   of a callback: unexpected errors are counted as ``internal`` and logged.
+   of a callback: unexpected errors are counted as ``internal`` and logged. ``world/info`` and
+   ``world/stats`` take nothing: a query with a payload, an attachment or selector parameters
+   is refused here (``bad-query``; a Zenoh-level check, so it lives in the shell).
 3. Zenoh callbacks run on Zenoh's threads; the core's lock guards the shared state. The physics
    loop runs on its own thread, ticks scheduled at ``t0 + k * dt`` on the monotonic clock (late
    ticks run at once and are counted, so world time never drifts from the wall).
@@ -189,11 +191,30 @@ class WorldService:
             self._served[reply.id].put(SenseExchange(request=req, reply=reply).encode())
             self.counters.count("exchanges_published")
 
+    def _plain(self, channel: str, query: zenoh.Query) -> bool:
+        """True when ``query`` carries nothing; else rejects it (``bad-query``) and says False."""
+        extras = [what for what, present in (("a payload", query.payload is not None),
+                                             ("an attachment", query.attachment is not None),
+                                             ("selector parameters", bool(str(query.parameters))))
+                  if present]
+        if not extras:
+            return True
+        exc = ProtocolError("bad-query", f"world/{channel} takes no payload, attachment or "
+                                         f"parameters; got {' and '.join(extras)}")
+        self.counters.reject(channel, exc, str(query.key_expr))
+        query.reply_err(str(exc).encode())
+        return False
+
     def _on_info(self, query: zenoh.Query) -> None:
-        query.reply(self.keys.info, self.core.info_bytes())
+        if self._plain("info", query):
+            query.reply(self.keys.info, self.core.info_bytes())
+            self.counters.count("info_answered")
 
     def _on_stats(self, query: zenoh.Query) -> None:
-        query.reply(self.keys.stats, encode_stats(self.counters.snapshot(), self.extra_stats()))
+        if self._plain("stats", query):
+            self.counters.count("stats_answered")
+            query.reply(self.keys.stats, encode_stats(self.counters.snapshot(),
+                                                      self.extra_stats()))
 
     def extra_stats(self) -> dict[str, Any]:
         """Stats beyond the counters: time, tick, census, late ticks, matched recorders."""
