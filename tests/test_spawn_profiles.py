@@ -21,10 +21,11 @@ import zenoh
 from deploy.acl import Users
 from deploy.cli import main
 from deploy.credentials import USERS_FILE, Credentials, missing_certs
+from deploy.launcher import Launcher, SwarmSpec
 from deploy.recording import iter_messages
 from deploy.zenoh_config import read_password, session_config
 from protocol import Command, Keys, WorldState
-from protocol.errors import ConfigError
+from protocol.errors import ConfigError, LaunchError
 from tests.procs import REPO, Proc, free_port
 from tests.swarm_helpers import leftovers
 
@@ -196,3 +197,20 @@ def test_spawn_with_profile_runs_a_protected_swarm(profile: str, tmp_path: Path)
     assert any(len(s.ids) == 3 and s.alive.all() for s in states), len(states)
     commanders = {Command.decode(m.data).id for m in iter_messages(out, ["command"])}
     assert commanders == {0, 1, 2}
+
+
+@pytest.mark.integration
+def test_a_failed_secure_launch_stops_everything_and_keeps_no_credentials(
+        tmp_path: Path) -> None:
+    port = free_port()
+    launcher = Launcher(SwarmSpec(scenario="fig5", n=2, port=port, profile="secure",
+                                  startup_timeout=60, log_dir=tmp_path,
+                                  agent_args=("--scenario", str(tmp_path / "missing.toml"))))
+    with pytest.raises(LaunchError) as err, launcher:
+        pytest.fail("the launch should have failed")
+    assert "agent" in str(err.value) and "exited with code 2" in str(err.value)
+    assert [p.name for p in launcher.parts[:2]] == ["router", "world"]
+    assert all(p.popen.poll() is not None for p in launcher.parts)
+    assert launcher.exit_codes["router"] == 0 and launcher.exit_codes["world"] == 0
+    assert launcher.creds.folder is not None and not launcher.creds.folder.exists()
+    assert leftovers(f"127.0.0.1:{port}") == []
