@@ -106,6 +106,7 @@ class Agent:
         self.params: Params | None = None
         self.ready = False
         self.holding = False
+        self._timeout = 0.0  # s, the sense timeout in use (set when the loop starts)
         #: Sense replies this agent refused, by reason: a ``ProtocolError`` reason of the
         #: decoder, ``error-reply`` (the world answered with an error), ``not-mine`` (a valid
         #: reply for another robot or another seq). Only the loop's thread writes it.
@@ -210,6 +211,7 @@ class Agent:
         self.params = params = scenario.params(period=sched.period)
         self.log = log = TickLog(period=sched.period)
         timeout = opts.sense_timeout or DEFAULT_TIMEOUT_FRACTION * sched.period
+        self._timeout = timeout
         querier = session.declare_querier(self.keys.sense(opts.robot_id), timeout=timeout)
         publisher = self._publisher
         assert publisher is not None
@@ -252,4 +254,6 @@ class Agent:
             self._say(f"agent id={rid}: world answers again, resuming")
         elif not answered and not self.holding:
             self.holding = True
-            self._say(f"agent id={rid}: no sense reply, holding still")
+            self._say(f"agent id={rid}: no sense reply, holding still (none within the "
+                      f"{self._timeout * 1e3:.0f} ms sense timeout; a link with a longer "
+                      "round trip needs a longer --sense-timeout)")
