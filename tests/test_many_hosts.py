@@ -116,12 +116,23 @@ class _Converged:
 
 
 def _run(tag: str, degraded: bool, speed_model: str = SPEED_MODEL,
-         limit: float | None = None) -> Run:
-    """One swarm on fresh namespaces; waits for convergence (``limit``: None fails after
-    ``RUN_LIMIT`` s, a number waits that long and returns ``converged=None`` if it did not)."""
+         limit: float | None = None, sites: int = 0) -> Run:
+    """One swarm on fresh namespaces; waits for convergence.
+
+    Args:
+        tag: Unique name prefix of the namespaces.
+        degraded: Degrade every namespace's link (loss and delay).
+        speed_model: The scenario's ``control.speed_model``.
+        limit: None fails after ``RUN_LIMIT`` s; a number waits that long and returns
+            ``converged=None`` if the swarm did not converge.
+        sites: 0 puts each agent in its own namespace, dialling the world's router over its
+            link. K > 0 makes K namespaces ("sites"), each with a ``tfa router`` that dials
+            the world's router over the site's link; the agents (robot i at site i mod K)
+            dial their site's router on the site's own loopback.
+    """
     port = free_port()
     swarm = f"mh{tag}"
-    with NetnsLab(N, tag, OCTET) as lab:
+    with NetnsLab(sites or N, tag, OCTET) as lab:
         netem = degraded and netem_available(lab.links[0])
         shaping = "none"
         if netem:
@@ -140,6 +151,7 @@ def _run(tag: str, degraded: bool, speed_model: str = SPEED_MODEL,
                       *_repeat("--listen", listen)])
         parts = [world]
         relay: Proc | None = None
+        routers: list[Proc] = []
         try:
             world.wait_for(r"^READY world")
             dial = {link.namespace: f"{link.host_ip}:{port}" for link in lab.links}
@@ -152,11 +164,21 @@ def _run(tag: str, degraded: bool, speed_model: str = SPEED_MODEL,
                 bound = relay.wait_for(r"^READY relay (.*)").group(1).split()
                 dial = {link.namespace: b.split("=")[1]
                         for link, b in zip(lab.links, bound, strict=True)}
+            if sites:
+                routers = [Proc(ns_command(link, [
+                    sys.executable, "-m", "deploy.cli", "router", "--swarm", swarm,
+                    "--listen", f"tcp/127.0.0.1:{port}", "--connect",
+                    f"tcp/{dial[link.namespace]}"]), raw=True) for link in lab.links]
+                parts += routers
+                for router in routers:
+                    router.wait_for(r"^READY router")
+                dial = {link.namespace: f"127.0.0.1:{port}" for link in lab.links}
+            homes = [lab.links[i % len(lab.links)] for i in range(N)]
             agents = [Proc(ns_command(link, [
                 sys.executable, "-m", "deploy.cli", "agent", "--id", str(i), "--swarm", swarm,
                 "--seed", str(SEED), "--connect", f"tcp/{dial[link.namespace]}",
                 "--sense-timeout", str(SENSE_TIMEOUT), "--report-timing"]), raw=True)
-                for i, link in enumerate(lab.links)]
+                for i, link in enumerate(homes)]
             parts += agents
             with Watch("client", f"tcp/127.0.0.1:{port}") as watch:
                 watch.follow(f"tfa/{swarm}")
@@ -173,7 +195,8 @@ def _run(tag: str, degraded: bool, speed_model: str = SPEED_MODEL,
                     start = done.times[0]
                     converged = time_to_converge(done.times, done.ok, WINDOW)
                     errors = np.column_stack([np.array(done.times) - start, done.errors])
-            codes = _stop(agents) + _stop([relay] if relay else []) + _stop([world])
+            codes = (_stop(agents) + _stop(routers) + _stop([relay] if relay else [])
+                     + _stop([world]))
             assert codes == [0] * len(codes), [p.output[-2000:] for p in parts]
             timings = [_timing(a.output) for a in agents]
         finally:
@@ -201,6 +224,17 @@ def _stop(procs: list[Proc]) -> list[int]:
         except subprocess.TimeoutExpired:
             codes.append(p.stop())
     return codes
+
+
+@pytest.mark.skipif(_WHY_NOT is not None, reason=str(_WHY_NOT))
+def test_site_routers_relay_a_swarm_over_degraded_links() -> None:
+    """Two sites, each a namespace with its own ``tfa router`` and three agents on its
+    loopback; each site router reaches the world's router over a degraded link."""
+    run = _run(f"s{os.getpid() % 100000}", degraded=True, sites=2)
+    print(f"\nsite routers, degraded: {_describe(run)}")
+    assert run.converged is not None
+    assert all(a["answered"] > 0 for a in run.agents), run.agents
+    assert min(a["latency_ms"]["p50"] for a in run.agents) >= 2 * DELAY * 1e3
 
 
 @pytest.mark.skipif(_WHY_NOT is not None, reason=str(_WHY_NOT))
