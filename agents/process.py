@@ -109,7 +109,8 @@ class Agent:
         self._timeout = 0.0  # s, the sense timeout in use (set when the loop starts)
         #: Sense replies this agent refused, by reason: a ``ProtocolError`` reason of the
         #: decoder, ``error-reply`` (the world answered with an error), ``not-mine`` (a valid
-        #: reply for another robot or another seq). Only the loop's thread writes it.
+        #: reply for another robot or another seq); ``WorldInfo`` replies refused while it
+        #: waits for the world as ``info/<reason>``. Only the loop's thread writes it.
         self.rejected: Counter[str] = Counter()
 
     def __enter__(self) -> Agent:
@@ -163,10 +164,12 @@ class Agent:
         while not stop.is_set():
             for reply in session.get(self.keys.info, timeout=1.0):
                 if reply.ok is None:
+                    self.rejected["info/error-reply"] += 1
                     continue
                 try:
                     info = WorldInfo.decode(reply.ok.payload.to_bytes())
-                except ProtocolError:
+                except ProtocolError as exc:
+                    self.rejected[f"info/{exc.reason}"] += 1
                     continue
                 return parse(info.scenario, f"WorldInfo of swarm {info.swarm!r}")
             stop.wait(INFO_RETRY)

@@ -29,14 +29,22 @@ import numpy as np
 
 from protocol.errors import ProtocolError
 from protocol.keys import MAX_ROBOT_ID, Keys
-from protocol.messages import MAX_MESSAGE_BYTES, MAX_SENSED, Command, SenseReply, SenseRequest
+from protocol.messages import (
+    MAX_MESSAGE_BYTES,
+    MAX_SENSED,
+    Command,
+    SenseReply,
+    SenseRequest,
+    WorldInfo,
+)
 
 #: The message a receiver expects on each input, by name.
 MESSAGES: dict[str, type] = {"command": Command, "sense_request": SenseRequest,
-                             "sense_reply": SenseReply}
-#: Values wrong for every field of every message (no field is null, a map, bytes or a string
-#: other than the type tag).
+                             "sense_reply": SenseReply, "world_info": WorldInfo}
+#: Values wrong for every field of every message that is not a string (no field is null, a
+#: map, bytes or a string other than the type tag), and for string fields.
 WRONG_VALUES: tuple[Any, ...] = (None, "x", {"k": 1}, b"\x00", "")
+WRONG_FOR_STRINGS: tuple[Any, ...] = (None, {"k": 1}, b"\x00", 1.5, ["x"])
 NOT_FINITE = (math.nan, math.inf, -math.inf)
 #: One oversized payload per this many items (each is ~1 MiB on the wire).
 OVERSIZED_EVERY = 5000
@@ -67,9 +75,12 @@ def valid_map(message: str, rid: int, seq: int) -> dict[str, Any]:
         msg: Any = Command(id=rid, seq=seq, t=1.0, vel=(0.5, -0.25))
     elif message == "sense_request":
         msg = SenseRequest(id=rid, seq=seq, t=1.0)
-    else:
+    elif message == "sense_reply":
         msg = SenseReply(id=rid, seq=seq, t=1.0, neighbours=np.array([[1.0, 2.0]]),
                          obstacles=np.zeros((0, 2)), target=(3.0, 4.0))
+    else:  # a world_info for a world of robot ``rid`` alone
+        msg = WorldInfo(swarm="default", scenario=f"# run {seq}\n", sr=20.0, tick=0.05,
+                        speed_limit=1.0, ids=(rid,), target=(3.0, 4.0))
     return {"type": message, "v": 1, **msg.to_map()}
 
 
@@ -89,7 +100,8 @@ def _truncated(rng: np.random.Generator, base: dict[str, Any], rid: int) -> byte
 
 def _wrong_type(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
     field = _fields(base)[int(rng.integers(len(_fields(base))))]
-    return _pack({**base, field: WRONG_VALUES[int(rng.integers(len(WRONG_VALUES)))]})
+    wrong = WRONG_FOR_STRINGS if isinstance(base[field], str) else WRONG_VALUES
+    return _pack({**base, field: wrong[int(rng.integers(len(wrong)))]})
 
 
 def _not_finite(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
@@ -173,7 +185,7 @@ def generate(seed: int, count: int, message: str, key_ids: Sequence[int]) -> Ite
     Args:
         seed: Seed of the generator (``numpy.random.default_rng``).
         count: How many to yield.
-        message: ``command``, ``sense_request`` or ``sense_reply``.
+        message: ``command``, ``sense_request``, ``sense_reply`` or ``world_info``.
         key_ids: Robot ids of the keys to spread them over (picked uniformly).
     """
     if message not in MESSAGES:
@@ -202,7 +214,7 @@ def expected_reason(message: str, item: Hostile) -> str | None:
         decoded = MESSAGES[message].decode(item.payload)
     except ProtocolError as exc:
         return exc.reason
-    return "id-mismatch" if decoded.id != item.key_id else None
+    return "id-mismatch" if getattr(decoded, "id", item.key_id) != item.key_id else None
 
 
 # ------------------------------------------------------------------------------ info and stats

@@ -19,8 +19,10 @@ Reproduce the figures: ``/opt/tfa-venv/bin/python -m pytest tests/test_hostile.p
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
+import sys
 import threading
 import time
 from collections import Counter
@@ -34,7 +36,7 @@ from hypothesis import strategies as st
 
 from deploy.scenario import load
 from deploy.zenoh_config import session_config
-from protocol import Command, Keys, SenseRequest
+from protocol import Command, Keys, SenseRequest, WorldInfo
 from tests.hostile_payloads import (
     KINDS,
     OVERSIZED_EVERY,
@@ -72,7 +74,7 @@ RSS_BOUND_MB = 12.0
 # ------------------------------------------------------------------------------ unit: generator
 @settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), message=st.sampled_from(
-    ["command", "sense_request", "sense_reply"]))
+    ["command", "sense_request", "sense_reply", "world_info"]))
 def test_every_generated_payload_is_rejected_and_the_generator_is_seeded(seed: int,
                                                                           message: str) -> None:
     items = list(generate(seed, 400, message, range(N)))
@@ -165,8 +167,9 @@ def wait_rejected(session: zenoh.Session, keys: Keys, total: int, timeout: float
             return stats
 
 
-@pytest.fixture
-def world() -> Iterator[tuple[Proc, str]]:
+@contextlib.contextmanager
+def world_proc() -> Iterator[tuple[Proc, str]]:
+    """A real ``tfa world`` of ``N`` fig5 robots on a fresh loopback endpoint."""
     ep = endpoint(free_port())
     with Proc(["world", "fig5", "--n", str(N), "--swarm", "hw", "--listen", ep,
                "--set", "swarm.box_size=[8.0, 8.0]", "--status-every", "0"]) as proc:
@@ -175,21 +178,28 @@ def world() -> Iterator[tuple[Proc, str]]:
         assert proc.stop() == 0, proc.output[-3000:]
 
 
-def _flood_commands(session: zenoh.Session, keys: Keys, items: list[Hostile]) -> None:
+@pytest.fixture
+def world() -> Iterator[tuple[Proc, str]]:
+    with world_proc() as running:
+        yield running
+
+
+def _flood_commands(session: zenoh.Session, keys: Keys, items: list[Hostile],
+                    congestion: zenoh.CongestionControl = zenoh.CongestionControl.BLOCK) -> None:
     """Puts every item on its command key, unpaced, with congestion control BLOCK.
 
-    Measured here (``put`` default DROP vs BLOCK, 90 000 of these payloads unpaced at a real
-    world, counted on its stats): DROP lost 63 981-67 562 of them in each of 5 runs (the put
-    returns at once and the message is dropped when the session's tx queue is full, ~0.15 s
-    for all 90 000); BLOCK lost none in 15 runs, 6 of them with four other busy processes on
-    the 2 cores (1.2-3.4 s for all). The puts an earlier version of this test lost (15-1033,
-    when it paced them) were DROP's. Agents keep DROP on purpose: a command is latest-wins
-    and held by the world's watchdog, so under congestion dropping a stale one is right, and
-    blocking the control loop would delay the next. Waiting for each publisher to match the
-    world's subscriber comes first.
+    Measured here (``python -m tests.test_hostile``: 90 000 of these payloads put unpaced at a
+    real world, counted on its stats): with Zenoh's default for puts, DROP, 63 981-67 562 of
+    them were lost in each of 5 runs (a put returns at once, and a message is dropped when the
+    session's tx queue is full: all 90 000 went in ~0.15 s); with BLOCK none was lost in 15
+    runs, 6 of them with four other busy processes on the 2 cores (1.2-3.4 s for all). So the
+    puts an earlier version of this test lost (15-1033, before it paced them) were dropped by
+    the sender under DROP, not lost by the world. Agents keep DROP on purpose: a command is
+    latest-wins and held by the world's watchdog, so under congestion dropping a stale one is
+    right, while blocking would stall the control loop and delay the next, fresher command.
+    Waiting for each publisher to match the world's subscriber comes first.
     """
-    pubs = {i: session.declare_publisher(keys.cmd(i),
-                                         congestion_control=zenoh.CongestionControl.BLOCK,
+    pubs = {i: session.declare_publisher(keys.cmd(i), congestion_control=congestion,
                                          reliability=zenoh.Reliability.RELIABLE)
             for i in range(N)}
     try:
@@ -371,12 +381,18 @@ def _swarm_converges(session: zenoh.Session, ep: str, keys: Keys,
 
 # ------------------------------------------------------------------------------ agent
 class FakeWorld:
-    """A router session answering every sense query with the next hostile reply."""
+    """A router session answering the agent's queries: each ``world/info`` query with the next
+    of ``info`` (None: ``reply_err``), then with ``valid_info``; every sense query with the
+    next hostile reply (every ``err_every``-th with ``reply_err``)."""
 
-    def __init__(self, ep: str, swarm: str, items: list[Hostile], err_every: int) -> None:
+    def __init__(self, ep: str, swarm: str, items: list[Hostile], err_every: int,
+                 info: list[Hostile | None], valid_info: bytes) -> None:
         self.keys = Keys(swarm)
         self.items = iter(items)
         self.err_every = err_every
+        self.info = iter(info)
+        self.valid_info = valid_info
+        self.info_served: list[Hostile | None] = []
         self.served: list[Hostile | None] = []   # None: answered with reply_err
         self.seqs: list[int] = []
         self.commands: list[Command] = []
@@ -384,9 +400,22 @@ class FakeWorld:
         self.cond = threading.Condition()
         self.session = zenoh.open(session_config("router", listen=[ep]))
         self._held = [
+            self.session.declare_queryable(self.keys.info, self._on_info),
             self.session.declare_queryable(self.keys.sense_all, self._on_sense),
             self.session.declare_subscriber(f"{self.keys.prefix}/cmd/*", self._on_cmd),
         ]
+
+    def _on_info(self, query: zenoh.Query) -> None:
+        with self.cond:
+            item = next(self.info, "valid")
+            if item == "valid":
+                query.reply(self.keys.info, self.valid_info)
+                return
+            self.info_served.append(item)
+            if item is None:
+                query.reply_err(b"hostile")
+            else:
+                query.reply(self.keys.info, item.payload)
 
     def _on_sense(self, query: zenoh.Query) -> None:
         with self.cond:
@@ -422,16 +451,30 @@ class FakeWorld:
         self.session.close()
 
 
+def _refused(message: str, item: Hostile | None) -> str:
+    """The reason an agent counts for a hostile reply (None: an error reply)."""
+    if item is None:
+        return "error-reply"
+    reason = expected_reason(message, item)
+    return "not-mine" if reason == "id-mismatch" else str(reason)
+
+
 @pytest.mark.integration
-def test_agent_fed_hostile_sense_replies_holds_still_and_counts_each(tmp_path: Path) -> None:
-    ep, answers = endpoint(free_port()), 600
-    scen = tmp_path / "fast.toml"
-    scen.write_text(load("fig5", ["runtime.agent_rate_hz=200"]).to_toml(), encoding="utf-8")
+def test_agent_fed_hostile_info_and_sense_replies_holds_still_and_counts_each() -> None:
+    """The agent's only inputs are the replies to its own queries: ``world/info`` while it
+    waits for the world, then ``sense/<id>`` every tick. It refuses each hostile one, counted
+    by reason, takes the one valid ``WorldInfo``, and then holds still on hostile senses."""
+    ep, answers, info_answers = endpoint(free_port()), 600, 12
+    scenario = load("fig5", ["runtime.agent_rate_hz=200"])
+    valid_info = WorldInfo(swarm="ha", scenario=scenario.to_toml(), sr=SR, tick=0.05,
+                           speed_limit=1.0, ids=(0,)).encode()
+    info: list[Hostile | None] = [None if k % 4 == 3 else item for k, item in
+                                  enumerate(generate(11, info_answers, "world_info", [0]))]
     items = list(generate(8, answers, "sense_reply", [0]))
-    fake = FakeWorld(ep, "ha", items, err_every=13)
+    fake = FakeWorld(ep, "ha", items, err_every=13, info=info, valid_info=valid_info)
     try:
-        with Proc(["agent", "--id", "0", "--swarm", "ha", "--connect", ep, "--scenario",
-                   str(scen), "--sense-timeout", "1.0", "--report-timing"]) as agent:
+        with Proc(["agent", "--id", "0", "--swarm", "ha", "--connect", ep,
+                   "--sense-timeout", "1.0", "--report-timing"]) as agent:
             fake.wait(lambda: len(fake.served) >= answers - answers // 13, 60,
                       "hostile replies served")
             with fake.cond:
@@ -445,11 +488,40 @@ def test_agent_fed_hostile_sense_replies_holds_still_and_counts_each(tmp_path: P
         report = json.loads(line.group(1))
     finally:
         fake.close()
-    served = fake.served
-    expected = Counter("error-reply" if it is None else
-                       ("not-mine" if expected_reason("sense_reply", it) == "id-mismatch"
-                        else expected_reason("sense_reply", it)) for it in served)
+    assert fake.info_served == info   # every hostile info reply went out before the valid one
+    expected = Counter(_refused("sense_reply", it) for it in fake.served)
+    expected += Counter(f"info/{_refused('world_info', it)}" for it in info)
     assert report["rejected"] == dict(expected)
     assert report["answered"] == 0 and "READY agent" not in agent.output
     assert fake.commands and all(c.vel == (0.0, 0.0) for c in fake.commands)  # held still
-    print(f"\nagent: {len(served)} hostile replies, all refused: {dict(expected)}")
+    print(f"\nagent: {info_answers} hostile info replies, then {len(fake.served)} hostile "
+          f"sense replies, all refused: {dict(expected)}")
+
+
+# ------------------------------------------------------------------------------ figures
+def congestion_figures(count: int = 90_000, runs: int = 3) -> None:
+    """Prints how many of ``count`` hostile command puts, sent unpaced, a real world counts
+    with congestion control DROP (Zenoh's default for puts) and with BLOCK, ``runs`` times.
+
+    The world's count is final once it stays the same for 2 s (polled, query after query).
+    """
+    keys = Keys("hw")
+    items = list(generate(6, count, "command", range(N)))
+    for congestion in (zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK):
+        for run in range(runs):
+            with world_proc() as (_, ep), \
+                    zenoh.open(session_config("client", connect=[ep])) as session:
+                started = time.monotonic()
+                _flood_commands(session, keys, items, congestion)
+                put_s = time.monotonic() - started
+                counted, since = -1, time.monotonic()
+                while time.monotonic() - since < 2.0:
+                    now = world_stats(session, keys)["rejected_total"]
+                    if now != counted:
+                        counted, since = now, time.monotonic()
+            print(f"{congestion}: run {run + 1}: {count} puts in {put_s:.2f} s, the world "
+                  f"counted {counted}, lost {count - counted}", flush=True)
+
+
+if __name__ == "__main__":
+    congestion_figures(*(int(a) for a in sys.argv[1:3]))
