@@ -59,7 +59,7 @@ def acl_config(swarm: str, n: int, users: Users = Users(), by: str = "usernames"
 
     Returns:
         A JSON-able dict with ``enabled``, ``default_permission``, ``rules``, ``subjects``
-        and ``policies``: 3 rules and 1 policy for the world and recorder, 5 rules, 1 subject
+        and ``policies``: 5 rules and 2 policies for the world and recorder, 5 rules, 1 subject
         and 1 policy per robot.
     """
     if isinstance(n, bool) or not isinstance(n, int) or n < 0:
@@ -71,14 +71,17 @@ def acl_config(swarm: str, n: int, users: Users = Users(), by: str = "usernames"
         _rule("world", list(ALL_MESSAGES), ["ingress", "egress"], [k.everything]),
         _rule("recorder-in", ["declare_subscriber", "declare_liveliness_subscriber",
                               "liveliness_query"], ["ingress"], [k.everything]),
-        _rule("recorder-info", ["query", "reply", "declare_queryable"],
-              ["ingress", "egress"], [k.info]),
+        _rule("recorder-query", ["query"], ["ingress"], [k.info]),
+        # Egress only: the world's info queryable and its replies reach the recorder. Ingress
+        # would let the recorder answer robots' info queries with forged control parameters.
+        _rule("recorder-routes", ["reply", "declare_queryable"], ["egress"], [k.info]),
         _rule("recorder-out", ["put", "delete", "liveliness_token"], ["egress"], [k.everything]),
     ]
     subjects = [{"id": "world", by: [users.world]},
                 {"id": "recorder", by: [users.recorder]}]
     policies = [{"id": "world", "rules": ["world"], "subjects": ["world"]},
-                {"id": "recorder", "rules": ["recorder-in", "recorder-info", "recorder-out"],
+                {"id": "recorder", "rules": ["recorder-in", "recorder-query", "recorder-routes",
+                                          "recorder-out"],
                  "subjects": ["recorder"]}]
     for i in range(n):
         r = f"robot-{i}"

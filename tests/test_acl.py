@@ -22,7 +22,7 @@ import zenoh
 
 from deploy.acl import ALL_MESSAGES, Users, acl_config, dictionary_text
 from deploy.zenoh_config import profiles, session_config
-from protocol import Command, Keys, SenseReply, SenseRequest, WorldState
+from protocol import Command, Keys, SenseReply, SenseRequest, WorldInfo, WorldState
 from protocol.errors import ConfigError
 from tests.procs import Proc, endpoint, free_port
 from world.counters import decode_stats
@@ -233,6 +233,31 @@ def test_impostor_queryable_gets_no_query(secure_swarm: tuple[str, Path]) -> Non
         assert _sense(attacker, 2) == []  # robot 0 cannot even ask the world about robot 2
         del held
     assert caught.items == []
+
+
+@pytest.mark.integration
+def test_recorder_cannot_pose_as_the_world(secure_swarm: tuple[str, Path]) -> None:
+    """The recorder may query ``world/info``, but an info queryable of its own (which could
+    hand robots forged control parameters) receives no query, from a robot or the world."""
+    ep, _ = secure_swarm
+    caught = Inbox()
+    with _client(ep, "recorder") as attacker, _client(ep, "robot-1") as victim:
+        def impostor(query: zenoh.Query) -> None:
+            caught.add(str(query.key_expr))
+            query.reply(query.key_expr, b"forged")
+        held = [attacker.declare_queryable(KEYS.info, impostor),
+                attacker.declare_queryable(KEYS.sense(1), impostor)]
+        # A barrier: the router handled the declarations before this round trip on the link.
+        assert [r for r in attacker.get(KEYS.state, timeout=3.0) if r.ok is not None] == []
+        for _ in range(5):
+            info = [r.ok.payload.to_bytes() for r in victim.get(KEYS.info, timeout=3.0)
+                    if r.ok is not None]
+            assert len(info) == 1 and info != [b"forged"], info
+            WorldInfo.decode(info[0])
+            replies = _sense(victim, 1)
+            assert len(replies) == 1 and SenseReply.decode(replies[0]).id == 1
+        assert caught.items == []
+        del held
 
 
 @pytest.mark.integration
