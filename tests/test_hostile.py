@@ -66,8 +66,10 @@ WARMUP = 0.2                      # share of each sent before the first RSS read
 #: ones included) to the end of the flood (the other 80 000). The world keeps nothing per
 #: message (fixed counters, one latest command per robot). The first 20 000 grow RSS by ~25 MB
 #: here (Zenoh buffer pools and allocator arenas, sized by the ~1 MiB oversized messages); the
-#: 80 000 after them added 2-8 MB in repeated runs, and rounds of 33 000 in a row added 0.1,
-#: 0.2, 2.3 MB (no trend). A leak of 150 bytes per message would add 12 MB over the 80 000.
+#: 80 000 after them added 2-8 MB in repeated runs of the commands and sense queries alone,
+#: and 1.2-7.5 MB in 8 runs of this mix (info/stats queries and tokens too); rounds of 33 000
+#: in a row added 0.1, 0.2, 2.3 MB (no trend). A leak of 150 bytes per message would add
+#: 12 MB over the 80 000.
 RSS_BOUND_MB = 12.0
 
 
