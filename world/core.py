@@ -42,8 +42,9 @@ from world.sensing import SpatialIndex, sense_one
 from world.sensor_model import SensorModel
 
 WAITING, ALIVE, GONE = 0, 1, 2
-#: Reasons the world adds to the decoders' (``protocol.validate.REASONS``).
-WORLD_REASONS = ("unknown-robot", "internal")
+#: Reasons the world adds to the decoders' (``protocol.validate.REASONS``); ``bad-query`` is
+#: given by the service shell (``world.service``), the others by the core.
+WORLD_REASONS = ("unknown-robot", "internal", "bad-query")
 
 
 def start_positions(scenario: Scenario, seed: int, n: int) -> NDArray[np.float64]:
