@@ -1,6 +1,7 @@
 """Many hosts: every agent in its own network namespace, reaching the router over a veth link.
 
-The same swarm (fig5, ``N`` robots, one seed) runs twice, each time on fresh namespaces:
+The same swarm (fig5, ``N`` robots, one seed) runs on fresh namespaces each time. One test runs
+it twice, with each agent in its own namespace:
 
 * **clean**: each agent dials the world's router directly at this host's end of its veth;
 * **degraded**: each agent dials a delaying relay (``tests.delay_relay``, ``DELAY`` one way in
@@ -8,16 +9,21 @@ The same swarm (fig5, ``N`` robots, one seed) runs twice, each time on fresh nam
   direction of the veth. Where the kernel has netem, netem adds the delay and loss on both
   ends of each veth instead, and agents dial the router directly.
 
+The other test makes two "sites": a namespace each, holding a ``tfa router`` that dials the
+world's router over a degraded link, and three agents that dial their site router on the
+namespace's loopback, with deploy/README.md's own command lines.
+
 The world, and the test's own watching session, stay in this host's namespace on loopback.
 The convergence time is world time from the first state with every robot alive to the start
 of the final stretch in which every robot's two neighbour distances are within 5% of d_u (held
-for ``WINDOW`` s), as ``world.metrics`` defines it. Both runs must converge; the test prints
-both times and the agents' sense statistics, and asserts nothing about their ratio.
+for ``WINDOW`` s), as ``world.metrics`` defines it. Every run must converge; the tests print
+the times and the agents' sense statistics, and assert nothing about their ratio.
 
-Both runs use the ``proportional`` speed model. With the paper's ``constant`` unit speed the
+All runs use the ``proportional`` speed model. With the paper's ``constant`` unit speed the
 degraded swarm forms the lattice but never settles within 5%: measured over 3 runs of
-``python -m tests.test_many_hosts --speed-model constant``, its largest neighbour error rings at
-p50 5.5-5.6% (max 10-20%) of d_u over the last 10 s, while the clean runs converge in 4-7 s.
+``python -m tests.test_many_hosts --speed-model constant --limit 45``, its largest neighbour
+error over the last 10 s has p50 5.5-5.8% (peaks 12-13%) of d_u, while the clean runs converge
+in 3.5-5.5 s.
 That is Fig. 3's constant-speed oscillation, amplified by the dead time: each command acts on
 positions one round trip old and is held about twice as long as the period it was capped for.
 
@@ -35,6 +41,8 @@ import argparse
 import contextlib
 import json
 import os
+import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -45,7 +53,7 @@ import numpy as np
 import pytest
 
 from tests.netns_lab import NetnsLab, netem_available, ns_command, unavailable
-from tests.procs import Proc, free_port
+from tests.procs import REPO, Proc, free_port
 from tests.swarm_helpers import Watch, leftovers
 from world.metrics import DEFAULT_TOL, frame_metrics, time_to_converge
 
@@ -164,20 +172,22 @@ def _run(tag: str, degraded: bool, speed_model: str = SPEED_MODEL,
                 bound = relay.wait_for(r"^READY relay (.*)").group(1).split()
                 dial = {link.namespace: b.split("=")[1]
                         for link, b in zip(lab.links, bound, strict=True)}
+            tfa = [sys.executable, "-m", "deploy.cli"]
+            agent_line = ["agent", "--id", "0", "--connect", "tcp/ROUTER_HOST:7447",
+                          "--sense-timeout", str(SENSE_TIMEOUT)]
             if sites:
-                routers = [Proc(ns_command(link, [
-                    sys.executable, "-m", "deploy.cli", "router", "--swarm", swarm,
-                    "--listen", f"tcp/127.0.0.1:{port}", "--connect",
-                    f"tcp/{dial[link.namespace]}"]), raw=True) for link in lab.links]
+                router_line, agent_line = _site_lines()
+                routers = [Proc(ns_command(link, tfa + _fill(router_line, dial[link.namespace],
+                                                                 port)), raw=True)
+                           for link in lab.links]
                 parts += routers
                 for router in routers:
                     router.wait_for(r"^READY router")
                 dial = {link.namespace: f"127.0.0.1:{port}" for link in lab.links}
             homes = [lab.links[i % len(lab.links)] for i in range(N)]
             agents = [Proc(ns_command(link, [
-                sys.executable, "-m", "deploy.cli", "agent", "--id", str(i), "--swarm", swarm,
-                "--seed", str(SEED), "--connect", f"tcp/{dial[link.namespace]}",
-                "--sense-timeout", str(SENSE_TIMEOUT), "--report-timing"]), raw=True)
+                *tfa, *_fill(agent_line, dial[link.namespace], port, robot=i), "--swarm",
+                swarm, "--seed", str(SEED), "--report-timing"]), raw=True)
                 for i, link in enumerate(homes)]
             parts += agents
             with Watch("client", f"tcp/127.0.0.1:{port}") as watch:
@@ -208,6 +218,28 @@ def _run(tag: str, degraded: bool, speed_model: str = SPEED_MODEL,
                shaping=shaping, errors=errors)
 
 
+def _site_lines() -> tuple[list[str], list[str]]:
+    """The ``tfa router`` and ``tfa agent`` lines of deploy/README.md's many-hosts section."""
+    text = (REPO / "deploy" / "README.md").read_text(encoding="utf-8")
+    part = text.split("\n## Many hosts", 1)[1].split("\n## ", 1)[0]
+    lines = [shlex.split(ln) for block in re.findall(r"```bash\n(.*?)```", part, flags=re.S)
+             for ln in block.splitlines() if ln.strip()]
+    router = next(ln[1:] for ln in lines if ln[:2] == ["tfa", "router"])
+    agent = next(ln[1:] for ln in lines if ln[:2] == ["tfa", "agent"])
+    assert len(lines) == 2, lines
+    return router, agent
+
+
+def _fill(line: list[str], dial: str, port: int, robot: int | None = None) -> list[str]:
+    """A README line for this run: ``ROUTER_HOST:7447`` is ``dial``, the site port is
+    ``port`` (free inside a fresh namespace, and marks the processes for ``leftovers``), and
+    ``--id`` is ``robot``."""
+    out = [a.replace("ROUTER_HOST:7447", dial).replace(":7448", f":{port}") for a in line]
+    if robot is not None:
+        out[out.index("--id") + 1] = str(robot)
+    return out
+
+
 def _repeat(flag: str, values: list[str]) -> list[str]:
     """``[flag, v0, flag, v1, ...]``."""
     return [a for v in values for a in (flag, v)]
@@ -229,7 +261,8 @@ def _stop(procs: list[Proc]) -> list[int]:
 @pytest.mark.skipif(_WHY_NOT is not None, reason=str(_WHY_NOT))
 def test_site_routers_relay_a_swarm_over_degraded_links() -> None:
     """Two sites, each a namespace with its own ``tfa router`` and three agents on its
-    loopback; each site router reaches the world's router over a degraded link."""
+    loopback; each site router reaches the world's router over a degraded link. The router
+    and agent lines are deploy/README.md's, run as written but for addresses and ids."""
     run = _run(f"s{os.getpid() % 100000}", degraded=True, sites=2)
     print(f"\nsite routers, degraded: {_describe(run)}")
     assert run.converged is not None
@@ -251,7 +284,11 @@ def test_swarm_across_namespaces_converges_on_clean_and_degraded_links() -> None
 
 
 def _describe(run: Run) -> str:
-    answered = sum(a["answered"] for a in run.agents) / sum(a["ticks"] for a in run.agents)
+    ticks = sum(a["ticks"] for a in run.agents)
+    skipped = sum(a["skipped"] for a in run.agents)
+    answered = sum(a["answered"] for a in run.agents)
+    rate = np.median([a["answered"] / (a["ticks"] * a["period_s"]) for a in run.agents])
+    nominal = np.median([1.0 / a["period_s"] for a in run.agents])
     p50 = np.median([a["latency_ms"]["p50"] for a in run.agents])
     p99 = max(a["latency_ms"]["p99"] for a in run.agents)
     if run.converged is None:
@@ -260,9 +297,10 @@ def _describe(run: Run) -> str:
                  f" max {last.max():.1%}")
     else:
         state = f"converged {run.converged:.1f} s after all alive"
-    return (f"[{run.shaping}] {state}; "
-            f"ticks answered {answered:.1%}; "
-            f"sense-to-command p50 {p50:.1f} ms, worst agent p99 {p99:.1f} ms")
+    return (f"[{run.shaping}] {state}; sense replies {rate:.1f}/s per agent (nominal "
+            f"{nominal:.1f}); ticks skipped {skipped / ticks:.0%}, timed out "
+            f"{1 - answered / (ticks - skipped):.0%} of the rest; sense-to-command p50 "
+            f"{p50:.1f} ms, worst agent p99 {p99:.1f} ms")
 
 
 def main(argv: list[str] | None = None) -> int:
