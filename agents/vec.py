@@ -4,14 +4,19 @@ Rules:
 1. Pure numpy, broadcasting over leading axes; no clock, no RNG, no I/O.
 2. ``norm`` is sqrt(x² + y²), not ``np.hypot``: about 6× faster on large batches, and exact
    enough here because every coordinate is bounded (the protocol caps |x| at 1e6, so x² cannot
-   overflow or lose the smaller component). At the other end, components below ~1e-154 units
-   square to zero, so lengths under ~1e-150 units read as 0: far below any sensor.
+   overflow or lose the smaller component). At the other end, a squared length below the
+   smallest normal float (2.2e-308) is subnormal and has lost precision (a length of 2.6e-159
+   came out 6e-8 too long, found by hypothesis), so it is read as 0: lengths under ~1.5e-154
+   units are exactly 0, far below any sensor.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+#: Squared lengths below this (the smallest normal float64) are subnormal: read as 0.
+_TINY = np.finfo(np.float64).tiny
 
 
 def norm(v: ArrayLike) -> NDArray[np.float64]:
@@ -28,13 +33,12 @@ def norm(v: ArrayLike) -> NDArray[np.float64]:
         array([5., 0.])
     """
     a = np.asarray(v, dtype=np.float64)
-    x = a[..., 0]
-    y = a[..., 1]
-    return np.sqrt(x * x + y * y)
+    return norm_xy(a[..., 0], a[..., 1])
 
 
 def norm_xy(x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
     """Euclidean length from separate components, shape of the broadcast of ``x`` and ``y``."""
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
-    return np.sqrt(x * x + y * y)
+    sq = x * x + y * y
+    return np.sqrt(np.where(sq < _TINY, 0.0, sq))  # NaN stays NaN

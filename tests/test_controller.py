@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -35,6 +35,7 @@ def test_repulsion_equation_one():
 
 @given(arrays(np.float64, (5, 2), elements=st.floats(-10, 10, allow_nan=False)),
        st.floats(0.1, 10))
+@example(np.full((5, 2), 1.83129165e-159), 1.0)  # subnormal squares: found by hypothesis in CI
 def test_each_repulsion_term_is_bounded_and_points_away(points, margin):
     for p in points:
         v = repulsion(p[None], margin)
