@@ -28,6 +28,8 @@ import numpy as np
 
 #: A tick is on time when its command leaves within this fraction of a period of its due time.
 ON_TIME_FRACTION = 0.25
+#: Ticks a ``TickLog`` keeps by default: 7.3 h at 10 Hz, about 6.5 MB.
+TICK_CAPACITY = 1 << 18
 
 
 @dataclass
@@ -96,10 +98,16 @@ class Schedule:
 
 @dataclass
 class TickLog:
-    """Per-tick timing of one agent, kept in compact arrays.
+    """Per-tick timing of one agent, kept in compact arrays (25 bytes a tick).
+
+    Memory is bounded for runs of any length: once ``capacity`` ticks are held, the oldest half
+    is dropped and counted in ``dropped`` (summaries then cover the ticks still held, and say
+    how many were dropped).
 
     Attributes:
         period: The agent's period, s.
+        capacity: The most ticks held (>= 2).
+        dropped: Ticks dropped so far, oldest first.
         due: Due time of each tick, s (monotonic, comparable across processes of one host).
         lateness: Start minus due time, s (NaN for a skipped tick).
         latency: Sense-to-command time, s (NaN when the world did not answer or when skipped).
@@ -107,13 +115,27 @@ class TickLog:
     """
 
     period: float
+    capacity: int = TICK_CAPACITY
+    dropped: int = 0
     due: array = field(default_factory=lambda: array("d"))
     lateness: array = field(default_factory=lambda: array("d"))
     latency: array = field(default_factory=lambda: array("d"))
     ran: array = field(default_factory=lambda: array("b"))
 
+    def __post_init__(self) -> None:
+        if self.capacity < 2:
+            raise ValueError(f"capacity must be >= 2 ticks, got {self.capacity}")
+
+    def _make_room(self) -> None:
+        if len(self.due) >= self.capacity:
+            half = len(self.due) // 2
+            for column in (self.due, self.lateness, self.latency, self.ran):
+                del column[:half]
+            self.dropped += half
+
     def add(self, due: float, started: float, commanded: float, answered: bool) -> None:
         """Logs one tick that ran (times in s, monotonic)."""
+        self._make_room()
         self.due.append(due)
         self.lateness.append(max(0.0, started - due))
         self.latency.append(commanded - started if answered else math.nan)
@@ -121,6 +143,7 @@ class TickLog:
 
     def skip(self, due: float) -> None:
         """Logs one tick that was skipped (due at ``due``, s)."""
+        self._make_room()
         self.due.append(due)
         self.lateness.append(math.nan)
         self.latency.append(math.nan)
@@ -137,7 +160,8 @@ class TickLog:
 
         Returns:
             A JSON-ready dict: counts (``ticks`` includes skipped ones), ``latency_ms`` and
-            ``lateness_ms`` p50/p99/max, ``on_time`` fraction, ``period_s``.
+            ``lateness_ms`` p50/p99/max, ``on_time`` fraction, ``period_s``, and
+            ``dropped``: ticks no longer held (the oldest), whatever their due time.
         """
         due = np.array(self.due, dtype=np.float64)
         late = np.array(self.lateness, dtype=np.float64)
@@ -147,6 +171,7 @@ class TickLog:
         due, late, lat, ran = due[sel], late[sel], lat[sel], ran[sel]
         out: dict[str, Any] = {
             "period_s": self.period,
+            "dropped": self.dropped,
             "ticks": len(due),
             "answered": int(np.isfinite(lat).sum()),
             "skipped": int((~ran).sum()),

@@ -76,6 +76,23 @@ def test_tick_log_counts_on_time_late_and_unanswered_ticks() -> None:
     assert window["ticks"] == 1 and window["raw"]["due_s"] == [1.1]
 
 
+def test_tick_log_memory_is_bounded_and_drops_are_counted() -> None:
+    log = TickLog(period=0.1, capacity=8)
+    for k in range(21):
+        if k % 3:
+            log.add(due=k * 0.1, started=k * 0.1, commanded=k * 0.1 + 0.002, answered=True)
+        else:
+            log.skip(due=k * 0.1)
+        assert len(log.due) <= 8 and len(log.due) == len(log.ran) == len(log.latency)
+    out = log.summary(raw=True)
+    assert out["dropped"] + out["ticks"] == 21
+    held = [k * 0.1 for k in range(out["dropped"], 21)]  # the newest ticks, in order
+    assert out["raw"]["due_s"] == pytest.approx(held)
+    assert out["skipped"] == sum(1 for k in range(out["dropped"], 21) if k % 3 == 0)
+    with pytest.raises(ValueError, match="capacity"):
+        TickLog(period=0.1, capacity=1)
+
+
 def test_sense_reply_becomes_the_controllers_observation() -> None:
     reply = SenseReply(id=2, seq=9, t=0.0, neighbours=np.array([[8.0, 0.0], [0.0, 8.0]]),
                        obstacles=np.array([[1.0, 1.0]]), target=(3.0, -4.0))
