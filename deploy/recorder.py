@@ -37,6 +37,8 @@ INVALID = "invalid"
 LIVELINESS = "liveliness"
 #: Seconds between WorldInfo queries until the world answers.
 INFO_RETRY = 0.5
+#: Distinct problems kept for the exit report.
+MAX_ERRORS = 20
 
 
 def peek_type(data: bytes) -> str:
@@ -113,6 +115,9 @@ class Recorder:
                                              daemon=True)
         self.info: WorldInfo | None = None
         self.written = 0
+        #: Messages that could not be written (e.g. the disk is full).
+        self.failed = 0
+        #: The first ``MAX_ERRORS`` distinct problems met, for the exit report.
         self.errors: list[str] = []
 
     def __enter__(self) -> Recorder:
@@ -189,7 +194,7 @@ class Recorder:
                 try:
                     info = WorldInfo.decode(data)
                 except ProtocolError as exc:
-                    self.errors.append(f"WorldInfo rejected: {exc}")
+                    self._error(f"WorldInfo rejected: {exc}")
                     continue
                 now = time.time_ns()
                 self.info = info
@@ -197,6 +202,12 @@ class Recorder:
                 self._queue.put(("info", {"info": info}))
                 return
             self._stop.wait(INFO_RETRY)
+
+    def _error(self, text: str) -> None:
+        """Keeps ``text`` for the exit report, unless it is a repeat or ``MAX_ERRORS`` are kept
+        (a full disk fails every write: the count is in ``failed``, the list stays short)."""
+        if len(self.errors) < MAX_ERRORS and text not in self.errors:
+            self.errors.append(text)
 
     # ------------------------------------------------------------------ writer thread
     def _write_loop(self) -> None:
@@ -213,7 +224,9 @@ class Recorder:
                 else:
                     self._write_metadata(*item)
             except Exception as exc:  # keep writing the rest; report at the end
-                self.errors.append(f"{type(exc).__name__}: {exc}")
+                if isinstance(item, _Item):
+                    self.failed += 1
+                self._error(f"{type(exc).__name__}: {exc}")
 
     def _write_metadata(self, what: str, values: dict[str, Any]) -> None:
         swarm = self.keys.swarm
@@ -225,7 +238,7 @@ class Recorder:
             scen = parse(info.scenario, f"WorldInfo of swarm {swarm!r}")
             name, seed = scen.name, int(scen.scenario.seed)
         except ConfigError as exc:
-            self.errors.append(f"world scenario does not parse: {exc}")
+            self._error(f"world scenario does not parse: {exc}")
             name, seed = "unknown", None
         self._mcap.scenario(info.scenario, name, seed)
         self._mcap.run_info("spawn", swarm, n=len(info.ids), tick=info.tick,

@@ -25,6 +25,7 @@ Rules:
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -117,12 +118,20 @@ class McapRecorder:
         if self._live is not None:
             live, self._live = self._live, None
             live.close()
-        if self._writer is not None:
-            self._writer.finish()
-            self._writer = None
-        if self._stream is not None:
-            self._stream.close()
-            self._stream = None
+        writer, self._writer = self._writer, None
+        stream, self._stream = self._stream, None
+        try:
+            if writer is not None:
+                writer.finish()
+        except OSError as exc:  # e.g. the disk is full: say so, and how to save what is there
+            with contextlib.suppress(OSError):
+                if stream is not None:
+                    stream.close()
+            raise RecordingError(f"cannot finish {self.path}: {exc.strerror or exc}; the file "
+                                 f"is incomplete, and `tfa recover {self.path}` saves what it "
+                                 "holds") from None
+        if stream is not None:
+            stream.close()
 
     def _require(self) -> Writer:
         if self._writer is None:

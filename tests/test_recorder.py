@@ -125,3 +125,25 @@ def test_recorder_writes_the_swarm_as_on_the_wire_and_finalises_on_sigint(
         assert report.wait(60) == 0
     summary = json.loads(report.output)
     assert summary["source"] == "spawn" and summary["robots"] == 3
+
+
+@pytest.mark.integration
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full on this machine")
+def test_a_full_disk_is_reported_not_hidden() -> None:
+    """``/dev/full`` fails every write with ENOSPC: the recorder must say so and exit non-zero,
+    naming the problem once (not once per message) and how to save what the file holds."""
+    ep = endpoint(free_port())
+    with Proc(["world", "fig5", "--n", "2", "--swarm", "full", "--listen", ep,
+               "--status-every", "0"]) as world:
+        world.wait_for(r"READY world")
+        with Proc(["record", "--out", "/dev/full", "--swarm", "full", "--connect", ep]) as rec:
+            rec.wait_for(r"READY record out=/dev/full")
+            with Watch("client", ep) as watch:  # enough states to fill a chunk or more
+                watch.follow("tfa/full")
+                watch.wait(lambda: len(watch.states) >= 15, 20, "15 world states")
+            code = rec.stop()
+        assert world.stop() == 0
+    assert code == 2, rec.output
+    assert "No space left on device" in rec.output and "tfa recover /dev/full" in rec.output
+    assert "Traceback" not in rec.output
+    assert rec.output.count("No space left on device") <= 2, rec.output

@@ -41,14 +41,21 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
-    with Recorder(args.out, args.swarm, config_from_args(args), live=args.live) as rec:
-        live = f" live=ws://127.0.0.1:{args.live}" if args.live is not None else ""
-        print(f"READY record out={args.out}{live}", flush=True)
-        # Timed waits: a signal may land on a Zenoh thread, and the Python handler then only
-        # runs once the main thread is back in the interpreter; an untimed wait never returns.
-        while not stop.wait(0.25):
-            pass
-    for error in rec.errors:
-        print(f"tfa record: warning: {error}", file=sys.stderr)
+    rec = Recorder(args.out, args.swarm, config_from_args(args), live=args.live)
+    try:
+        with rec:
+            live = f" live=ws://127.0.0.1:{args.live}" if args.live is not None else ""
+            print(f"READY record out={args.out}{live}", flush=True)
+            # Timed waits: a signal may land on a Zenoh thread, and the Python handler then
+            # only runs once the main thread is back in the interpreter; an untimed wait never
+            # returns.
+            while not stop.wait(0.25):
+                pass
+    finally:  # also when the file cannot be finished (a RecordingError, reported by the CLI)
+        for error in rec.errors:
+            print(f"tfa record: warning: {error}", file=sys.stderr)
+        if rec.failed:
+            print(f"tfa record: error: {rec.failed} messages could not be written to "
+                  f"{args.out}", file=sys.stderr)
     print(f"FINAL record out={args.out} messages={rec.written}", flush=True)
-    return 0
+    return 1 if rec.failed else 0
