@@ -1,4 +1,5 @@
-"""Faults on a real swarm: agents SIGKILLed or SIGSTOPped, the world SIGKILLed and restarted.
+"""Faults on a real swarm: agents SIGKILLed or SIGSTOPped, the world or the router SIGKILLed and
+restarted.
 
 Every part is a real process (``tfa world``, ``tfa agent``, ``tfa record``) on a free loopback
 port; the test watches through a real Zenoh client session (``tests.swarm_helpers.Watch``) and
@@ -206,3 +207,51 @@ def _first_moves(watch: Watch, n: int, since: float) -> dict[int, float] | None:
         if c.t >= since and any(c.vel) and c.id not in firsts:
             firsts[c.id] = c.t
     return firsts if len(firsts) == n else None
+
+
+def test_router_sigkilled_and_restarted_every_client_comes_back(tmp_path: Path) -> None:
+    """A standalone router dies and comes back on the same endpoint: the world, the agents and
+    the recorder are its clients; they reconnect by themselves and the swarm moves again."""
+    n = 3
+    ep, swarm, out = endpoint(free_port()), "fr", tmp_path / "router.mcap"
+    router = Proc(["router", "--listen", ep])
+    parts: list[Proc] = []
+    try:
+        router.wait_for(r"^READY router")
+        world = Proc(["world", "fig5", "--n", str(n), "--swarm", swarm, "--mode", "client",
+                      "--connect", ep, "--status-every", "0"])
+        parts.append(world)
+        world.wait_for(r"^READY world")
+        recorder = Proc(["record", "--out", str(out), "--swarm", swarm, "--connect", ep])
+        parts.append(recorder)
+        recorder.wait_for(r"READY record out=")
+        agents = _agents(swarm, range(n), ep)
+        parts += agents
+        for a in agents:
+            a.wait_for(r"READY agent", timeout=60)
+        router.signal(signal.SIGKILL)
+        assert router.wait(10) == -signal.SIGKILL
+        for a in agents:
+            a.wait_for(r"no sense reply, holding still", timeout=10)
+        router = Proc(["router", "--listen", ep])
+        router.wait_for(r"^READY router")
+        ready, ready_ns = time.monotonic(), time.time_ns()
+        with Watch("client", ep) as watch:
+            watch.follow(f"tfa/{swarm}")
+            firsts = watch.wait(lambda: _first_moves(watch, n, ready), 15,
+                                "a moving command from every agent")
+            watch.wait(lambda: any(s.alive.all() for s in watch.states), 10,
+                       "a world state with every robot alive again")
+            watch.wait(lambda: len(watch.states) >= 5, 10, "five world states")
+        resume = max(firsts.values()) - ready
+        assert resume < 3.0, firsts
+        print(f"\nrouter restart: every agent commanding a move within {resume:.3f} s of the "
+              "new router's READY")
+        codes = _stop_all(parts[2:]) + _stop_all(parts[1:2]) + _stop_all(parts[:1])
+        assert codes == [0] * len(parts), [p.output[-1500:] for p in parts]
+    finally:
+        for p in parts:
+            p.stop()
+        assert router.stop() == 0, router.output
+    after = [m for m in iter_messages(out, ["world_state"]) if m.log_time > ready_ns]
+    assert len(after) >= 3  # the recorder resubscribed by itself
