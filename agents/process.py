@@ -258,5 +258,5 @@ class Agent:
         elif not answered and not self.holding:
             self.holding = True
             self._say(f"agent id={rid}: no sense reply, holding still (none within the "
-                      f"{self._timeout * 1e3:.0f} ms sense timeout; a link with a longer "
-                      "round trip needs a longer --sense-timeout)")
+                      f"{self._timeout * 1e3:.0f} ms sense timeout: the world is gone or slow; "
+                      "for a link with a longer round trip, raise --sense-timeout)")
