@@ -41,4 +41,8 @@ def norm_xy(x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     sq = x * x + y * y
-    return np.sqrt(np.where(sq < _TINY, 0.0, sq))  # NaN stays NaN
+    out = np.sqrt(sq)
+    small = sq < _TINY  # NaN is not small: it stays NaN
+    if small.any():  # rare, so the common case costs one compare, not a full np.where copy
+        out = np.where(small, 0.0, out)[()]  # [()]: a 0-d result stays a scalar
+    return out
