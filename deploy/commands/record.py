@@ -1,7 +1,9 @@
 """``tfa record``: record every message of a swarm to MCAP (thin shell over ``deploy.recorder``).
 
-Prints ``READY record out=<path>`` once subscribed; finalises the file on SIGINT or SIGTERM and
-exits 0, printing ``FINAL record out=<path> messages=<count>``.
+Prints ``READY record out=<path>`` once subscribed; finalises the file on SIGINT or SIGTERM,
+printing ``FINAL record out=<path> messages=<count>``. Exits 0 when every message was written,
+1 when some could not be (their count and first problems go to stderr), and 2 when the file
+cannot be finished (e.g. a full disk; the message names ``tfa recover``).
 """
 
 from __future__ import annotations
