@@ -30,11 +30,24 @@ def _regular_du(s1: tuple[float, float], s2: tuple[float, float], factor: float)
     return max(longest / 2 * factor, 1e-3)
 
 
+#: Neighbours closer than this (units) make a degenerate segment for these properties.
+MIN_GAP = 1e-6
+
+
 def _side(s1: tuple[float, float], s2: tuple[float, float]) -> float:
-    """Signed distance of the origin from the line s1 s2 (0 when degenerate)."""
+    """Signed distance of the origin from the line s1 s2 (inf when degenerate).
+
+    Degenerate: the neighbours coincide or are under ``MIN_GAP`` apart. The segment's direction
+    is then set by rounding (a shift of |x| <= 80 moves a point by up to 1e-14, which turns a
+    1e-9 segment by 1e-5 rad), and under ~1.5e-154 ``agents.vec.norm`` reads it as coincident,
+    where the law takes the vertical-segment convention: the goal is discontinuous there, so
+    the equivariance and side properties do not hold and are not tested (hypothesis found
+    q1 = (0, 0), q2 = (-2.7e-230, 0), robot at (0, 1)). ``test_agrees_with_literal_pseudocode``
+    keeps its own, wider 1e-3 gap.
+    """
     seg = np.subtract(s2, s1)
     length = math.hypot(*seg)
-    if length == 0:
+    if length < MIN_GAP:
         return math.inf
     return _cross(seg, -np.asarray(s1)) / length
 
