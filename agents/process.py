@@ -15,6 +15,7 @@ Rules:
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import threading
 import time
 from collections import Counter
@@ -26,8 +27,8 @@ import numpy as np
 import zenoh
 
 from agents.controller import Observation, Params, decide
+from agents.robot import ConfigReader, RobotConfig
 from agents.timing import Schedule, TickLog
-from deploy.scenario import Scenario, parse
 from protocol.errors import LaunchError, ProtocolError
 from protocol.keys import Keys, check_robot_id
 from protocol.messages import Command, SenseReply, SenseRequest, WorldInfo
@@ -48,8 +49,9 @@ class AgentOptions:
         robot_id: The robot this process drives.
         swarm: The swarm name (second chunk of every key).
         seed: Run seed; with the id it draws the agent's rate, phase and jitter.
-        scenario: Control parameters from a local scenario; None reads them from the world's
-            ``WorldInfo.scenario``.
+        config: Parameters from a local scenario; None reads them from the world's
+            ``WorldInfo.scenario`` through ``read_config``.
+        read_config: How to read the world's scenario text (``ConfigReader``).
         sense_timeout: Seconds to wait for a sense reply; None means half the agent's period.
         connect_wait: Seconds to keep trying to reach the world's router when the agent starts
             first (a Zenoh client cannot open a session without one); 0 tries once.
@@ -58,7 +60,8 @@ class AgentOptions:
     robot_id: int
     swarm: str = "default"
     seed: int = 0
-    scenario: Scenario | None = None
+    config: RobotConfig | None = None
+    read_config: ConfigReader | None = None
     sense_timeout: float | None = None
     connect_wait: float = 30.0
 
@@ -69,6 +72,8 @@ class AgentOptions:
             raise ValueError(f"connect wait must be >= 0 s, got {self.connect_wait!r}")
         if self.sense_timeout is not None and not self.sense_timeout > 0:
             raise ValueError(f"sense timeout must be > 0 s, got {self.sense_timeout!r}")
+        if self.config is None and self.read_config is None:
+            raise ValueError("an agent needs a local config or a reader of the world's scenario")
 
 
 def observation_of(reply: SenseReply) -> Observation:
@@ -151,11 +156,11 @@ class Agent:
             raise LaunchError("agent used outside its 'with' block")
         return self._session
 
-    def scenario_from_world(self, stop: threading.Event) -> Scenario | None:
+    def config_from_world(self, stop: threading.Event) -> RobotConfig | None:
         """Queries ``Keys.info`` until the world answers with a valid ``WorldInfo``.
 
         Returns:
-            The world's scenario, or None when ``stop`` was set first.
+            The robot's config from the world's scenario, or None when ``stop`` was set first.
 
         Raises:
             ConfigError: when the world's scenario text is not a valid scenario.
@@ -171,7 +176,9 @@ class Agent:
                 except ProtocolError as exc:
                     self.rejected[f"info/{exc.reason}"] += 1
                     continue
-                return parse(info.scenario, f"WorldInfo of swarm {info.swarm!r}")
+                assert self.options.read_config is not None
+                return self.options.read_config(info.scenario,
+                                                f"WorldInfo of swarm {info.swarm!r}")
             stop.wait(INFO_RETRY)
         return None
 
@@ -205,13 +212,12 @@ class Agent:
             return None  # stopped while waiting for the router
         session = self._require()
         opts = self.options
-        scenario = opts.scenario or self.scenario_from_world(stop)
-        if scenario is None:
+        config = opts.config or self.config_from_world(stop)
+        if config is None:
             return None
-        rt = scenario.runtime
-        self.schedule = sched = Schedule.draw(rt.agent_rate_hz, rt.rate_spread, rt.jitter,
+        self.schedule = sched = Schedule.draw(config.rate_hz, config.rate_spread, config.jitter,
                                               opts.seed, opts.robot_id, time.monotonic())
-        self.params = params = scenario.params(period=sched.period)
+        self.params = params = dataclasses.replace(config.params, period=sched.period)
         self.log = log = TickLog(period=sched.period)
         timeout = opts.sense_timeout or DEFAULT_TIMEOUT_FRACTION * sched.period
         self._timeout = timeout

@@ -37,9 +37,9 @@ from numpy.typing import NDArray
 from agents.avoidance import repulsion
 from agents.controller import Params, decide_batch
 from deploy.recording import RecordedMessage, iter_messages, read_scenario
-from deploy.scenario import Scenario
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import Command, SenseExchange, SenseReply
+from world.scenario import Scenario
 
 DEFAULT_TOL = 1e-4
 DEFAULT_SLACK = 1.25

@@ -23,9 +23,9 @@ import numpy as np
 
 from agents.neighbours import select_pair
 from agents.tfa import goal_position
-from deploy.scenario import Scenario, parse
 from protocol.errors import ConfigError
 from world.batch import BatchSim
+from world.scenario import Scenario, parse
 
 HELP = "robot-steps/s of the batch simulator at N = 1e3..1e6, vs a per-robot Python baseline"
 SR = 20.0

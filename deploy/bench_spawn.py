@@ -36,8 +36,8 @@ import numpy as np
 
 from agents.timing import ON_TIME_FRACTION, on_time_fraction, percentiles
 from deploy.launcher import Launcher, SwarmSpec, port_free
-from deploy.scenario import load
 from protocol.errors import ConfigError
+from world.scenario import load
 
 HELP = "latency, ticks on time, world queries/s and memory of N agent processes"
 

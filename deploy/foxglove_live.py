@@ -22,9 +22,9 @@ import foxglove
 from foxglove import messages as fm
 
 from deploy import foxglove_scene as fs
-from deploy.scenario import Scenario
 from protocol.errors import LaunchError
 from protocol.messages import WorldState
+from world.scenario import Scenario
 
 STATE_TOPIC = "/world_state"
 STATE_SCHEMA: dict[str, Any] = {

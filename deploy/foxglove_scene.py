@@ -28,8 +28,8 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from agents.controller import Params, decide_batch
-from deploy.scenario import Scenario
 from protocol.messages import WorldState
+from world.scenario import Scenario
 from world.sensing import obstacle_points
 
 FRAME_ID = "world"

@@ -46,9 +46,9 @@ from deploy.child import PARENT_ENV
 from deploy.credentials import Credentials
 from deploy.credentials import endpoint as profile_endpoint
 from deploy.launch_part import Part, port_free
-from deploy.scenario import Scenario, load
 from protocol.errors import LaunchError, TfaError
 from protocol.keys import Keys
+from world.scenario import Scenario, load
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 

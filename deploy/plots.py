@@ -51,7 +51,7 @@ class Geometry:
 
     @classmethod
     def of(cls, scenario: object) -> Geometry:
-        """The geometry of a ``deploy.scenario.Scenario``."""
+        """The geometry of a ``world.scenario.Scenario``."""
         sc = scenario  # typed loosely so this module does not import the scenario loader
         obstacles = np.array([[*o.center, o.radius] for o in sc.obstacles],  # type: ignore[attr-defined]
                              dtype=np.float64).reshape(-1, 3)

@@ -28,10 +28,10 @@ import msgpack
 import zenoh
 
 from deploy.recording import McapRecorder
-from deploy.scenario import parse
 from protocol.errors import ConfigError, LaunchError, ProtocolError
 from protocol.keys import Keys
 from protocol.messages import MESSAGE_TYPES, LivelinessEvent, WorldInfo
+from world.scenario import parse
 
 INVALID = "invalid"
 LIVELINESS = "liveliness"

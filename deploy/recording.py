@@ -37,9 +37,9 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from deploy.scenario import Scenario, parse
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import PROTOCOL_VERSION, WorldState
+from world.scenario import Scenario, parse
 
 MESSAGE_ENCODING = "msgpack"
 MCAP_MAGIC = b"\x89MCAP0\r\n"

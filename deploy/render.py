@@ -37,10 +37,10 @@ from PIL import Image
 
 from deploy.plots import Geometry, Trace, draw_scene, extent
 from deploy.recording import RecordedMessage, iter_messages, read_metadata, read_scenario
-from deploy.scenario import Scenario
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import WorldState
 from world import metrics
+from world.scenario import Scenario
 
 ROBOT = "#1f77b4"
 FORMATS = (".gif", ".mp4")

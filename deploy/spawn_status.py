@@ -21,11 +21,11 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from deploy.scenario import Scenario
 from protocol.errors import ProtocolError
 from protocol.keys import Keys
 from protocol.messages import WorldState
 from world.metrics import DEFAULT_TOL, edge_fraction_within, select_neighbours
+from world.scenario import Scenario
 
 
 @dataclass(frozen=True)

@@ -22,10 +22,10 @@ from agents.controller import Observation, Params, decide
 from deploy.audit import audit_recording
 from deploy.cli import main
 from deploy.recording import McapRecorder
-from deploy.scenario import load
 from protocol.messages import Command, SenseExchange, SenseReply, SenseRequest, WorldState
 from tests.procs import Proc, endpoint, free_port
 from tests.swarm_helpers import Watch
+from world.scenario import load
 from world.sensing import SpatialIndex, sense_one
 
 Law = Callable[[Observation, Params], np.ndarray]

@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 
 from agents.controller import Observation, decide
 from agents.neighbours import select_pair
-from deploy.scenario import parse
 from world.batch import BatchSim
+from world.scenario import parse
 
 
 def scenario_text(positions: np.ndarray, *, mode: str = "aggregate", sr: float = 20.0,

@@ -7,10 +7,10 @@ import copy
 import numpy as np
 import pytest
 
-from deploy.scenario import load
 from protocol.errors import ConfigError, SimulationError
 from protocol.messages import WorldState
 from world.batch import BatchSim, simulate, tick_count
+from world.scenario import load
 
 
 def test_box_start_is_uniform_in_the_box_and_seeded() -> None:

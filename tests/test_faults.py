@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 from deploy.recording import iter_messages
-from deploy.scenario import parse
 from protocol import LivelinessEvent
 from tests.procs import Proc, endpoint, free_port
 from tests.swarm_helpers import Watch
+from world.scenario import parse
 
 pytestmark = pytest.mark.integration
 

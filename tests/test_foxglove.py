@@ -27,9 +27,9 @@ from agents.neighbours import select_pair
 from deploy import foxglove_scene as fs
 from deploy.foxglove_live import STATE_TOPIC, LiveScene
 from deploy.recording import McapRecorder, iter_messages
-from deploy.scenario import load
 from protocol.errors import LaunchError
 from protocol.messages import WorldState
+from world.scenario import load
 
 STATE_KEY = "tfa/t1/world/state"
 

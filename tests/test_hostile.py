@@ -34,7 +34,6 @@ import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from deploy.scenario import load
 from deploy.zenoh_config import session_config
 from protocol import Command, Keys, SenseRequest, WorldInfo
 from tests.hostile_payloads import (
@@ -53,6 +52,7 @@ from tests.procs import REPO, Proc, endpoint, free_port
 from tests.swarm_helpers import Watch
 from world.counters import decode_stats
 from world.metrics import aggregations, edge_fraction_within, select_neighbours
+from world.scenario import load
 
 N = 5
 SR, D_U = 20.0, 5.0               # fig5

@@ -223,8 +223,8 @@ def test_property_far_clusters_count(clusters: int, size: int, seed: int) -> Non
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_selection_agrees_with_the_simulators_law(seed: int) -> None:
-    from deploy.scenario import load
     from world.batch import BatchSim
+    from world.scenario import load
 
     sim = BatchSim(load("fig6"), seed, n=60)  # dense: K-nearest cuts and certification happen
     for _ in range(3):

@@ -17,7 +17,6 @@ import pytest
 
 from deploy.recorder import INVALID, peek_type
 from deploy.recording import iter_messages, read_metadata
-from deploy.scenario import parse
 from protocol import (
     Command,
     LivelinessEvent,
@@ -29,6 +28,7 @@ from protocol import (
 )
 from tests.procs import Proc, endpoint, free_port
 from tests.swarm_helpers import Watch
+from world.scenario import parse
 
 # --------------------------------------------------------------------------- unit: peek
 

@@ -14,9 +14,9 @@ from mcap.reader import make_reader
 from deploy.cli import main
 from deploy.mcap_recover import recover
 from deploy.recording import McapRecorder, iter_messages, read_metadata
-from deploy.scenario import load
 from protocol.messages import Command, WorldState
 from tests.procs import Proc
+from world.scenario import load
 
 
 def _all_messages(path: Path) -> list[tuple[str, int, int, bytes]]:
@@ -105,7 +105,7 @@ WRITER = r"""
 import sys, time
 import numpy as np
 from deploy.recording import McapRecorder
-from deploy.scenario import load
+from world.scenario import load
 from protocol.messages import WorldState
 scen = load("flock20")
 rng = np.random.default_rng(0)

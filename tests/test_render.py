@@ -14,9 +14,9 @@ from PIL import Image
 from deploy.cli import main
 from deploy.recording import McapRecorder, RecordedMessage
 from deploy.render import Renderer, frame_indices, frame_metrics, load, load_track
-from deploy.scenario import load as load_scenario
 from protocol.messages import WorldState
 from world import metrics
+from world.scenario import load as load_scenario
 
 
 def _state(t: float, ids: list[int], pos: np.ndarray, alive: list[bool] | None = None,

@@ -14,11 +14,11 @@ import zenoh
 from deploy.cli import main
 from deploy.recording import McapRecorder, RecordedMessage, iter_messages
 from deploy.replay import plan, rename_key
-from deploy.scenario import load
 from deploy.zenoh_config import session_config
 from protocol.errors import ConfigError
 from protocol.messages import Command, LivelinessEvent, WorldInfo, WorldState
 from tests.procs import Proc, endpoint, free_port
+from world.scenario import load
 
 
 def _msg(topic: str, kind: str, t_ns: int, data: bytes = b"x") -> RecordedMessage:

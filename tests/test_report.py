@@ -14,9 +14,9 @@ import pytest
 from deploy.cli import main
 from deploy.commands.report import load_recording, summarise
 from deploy.recording import McapRecorder
-from deploy.scenario import parse
 from protocol import Keys
 from protocol.messages import Command, WorldState
+from world.scenario import parse
 
 H = math.sqrt(3.0) / 2.0
 SCENARIO = """

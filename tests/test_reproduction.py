@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from deploy.commands import reproduce as rp
-from deploy.scenario import load
 from world.batch import simulate
 from world.ensemble import ensemble_runs, simulate_many
+from world.scenario import load
 
 SEEDS = list(range(100))
 

@@ -1,11 +1,11 @@
-"""deploy.scenario: strict parsing, messages that name file and key, overrides, round trip."""
+"""world.scenario: strict parsing, messages that name file and key, overrides, round trip."""
 
 from __future__ import annotations
 
 import pytest
 
-from deploy.scenario import builtin_names, load, parse
 from protocol.errors import ConfigError
+from world.scenario import builtin_names, load, parse
 
 GOOD = """
 [scenario]

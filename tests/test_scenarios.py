@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy.scenario import builtin_names, load, parse
 from protocol.errors import ConfigError
 from world.batch import simulate
+from world.scenario import builtin_names, load, parse
 
 FIGURES = ["fig3a", "fig3b", "fig3c", "fig3d", "fig4", "fig5", "fig6", "fig7", "fig9a", "fig9b",
            "fig10a", "fig10b"]
@@ -96,7 +96,8 @@ def test_flocking_reaches_the_target_without_touching_obstacles(name: str, seed:
 ])
 def test_bad_files_are_refused_naming_file_and_key(tmp_path: Path, edit: tuple[str, str],
                                                    needle: str) -> None:
-    text = (Path(__file__).parent.parent / "deploy" / "scenarios" / "fig9a.toml").read_text()
+    shipped = Path(__file__).parent.parent / "world" / "scenario" / "shipped"
+    text = (shipped / "fig9a.toml").read_text()
     assert edit[0] in text
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace(edit[0], edit[1], 1))

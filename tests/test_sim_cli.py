@@ -11,9 +11,9 @@ import pytest
 
 from deploy.cli import main
 from deploy.recording import iter_messages, read_metadata
-from deploy.scenario import load, parse
 from protocol.messages import WorldState
 from world.batch import simulate
+from world.scenario import load, parse
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -101,7 +101,7 @@ def test_bad_input_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixtur
 ])
 def test_bad_scenario_files_through_the_real_command(tmp_path: Path, edit: tuple[str, str],
                                                      needle: str) -> None:
-    text = (REPO / "deploy" / "scenarios" / "fig5.toml").read_text()
+    text = (REPO / "world" / "scenario" / "shipped" / "fig5.toml").read_text()
     assert edit[0] in text
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace(edit[0], edit[1], 1))

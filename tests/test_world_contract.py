@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy.scenario import Scenario, parse
 from deploy.zenoh_config import session_config
 from protocol import Command, ProtocolError, SenseReply, SenseRequest, WorldInfo, WorldState
 from tests import world_contract as contract
 from tests.procs import Proc, endpoint, free_port
 from world.batch import BatchSim
+from world.scenario import Scenario, parse
 
 SEED = 7
 #: Robots spread wider than SR (some pairs out of range), one obstacle among them, a target.

@@ -10,13 +10,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from deploy.scenario import parse
 from protocol import Command, ProtocolError, SenseReply, SenseRequest
 from protocol.messages import MAX_SENSED
 from world import physics
 from world.batch import BatchSim
 from world.core import WorldCore, nearest_rows
 from world.counters import Counters, decode_stats, encode_stats
+from world.scenario import parse
 from world.sensor_model import SensorModel
 
 vec = st.tuples(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3))

@@ -19,13 +19,13 @@ import msgpack
 import numpy as np
 import pytest
 
-from deploy.scenario import parse
 from deploy.zenoh_config import session_config
 from protocol import Command, Keys, ProtocolError, SenseExchange, SenseRequest, WorldState
 from tests.procs import Proc, endpoint, free_port
 from tests.world_contract import ZenohPort, row_of
 from world.batch import BatchSim
 from world.counters import decode_stats
+from world.scenario import parse
 
 pytestmark = pytest.mark.integration
 

@@ -24,8 +24,8 @@ from typing import Protocol
 import numpy as np
 import zenoh
 
-from deploy.scenario import Scenario, parse
 from protocol import Command, Keys, ProtocolError, SenseReply, SenseRequest, WorldInfo, WorldState
+from world.scenario import Scenario, parse
 from world.sensing import obstacle_points
 
 

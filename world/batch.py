@@ -33,7 +33,7 @@ from world.physics import advance, clamp_speed
 from world.sensing import SpatialIndex, obstacle_points, sense_one
 
 if TYPE_CHECKING:
-    from deploy.scenario import Scenario
+    from world.scenario import Scenario
 
 
 def start_positions(scenario: Scenario, rng: np.random.Generator, n: int) -> NDArray[np.float64]:
@@ -95,10 +95,9 @@ class BatchSim:
         self.positions = start_positions(scenario, self.rng, int(n))
         self.velocities = np.zeros_like(self.positions)
         self.ids = np.arange(int(n), dtype=np.int64)
-        self.obstacles = np.array([[*o.center, o.radius] for o in scenario.obstacles],
-                                  dtype=np.float64).reshape(-1, 3)
-        self.target = (None if scenario.target is None
-                       else np.asarray(scenario.target.position, dtype=np.float64))
+        geometry = scenario.geometry()
+        self.obstacles = geometry.obstacles
+        self.target = geometry.target
         self.t = 0.0
         self.tick = 0
         self.k0: int | tuple[int, ...] | None = None

@@ -18,13 +18,13 @@ Rules:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 
 import numpy as np
 from numpy.typing import NDArray
 
-from deploy.scenario import Scenario
 from protocol.errors import ProtocolError
 from protocol.keys import Keys
 from protocol.messages import (
@@ -38,6 +38,7 @@ from protocol.messages import (
 )
 from world import physics
 from world.batch import BatchSim
+from world.scenario import Scenario
 from world.sensing import SpatialIndex, sense_one
 from world.sensor_model import SensorModel
 
@@ -91,11 +92,10 @@ class WorldCore:
         self.v_max = float(scenario.control.v_max)
         self.watchdog = float(scenario.runtime.watchdog)
         self.remove_dead = scenario.runtime.dead_body == "remove"
-        self.obstacles = np.array([(*o.center, o.radius) for o in scenario.obstacles],
-                                  dtype=np.float64).reshape(-1, 3)
-        self.target = (None if scenario.target is None
-                       else np.array(scenario.target.position, dtype=np.float64))
-        self.sensor = SensorModel(**scenario.sensor.as_dict())
+        geometry = scenario.geometry()
+        self.obstacles = geometry.obstacles
+        self.target = geometry.target
+        self.sensor = SensorModel(**dataclasses.asdict(scenario.sensor))
         self._rng = np.random.default_rng([seed, 0x5E5])  # sensor stream, apart from the start
         self.lock = threading.RLock()
         self.pos = start_positions(scenario, seed, self.n)

@@ -22,9 +22,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.controller import decide_batch
-from deploy.scenario import Scenario
 from protocol.errors import ConfigError, SimulationError
 from world.batch import BatchSim, simulate, tick_count
+from world.scenario import Scenario
 from world.sensing import obstacle_points
 
 

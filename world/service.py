@@ -27,11 +27,11 @@ from typing import Any, TextIO
 
 import zenoh
 
-from deploy.scenario import Scenario
 from protocol.errors import LaunchError, ProtocolError
 from protocol.messages import SenseExchange
 from world.core import WorldCore
 from world.counters import Counters, encode_stats
+from world.scenario import Scenario
 from world.snapshot import snapshot_toml, write_atomic
 
 

@@ -1,7 +1,7 @@
 """World snapshots: the scenario with every body's current position, as a scenario file.
 
 Rules:
-1. A snapshot is a valid scenario TOML (``deploy/scenario.py``): the world's own scenario with
+1. A snapshot is a valid scenario TOML (``world/scenario``): the world's own scenario with
    ``swarm.start = "positions"`` and ``swarm.positions`` = the positions at the snapshot, so
    ``tfa world SNAPSHOT.toml`` resumes the bodies where they were. Velocities, commands and
    liveliness are not kept (agents re-command; the watchdog holds bodies still until then).
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
-from deploy.scenario import Scenario, to_toml
+from world.scenario import Scenario, to_toml
 
 
 def snapshot_toml(scenario: Scenario, positions: ArrayLike, t: float, tick: int) -> str:

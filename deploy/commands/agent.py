@@ -52,13 +52,15 @@ def stop_on_signals(stop: threading.Event) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from agents.process import Agent, AgentOptions
-    from deploy.scenario import load
     from protocol.errors import ConfigError
+    from world.scenario import load, parse
 
-    scenario = load(args.scenario) if args.scenario else None
+    local = load(args.scenario).robot_config() if args.scenario else None
     try:
         options = AgentOptions(robot_id=args.robot_id, swarm=args.swarm, seed=args.seed,
-                               scenario=scenario, sense_timeout=args.sense_timeout,
+                               config=local,
+                               read_config=lambda text, label: parse(text, label).robot_config(),
+                               sense_timeout=args.sense_timeout,
                                connect_wait=args.connect_wait)
     except ValueError as exc:  # a bad id or swarm is a ProtocolError, printed as it is
         raise ConfigError(str(exc)) from None

@@ -31,12 +31,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from world.ros2.bridge import BridgeService  # heavy imports only once the flags are fine
+    from deploy.zenoh_config import session_config
     from world.ros2.config import load
 
     if args.status_every < 0:
         raise ConfigError(f"--status-every must be >= 0, got {args.status_every}")
     config = load(args.config)
-    with BridgeService(config, status_every=args.status_every) as bridge:
+    conf = session_config(config.zenoh["mode"], listen=config.zenoh["listen"] or None,
+                          connect=config.zenoh["connect"] or None)
+    with BridgeService(config, conf, status_every=args.status_every) as bridge:
         def on_signal(signum: int, frame: FrameType | None) -> None:
             threading.Thread(target=bridge.stop, daemon=True).start()
         signal.signal(signal.SIGINT, on_signal)

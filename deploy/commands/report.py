@@ -24,10 +24,10 @@ from numpy.typing import NDArray
 
 from deploy import plots
 from deploy.recording import iter_messages, read_metadata, read_scenario
-from deploy.scenario import Scenario
 from protocol.errors import ProtocolError, RecordingError
 from protocol.messages import WorldState
 from world import metrics
+from world.scenario import Scenario
 
 HELP = "print the metrics of a recording and draw its trajectories"
 EXAMPLE = ("  tfa report run.mcap\n  tfa report run.mcap --png run.png\n"

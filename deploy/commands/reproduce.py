@@ -26,11 +26,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deploy import plots
-from deploy.scenario import load
 from protocol.errors import ConfigError
 from world import metrics
 from world.batch import simulate
 from world.ensemble import simulate_many
+from world.scenario import load
 
 HELP = "run the paper's experiments: a PNG per figure and a table of checks"
 EXAMPLE = ("  tfa reproduce --out repro\n  tfa reproduce fig3 fig6 --out repro --seeds 200\n"

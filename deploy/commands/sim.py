@@ -20,11 +20,11 @@ import numpy as np
 from deploy.cli_args import add_overrides_argument
 from deploy.foxglove_live import add_live_argument
 from deploy.recording import McapRecorder
-from deploy.scenario import load
 from protocol.errors import ConfigError
 from protocol.keys import Keys
 from protocol.messages import WorldState
 from world.batch import simulate, tick_count
+from world.scenario import load
 
 HELP = "run a scenario in the vectorised batch simulator and record it to MCAP"
 EXAMPLE = ("  tfa sim fig9b --seed 3 --out fig9b.mcap\n"

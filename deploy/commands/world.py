@@ -18,10 +18,10 @@ import threading
 from pathlib import Path
 from types import FrameType
 
-from deploy import scenario as scenarios
 from deploy.cli_args import add_overrides_argument, add_swarm_argument
 from deploy.zenoh_config import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
 from protocol.errors import ConfigError
+from world import scenario as scenarios
 
 HELP = "run the world service (ground truth, sensing, physics) over Zenoh"
 EXAMPLE = ("  tfa world flock20                       # router on tcp/127.0.0.1:7447\n"

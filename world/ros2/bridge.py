@@ -115,14 +115,15 @@ class BridgeService(WorldService):
 
     Args:
         config: The validated bridge config.
+        conf: The Zenoh session config, built by the command from ``config.zenoh``.
         status_every: Seconds between status lines; 0 disables them.
         log: Where log lines go.
     """
 
-    def __init__(self, config: BridgeConfig, status_every: float = 5.0,
+    def __init__(self, config: BridgeConfig, conf: zenoh.Config, status_every: float = 5.0,
                  log: TextIO | None = None) -> None:
         super().__init__(config.scenario, config.swarm, int(config.scenario.scenario.seed),
-                         config.zenoh_config(), status_every=status_every, log=log)
+                         conf, status_every=status_every, log=log)
         self.config = config
         self.core = BridgeCore(config)
         self.keys = self.core.keys

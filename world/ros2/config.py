@@ -5,7 +5,8 @@ Rules:
 2. Robot ids are 0..n-1, each once; the scenario (name or path, relative to the config file)
    gives SR, speed limit, tick, watchdog, obstacles and target; its ``scenario.n`` is set to the
    number of robots.
-3. No session here: ``zenoh_config()`` builds the config through ``deploy.zenoh_config``.
+3. No session here, and no Zenoh config: the command builds that from ``zenoh`` (``mode``,
+   ``connect``, ``listen``) with the profiles of ``deploy/``, which this layer does not import.
 """
 
 from __future__ import annotations
@@ -16,11 +17,9 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-import zenoh
-
-from deploy import scenario as scenarios
 from protocol.errors import ConfigError, ProtocolError
 from protocol.keys import check_swarm
+from world import scenario as scenarios
 from world.ros2.cdr import POSE_TYPES
 from world.ros2.drive import DriveLimits
 from world.ros2.keys import check_topic
@@ -64,12 +63,6 @@ class BridgeConfig:
     zenoh: dict[str, Any]
     drive: DriveLimits
     robots: tuple[Robot, ...]
-
-    def zenoh_config(self) -> zenoh.Config:
-        from deploy.zenoh_config import session_config
-
-        return session_config(self.zenoh["mode"], listen=self.zenoh["listen"] or None,
-                              connect=self.zenoh["connect"] or None)
 
 
 def _table(doc: dict[str, Any], name: str, allowed: set[str]) -> dict[str, Any]:
