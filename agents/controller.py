@@ -128,6 +128,36 @@ class Decision:
     i2: NDArray[np.intp]
 
 
+def flock_direction(target: ArrayLike) -> NDArray[np.float64]:
+    """The unit flocking vector u toward the target; (0, 0) when the robot is on it.
+
+    Args:
+        target: Shape ``(..., 2)``, the target relative to each robot, units.
+
+    Returns:
+        Shape ``(..., 2)``, unitless.
+    """
+    tgt = np.asarray(target, dtype=np.float64)
+    tdist = norm(tgt)
+    return tgt / np.where(tdist > 0, tdist, 1.0)[..., None]
+
+
+def half_disc(points: ArrayLike, valid: ArrayLike, direction: ArrayLike) -> NDArray[np.bool_]:
+    """Which candidates lie in SA_d, the open half of the sensing disc along ``direction``.
+
+    Args:
+        points: Shape ``(n, K, 2)``, candidates in each robot's frame, units.
+        valid: Shape ``(n, K)``, bool, the candidates sensed (within SR, not padding).
+        direction: Shape ``(n, 2)``, each robot's ``flock_direction``.
+
+    Returns:
+        Shape ``(n, K)``, bool: ``valid`` and p·u > 0.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    u = np.asarray(direction, dtype=np.float64)
+    return np.asarray(valid, dtype=bool) & (np.einsum("nkd,nd->nk", pts, u) > 0.0)
+
+
 def _take(points: NDArray[np.float64], index: NDArray[np.intp]) -> NDArray[np.float64]:
     return np.take_along_axis(points, np.maximum(index, 0)[:, None, None], axis=1)[:, 0, :]
 
@@ -156,9 +186,8 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     flock = params.mode == "flock" and target is not None
     if flock:
         tgt = np.asarray(target, dtype=np.float64).reshape(n, 2)
-        tdist = norm(tgt)
-        u = tgt / np.where(tdist > 0, tdist, 1.0)[:, None]
-        ahead = ok & (np.einsum("nkd,nd->nk", pts, u) > 0.0)
+        u = flock_direction(tgt)
+        ahead = half_disc(pts, ok, u)
     else:
         ahead = ok
     count = ahead.sum(axis=1)

@@ -33,8 +33,7 @@ def brute_selection(pos: np.ndarray, sr: float) -> tuple[np.ndarray, np.ndarray]
     for i in range(n):
         d = np.hypot(*(pos - pos[i]).T)
         rows = np.flatnonzero((d <= sr) & (np.arange(n) != i))
-        if len(rows) == 1:
-            i1[i] = rows[0]
+        # A robot that senses one robot holds still: the aggregation law selects nobody.
         picked = select_pair(pos[rows] - pos[i])
         if picked is not None:
             i1[i], i2[i] = rows[picked[0]], rows[picked[1]]
@@ -116,14 +115,16 @@ def test_lattice_is_perfect() -> None:
 
 def test_selection_respects_sensing_range() -> None:
     pos = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 30.0]])
+    # Each robot senses at most one other: the law holds still and selects nobody.
     i1, i2 = m.select_neighbours(pos, sr=20.0)
-    assert list(i1) == [1, 0, -1] and list(i2) == [-1, -1, -1]
+    assert list(i1) == [-1, -1, -1] and list(i2) == [-1, -1, -1]
     i1, i2 = m.select_neighbours(pos, sr=30.0)  # exactly at SR is sensed
     # Robot 0 senses 1 (5) and 2 (30, exactly SR); 1 and 2 are 30.4 apart: each senses only 0.
-    assert list(i1) == [1, 0, 0] and list(i2) == [2, -1, -1]
+    assert list(i1) == [1, -1, -1] and list(i2) == [2, -1, -1]
     fm = m.frame_metrics(pos, sr=20.0, d_u=5.0)
     assert math.isnan(fm.max_side_error)  # nobody has two neighbours: no triangle
-    assert fm.neighbour_error == pytest.approx(0.0)  # the two s1 distances are exactly 5
+    assert math.isnan(fm.neighbour_error)  # and the law selects no neighbour at all
+    assert math.isnan(fm.edges_within)
 
 
 def test_isolated_robots_make_convergence_impossible() -> None:
@@ -232,3 +233,22 @@ def test_selection_agrees_with_the_simulators_law(seed: int) -> None:
         i1, i2 = m.select_neighbours(sim.positions, sim.sr)
         assert np.array_equal(law.i1, i1) and np.array_equal(law.i2, i2)
         sim.step()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_flocking_selection_is_the_flocking_laws(seed: int) -> None:
+    # tfa report measures the edges the scenario's own law controls: SA_d and the virtual s1.
+    from world.batch import BatchSim
+    from world.scenario import load
+
+    sim = BatchSim(load("fig9b"), seed)
+    differs = False
+    for _ in range(20):
+        law = sim.decide_all()
+        i1, i2 = m.select_neighbours(sim.positions, sim.sr, params=sim.params, target=sim.target)
+        assert np.array_equal(law.i1, i1) and np.array_equal(law.i2, i2)
+        a1, _ = m.select_neighbours(sim.positions, sim.sr)
+        differs |= not np.array_equal(a1, i1)
+        sim.step()
+    assert differs  # the flocking selection is not the aggregation rule under another name
+

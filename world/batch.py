@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.controller import Decision, Params, decide_batch
+from agents.controller import Decision, Params, decide_batch, flock_direction
 from protocol.errors import ConfigError, SimulationError
 from protocol.messages import SenseReply, WorldState
 from world.neighbour_search import NeighbourCache, SearchStats
@@ -143,9 +143,7 @@ class BatchSim:
 
         ahead = None
         if self.params.mode == "flock" and rel_target is not None:
-            # The flocking direction exactly as decide_batch computes it from the same vector.
-            tdist = np.hypot(rel_target[:, 0], rel_target[:, 1])
-            ahead = rel_target / np.where(tdist > 0, tdist, 1.0)[:, None]
+            ahead = flock_direction(rel_target)  # the law's own SA_d direction
         n = len(pos)
         if self.k0 is not None:
             levels: tuple[int, ...] = (self.k0,) if isinstance(self.k0, int) else tuple(self.k0)

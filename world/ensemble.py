@@ -1,10 +1,11 @@
 """Many seeds of one scenario as one vectorised run, bit for bit the independent runs.
 
 Rules:
-1. Every seed is its own swarm: its robots sense only each other (all pairs within SR, listed
-   by robot index, self excluded), and each tick applies the very law and integration of
-   ``world.batch.BatchSim`` (``agents.controller.decide_batch`` with ``scenario.params()``,
-   obstacle points from ``world.sensing``, p += v·dt). Start positions come from ``BatchSim``.
+1. Every seed is its own swarm: its robots sense only each other (``world.sensing.candidates``
+   over all robots of the seed, listed by robot index), and each tick applies the very law
+   and integration of ``world.batch.BatchSim`` (``agents.controller.decide_batch`` with
+   ``scenario.params()``, obstacle points from ``world.sensing``, p += v·dt). Start positions
+   come from ``BatchSim``.
 2. It must equal ``world.batch.simulate`` for each seed, bit for bit. ``simulate_many`` checks
    that on its first seed every time and falls back to the loop of ``simulate`` on a mismatch
    (and when ``batch.update_fraction`` < 1, whose per-robot draws it does not reproduce).
@@ -25,7 +26,7 @@ from agents.controller import decide_batch
 from protocol.errors import ConfigError, SimulationError
 from world.batch import BatchSim, simulate, tick_count
 from world.scenario import Scenario
-from world.sensing import obstacle_points
+from world.sensing import candidates, obstacle_points
 
 
 def ensemble_runs(scenario: Scenario, seeds: Sequence[int], n: int | None,
@@ -47,21 +48,21 @@ def ensemble_runs(scenario: Scenario, seeds: Sequence[int], n: int | None,
     S, N = pos.shape[:2]
     params, dt, sr = first.params, first.dt, first.sr
     obstacles, target = first.obstacles, first.target
-    not_self = ~np.eye(N, dtype=bool)
+    # Robot i of seed s proposes every robot of its own seed; ``candidates`` applies SR.
+    rows = np.arange(S * N)
+    index = (rows // N * N)[:, None] + np.arange(N)[None, :]
     ticks = tick_count(scenario, duration)
     history = np.empty((ticks + 1, S, N, 2))
     history[0] = pos
     for k in range(1, ticks + 1):
         flat = pos.reshape(S * N, 2)
-        rel = pos[:, None, :, :] - pos[:, :, None, :]         # [s, i, j] = p_j - p_i
-        valid = (np.hypot(rel[..., 0], rel[..., 1]) <= sr) & not_self
+        found = candidates(flat, rows, index, sr)              # [s·N + i, j] = p_j - p_i
         if len(obstacles):
             obs_pts, obs_ok = obstacle_points(flat, obstacles, sr)
         else:
             obs_pts, obs_ok = np.zeros((S * N, 0, 2)), np.zeros((S * N, 0), bool)
         tgt = None if target is None else target[None, :] - flat
-        dec = decide_batch(rel.reshape(S * N, N, 2), valid.reshape(S * N, N), obs_pts, obs_ok,
-                           tgt, params)
+        dec = decide_batch(found.rel, found.valid, obs_pts, obs_ok, tgt, params)
         new = flat + dec.velocity * dt
         if not np.isfinite(new).all():
             raise SimulationError(f"{scenario.name}: tick {k - 1}: a position became non-finite")

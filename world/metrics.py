@@ -8,11 +8,12 @@ Rules:
 2. Rows with a non-finite coordinate (a robot absent from a frame) are ignored, never counted.
 3. Every choice the paper leaves open is a parameter with the default written down here:
 
-   * Neighbours: each robot's (s1, s2) is recomputed with TFA's aggregation rule
-     (``agents.neighbours.select_pairs``: s1 nearest, s2 minimising |p_j| + |p_j - p_s1|, lowest
-     index on ties) among the robots within SR (inclusive), in every mode. For flocking runs this
-     measures the lattice the swarm holds, independent of where the target is (the flocking law
-     picks among the half disc toward the target; its pairs are a subset of the same lattice).
+   * Neighbours: each robot's (s1, s2) are the ones the scenario's own law selects
+     (``world.selection.selected_pairs``): in aggregation, s1 nearest and s2 minimising
+     |p_j| + |p_j - p_s1| among the robots within SR (inclusive), lowest index on ties; in
+     flocking (with the scenario's ``Params`` and target), the same among the half disc SA_d
+     toward the target, with a virtual s1 (no edge) when one robot is ahead. Without
+     ``params``, the aggregation rule.
    * Neighbour edges: the undirected pairs {i, s1(i)} and {i, s2(i)}, each counted once.
    * Aggregations: connected components of the graph whose edges are the neighbour edges
      (robots coupled by TFA: one selected the other) and every pair closer than ``link``,
@@ -40,7 +41,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from agents.neighbours import pair_total, prune_certified, select_pairs
+from agents.controller import Params
+from world.selection import selected_pairs
 
 DEFAULT_TOL = 0.05
 DEFAULT_WINDOW = 5.0
@@ -53,50 +55,23 @@ def _finite(positions: ArrayLike) -> NDArray[np.float64]:
     return pos[np.isfinite(pos).all(axis=1)]
 
 
-def select_neighbours(positions: ArrayLike, sr: float,
-                      k: int = 16) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """Each robot's TFA neighbours (s1, s2) among the robots within SR, exact.
-
-    Candidates come from the k nearest (kd-tree); a robot whose selection cannot be certified
-    exact (``agents.neighbours.prune_certified``) is redone with twice the candidates.
+def select_neighbours(positions: ArrayLike, sr: float, k: int = 16, *,
+                      params: Params | None = None,
+                      target: ArrayLike | None = None) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Each robot's TFA neighbours (s1, s2) as the law selects them (rule 3), exact.
 
     Args:
         positions: Shape ``(n, 2)``, world frame, units; rows must be finite.
         sr: Sensing range, units; a robot exactly at SR is sensed.
-        k: Initial number of candidates per robot.
+        k: Initial number of candidates per robot (speed only).
+        params: The scenario's law (``Scenario.params()``); None means aggregation.
+        target: Shape ``(2,)``, the flocking target (with a flocking ``params``).
 
     Returns:
         ``(i1, i2)``, each shape ``(n,)``: row indices of s1 and s2, -1 where a robot senses
-        fewer than one (i1) or two (i2) robots.
+        fewer than one (i1) or two (i2) robots, or where s1 is flocking's virtual point.
     """
-    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    n = len(pos)
-    i1 = np.full(n, -1, dtype=np.intp)
-    i2 = np.full(n, -1, dtype=np.intp)
-    if n < 2:
-        return i1, i2
-    tree = cKDTree(pos)
-    bound = float(np.nextafter(sr, np.inf))  # the kd-tree bound is strict; sensing is inclusive
-    todo = np.arange(n)
-    kk = min(max(int(k), 2), n - 1)
-    while todo.size:
-        dist, idx = tree.query(pos[todo], k=kk + 1, distance_upper_bound=bound)
-        dist = dist.reshape(len(todo), kk + 1)
-        idx = idx.reshape(len(todo), kk + 1)
-        valid = (idx < n) & (idx != todo[:, None]) & (dist <= sr)
-        key = np.sort(np.where(valid, idx, n), axis=1)  # by body index: ties go to the lowest
-        ok = key < n
-        cand = pos[np.minimum(key, n - 1)] - pos[todo][:, None, :]
-        a, b = select_pairs(cand, ok)
-        full = (idx[:, -1] < n) & (kk < n - 1)  # all kk+1 slots filled: others may exist
-        cut = np.where(full, dist[:, -1], np.inf)
-        done = prune_certified(pair_total(cand, a, b), cut)  # always True when not full
-        rows = np.arange(len(todo))
-        i1[todo[done]] = np.where(a[done] >= 0, key[rows[done], np.maximum(a[done], 0)], -1)
-        i2[todo[done]] = np.where(b[done] >= 0, key[rows[done], np.maximum(b[done], 0)], -1)
-        todo = todo[~done]
-        kk = min(2 * kk, n - 1)
-    return i1, i2
+    return selected_pairs(positions, sr, params, target, k)
 
 
 def neighbour_distances(positions: ArrayLike, i1: ArrayLike, i2: ArrayLike) -> NDArray[np.float64]:
@@ -191,7 +166,8 @@ def count_aggregations(positions: ArrayLike, link: float, pairs: ArrayLike | Non
     return len(np.unique(aggregation_labels(pos, link, pairs))) if len(pos) else 0
 
 
-def aggregations(positions: ArrayLike, sr: float, d_u: float, link: float | None = None) -> int:
+def aggregations(positions: ArrayLike, sr: float, d_u: float, link: float | None = None, *,
+                 params: Params | None = None, target: ArrayLike | None = None) -> int:
     """Number of aggregations by the rule of this module (neighbour edges + contacts).
 
     Args:
@@ -199,9 +175,10 @@ def aggregations(positions: ArrayLike, sr: float, d_u: float, link: float | None
         sr: Sensing range, units (for the neighbour selection).
         d_u: Desired side length, units.
         link: Contact distance, units; None means ``DEFAULT_LINK``·d_u.
+        params, target: The law whose edges count (``select_neighbours``).
     """
     pos = _finite(positions)
-    i1, i2 = select_neighbours(pos, sr)
+    i1, i2 = select_neighbours(pos, sr, params=params, target=target)
     return count_aggregations(pos, DEFAULT_LINK * d_u if link is None else link,
                               edge_pairs(i1, i2))
 
@@ -307,7 +284,7 @@ def _nanmean(x: NDArray[np.float64]) -> float:
 
 def frame_metrics(positions: ArrayLike, sr: float, d_u: float, obstacles: ArrayLike = (),
                   target: ArrayLike | None = None, tol: float = DEFAULT_TOL,
-                  link: float | None = None) -> FrameMetrics:
+                  link: float | None = None, params: Params | None = None) -> FrameMetrics:
     """Every metric of one instant.
 
     Args:
@@ -318,9 +295,10 @@ def frame_metrics(positions: ArrayLike, sr: float, d_u: float, obstacles: ArrayL
         target: Shape ``(2,)`` or None.
         tol: Relative tolerance of ``edges_within``.
         link: Aggregation contact distance; None means ``DEFAULT_LINK``·d_u.
+        params: The scenario's law, whose selected edges are measured; None: aggregation.
     """
     pos = _finite(positions)
-    i1, i2 = select_neighbours(pos, sr)
+    i1, i2 = select_neighbours(pos, sr, params=params, target=target)
     near = np.abs(neighbour_distances(pos, i1, i2) - d_u) / d_u
     sides = np.abs(triangle_sides(pos, i1, i2) - d_u) / d_u
     return FrameMetrics(
@@ -351,20 +329,21 @@ class Curves:
 def curves(times: ArrayLike, positions: ArrayLike, sr: float, d_u: float,
            obstacles: ArrayLike = (), target: ArrayLike | None = None,
            tol: float = DEFAULT_TOL, link: float | None = None,
-           on_frame: Callable[[int], None] | None = None) -> Curves:
+           on_frame: Callable[[int], None] | None = None,
+           params: Params | None = None) -> Curves:
     """``frame_metrics`` at every frame of a run.
 
     Args:
         times: Shape ``(T,)``, s.
         positions: Shape ``(T, n, 2)``, units.
-        sr, d_u, obstacles, target, tol, link: As in ``frame_metrics``.
+        sr, d_u, obstacles, target, tol, link, params: As in ``frame_metrics``.
         on_frame: Called with each frame's index once it is done (e.g. a progress bar).
     """
     t = np.asarray(times, dtype=np.float64).reshape(-1)
     pos = np.asarray(positions, dtype=np.float64).reshape(len(t), -1, 2)
     rows = []
     for k, p in enumerate(pos):
-        rows.append(frame_metrics(p, sr, d_u, obstacles, target, tol, link))
+        rows.append(frame_metrics(p, sr, d_u, obstacles, target, tol, link, params))
         if on_frame is not None:
             on_frame(k)
     cols = {name: np.array([getattr(r, name) for r in rows], dtype=np.float64).reshape(len(t))

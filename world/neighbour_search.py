@@ -22,8 +22,8 @@ Rules:
    or that no level certifies, is decided on its full SR set instead (K-nearest queries of the
    cached tree within SR + dmax, K doubled until they run out, filtered to SR, in increasing
    robot index as ``world.sensing`` lists them), so the law's own tie-breaking settles it.
-5. Membership is ``hypot(p_j − p_i) <= SR`` (inclusive) on the vectors the law receives; the
-   cached scan uses sqrt(dx² + dy²), whose last-bit differences are absorbed by the 1e-9 slack.
+5. Membership is ``world.sensing.candidates`` (the SR rule, inclusive) and, in flocking, the
+   law's ``agents.controller.half_disc``, on the very vectors the law receives.
 """
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from agents.controller import Decision
+from agents.controller import Decision, half_disc
+from world.sensing import candidates
 
 #: Relative slack for ties and certificates: far above rounding (1e-16), far below geometry.
 EPS = 1e-9
@@ -171,7 +172,6 @@ class NeighbourCache:
         s1 = np.full(r, -1, dtype=np.intp)
         s2 = np.full(r, -1, dtype=np.intp)
         out = (velocity, goal, i1, i2, s1, s2)
-        x, y = np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1])
         slow_parts = []
         select = law = 0.0
         # Blocks of rows keep every temporary in cache; the result does not depend on BLOCK.
@@ -179,7 +179,7 @@ class NeighbourCache:
             at = np.arange(lo, min(lo + BLOCK, r))
             for level in range(len(self.levels)):
                 t0 = tick()
-                fast, pair, ok, table, slow = self._scan(x, y, rows[at], level, disp, dmax,
+                fast, pair, ok, table, slow = self._scan(pos, rows[at], level, disp, dmax,
                                                          ahead)
                 t1 = tick()
                 if fast.size:
@@ -206,7 +206,7 @@ class NeighbourCache:
                                                                     int(slow.size), seconds)
         return Decision(velocity=velocity, goal=goal, i1=i1, i2=i2), s1, s2
 
-    def _scan(self, x: NDArray[np.float64], y: NDArray[np.float64], rows: NDArray[np.intp],
+    def _scan(self, pos: NDArray[np.float64], rows: NDArray[np.intp],
               level: int, disp: NDArray[np.float64], dmax: float,
               ahead: NDArray[np.float64] | None
               ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.bool_],
@@ -220,19 +220,10 @@ class NeighbourCache:
         """
         r = len(rows)
         cand = self._cand[rows, :self._cols[level]]                  # (r, K), self = padding
-        rx = np.take(x, cand)
-        rx -= x[rows, None]
-        ry = np.take(y, cand)
-        ry -= y[rows, None]
-        d = rx * rx
-        d += ry * ry
-        np.sqrt(d, out=d)
-        out = d > self.sr
-        out |= cand == rows.astype(cand.dtype)[:, None]
-        if ahead is not None:
-            u = ahead[rows]
-            out |= ~(np.einsum("nkd,nd->nk", np.stack([rx, ry], axis=-1), u) > 0.0)
-        np.copyto(d, np.inf, where=out)                              # d: inf where not a candidate
+        found = candidates(pos, rows, cand, self.sr)
+        ok = found.valid if ahead is None else half_disc(found.rel, found.valid, ahead[rows])
+        rx, ry = found.rel[..., 0], found.rel[..., 1]
+        d = np.where(ok, found.dist, np.inf)                         # inf where not a candidate
         line = np.arange(r)
         j1 = np.argmin(d, axis=1)
         d1 = d[line, j1]
@@ -246,7 +237,7 @@ class NeighbourCache:
         tot[line, j1] = np.inf
         j2 = np.argmin(tot, axis=1)
         t2 = tot[line, j2]
-        count = cand.shape[1] - out.sum(axis=1)
+        count = ok.sum(axis=1)
         tie = (count >= 1) & ((d <= d1[:, None] * (1.0 + EPS)).sum(axis=1) > 1)
         tie |= (count >= 2) & ((tot <= t2[:, None] * (1.0 + EPS)).sum(axis=1) > 1)
         cut = self._cuts[level][rows] - disp[rows] - dmax
@@ -309,12 +300,8 @@ class NeighbourCache:
                 idx = np.sort(idx[done], axis=1)  # increasing index; padding (n) last
                 width = max(1, int((idx < n).sum(axis=1).max()))
                 idx = idx[:, :width]
-                present = idx < n
-                sub = who[done]
-                rel = pos[np.where(present, idx, 0)] - pos[sub][:, None, :]
-                ok = (present & (idx != sub[:, None])
-                      & (np.hypot(rel[..., 0], rel[..., 1]) <= self.sr))
-                yield part[done], idx, rel, ok
+                found = candidates(pos, who[done], idx, self.sr)
+                yield part[done], idx, found.rel, found.valid
             pending = np.concatenate(later)
             k *= 2
 

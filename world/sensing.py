@@ -8,13 +8,63 @@ Rules:
    obstacle whose nearest point is within SR, that nearest point. For a robot on or inside a
    disc the nearest point of the closed disc is the robot itself, i.e. (0, 0).
 4. Neighbours are listed in increasing body index, so sensing is deterministic.
+5. ``candidates`` is the one place positions become a robot's candidates: the relative vector
+   p_j − p_i (the robot's compass frame) and the SR rule ``norm(p_j − p_i) <= SR`` (inclusive,
+   ``agents.vec.norm``). The world's replies, the batch simulator, the ensemble, the metrics
+   and the views all call it; a spatial index only proposes bodies, it never decides who is
+   within SR. The flocking half disc SA_d is the law's (``agents.controller.half_disc``).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
+
+from agents.vec import norm
+
+#: Relative slack of a spatial index's ball query: it proposes, ``candidates`` decides.
+BALL_SLACK = 1e-9
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Each robot's candidate bodies, in its own compass frame.
+
+    Attributes:
+        rel: Shape ``(r, K, 2)``, p_j − p_i, units (padding rows hold the robot itself: 0).
+        dist: Shape ``(r, K)``, ``norm(rel)``, units.
+        valid: Shape ``(r, K)``, bool: a real body, not the robot itself, within SR.
+    """
+
+    rel: NDArray[np.float64]
+    dist: NDArray[np.float64]
+    valid: NDArray[np.bool_]
+
+
+def candidates(positions: ArrayLike, rows: ArrayLike, index: ArrayLike,
+               sr: float) -> Candidates:
+    """The candidates of robots ``rows`` among the bodies ``index``, by the SR rule (rule 5).
+
+    Args:
+        positions: Shape ``(n, 2)``, world frame, units.
+        rows: Shape ``(r,)``, the sensing robots.
+        index: Shape ``(r, K)``, proposed body indices per robot; entries outside ``0..n-1``
+            and the robot itself are padding.
+        sr: Sensing range, units; a body at exactly SR is sensed.
+
+    Returns:
+        The ``Candidates``.
+    """
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    me = np.asarray(rows, dtype=np.intp)
+    idx = np.asarray(index).reshape(len(me), -1)
+    real = (idx >= 0) & (idx < len(pos)) & (idx != me[:, None])
+    rel = pos[np.where(real, idx, me[:, None])] - pos[me][:, None, :]
+    dist = norm(rel)
+    return Candidates(rel=rel, dist=dist, valid=real & (dist <= sr))
 
 
 def obstacle_points(positions: ArrayLike, obstacles: ArrayLike,
@@ -58,14 +108,15 @@ class SpatialIndex:
         self._tree = cKDTree(self.positions[self._rows]) if len(self._rows) else None
 
     def within(self, i: int, sr: float) -> NDArray[np.intp]:
-        """Indices of the present bodies other than ``i`` within ``sr`` of body ``i``, sorted."""
+        """Indices of the present bodies other than ``i`` within ``sr`` of body ``i``, sorted
+        (the tree proposes within a hair more than SR; ``candidates`` decides)."""
         if self._tree is None:
             return np.zeros(0, dtype=np.intp)
-        hits = self._rows[np.asarray(self._tree.query_ball_point(self.positions[i], sr),
-                                     dtype=np.intp)]
-        hits = hits[hits != i]
+        near = self._tree.query_ball_point(self.positions[i], sr * (1.0 + BALL_SLACK))
+        hits = self._rows[np.asarray(near, dtype=np.intp)]
         hits.sort()
-        return hits
+        keep = candidates(self.positions, [i], hits[None, :], sr).valid[0]
+        return hits[keep]
 
 
 def sense_one(index: SpatialIndex, i: int, sr: float, obstacles: ArrayLike,
