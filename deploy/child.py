@@ -1,7 +1,7 @@
 """``python -m deploy.child COMMAND ...``: a ``tfa`` command that dies with its launcher.
 
 Rules:
-1. The launcher (``deploy.launcher``) starts every part of a swarm through this module with
+1. The launcher (``deploy.launch.launcher``) starts every part of a swarm through this module with
    ``TFA_PARENT_PID`` set to its own pid. Before anything else, the child asks Linux to send it
    SIGTERM when that parent dies (``prctl(PR_SET_PDEATHSIG)``), then checks the parent is still
    the one named (it may have died before the request), so a launcher killed with SIGKILL leaves
@@ -17,8 +17,9 @@ import os
 import signal
 import sys
 
+from deploy.launch import PARENT_ENV
+
 PR_SET_PDEATHSIG = 1
-PARENT_ENV = "TFA_PARENT_PID"
 
 
 def die_with_parent() -> None:

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import zenoh
 
-from deploy.acl import dictionary_text
-from deploy.zenoh_config import session_config
+from deploy.security.acl import dictionary_text
+from deploy.zenoh.config import session_config
 from protocol import Keys
 from tests.procs import Proc, endpoint, free_port
 

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from deploy.zenoh_config import session_config
+from deploy.zenoh.config import session_config
 from world.core import start_positions
 from world.ros2 import cdr
 from world.ros2.config import BridgeConfig, load

@@ -18,7 +18,7 @@ from typing import Any
 
 import zenoh
 
-from deploy.zenoh_config import session_config
+from deploy.zenoh.config import session_config
 from protocol import Command, WorldState
 
 

@@ -1,4 +1,5 @@
-"""The ``secure`` profile: access rules (pure, ``deploy.acl``) and what a real router enforces.
+"""The ``secure`` profile: access rules (pure, ``deploy.security.acl``) and what a real router
+enforces.
 
 The integration tests start a real ``tfa router --profile secure``, a real ``tfa world`` and a
 real ``tfa agent`` as clients, on a free loopback port, and play the attacker with real Zenoh
@@ -20,8 +21,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from deploy.acl import ALL_MESSAGES, Users, acl_config, dictionary_text
-from deploy.zenoh_config import profiles, session_config
+from deploy.security.acl import ALL_MESSAGES, Users, acl_config, dictionary_text
+from deploy.zenoh.config import profiles, session_config
 from protocol import Command, Keys, SenseReply, SenseRequest, WorldInfo, WorldState
 from protocol.errors import ConfigError
 from tests.procs import Proc, endpoint, free_port

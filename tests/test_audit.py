@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 from agents.controller import Observation, Params, decide
-from deploy.audit import audit_recording
+from deploy.analysis.audit import audit_recording
 from deploy.cli import main
-from deploy.recording import McapRecorder
+from deploy.recording.mcap_io import McapRecorder
 from protocol.messages import Command, SenseExchange, SenseReply, SenseRequest, WorldState
 from tests.procs import Proc, endpoint, free_port
 from tests.swarm_helpers import Watch

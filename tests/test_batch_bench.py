@@ -1,4 +1,4 @@
-"""deploy.bench_sim: the baseline is a faithful per-robot paper loop, and the report prints.
+"""deploy.bench.sim: the baseline is a faithful per-robot paper loop, and the report prints.
 
 No speed is asserted here (speed targets live in the benchmark's printed figures).
 """
@@ -10,7 +10,7 @@ import argparse
 import numpy as np
 import pytest
 
-from deploy import bench_sim
+from deploy.bench import sim as bench_sim
 from world.batch import BatchSim
 
 

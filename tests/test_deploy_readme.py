@@ -21,8 +21,8 @@ import pytest
 import zenoh
 
 from deploy.commands.record import add_arguments
-from deploy.recording import iter_messages
-from deploy.zenoh_config import config_from_args
+from deploy.recording.mcap_io import iter_messages
+from deploy.zenoh.config import config_from_args
 from protocol import Keys
 from tests.procs import REPO, Proc, free_port
 
@@ -42,7 +42,7 @@ def sections() -> dict[str, list[str]]:
 
 
 def test_readme_has_a_block_per_profile() -> None:
-    from deploy.zenoh_config import profiles
+    from deploy.zenoh.config import profiles
 
     found = sections()
     assert set(found) == set(profiles()), found.keys()

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy.recording import iter_messages
+from deploy.recording.mcap_io import iter_messages
 from protocol import LivelinessEvent
 from tests.procs import Proc, endpoint, free_port
 from tests.swarm_helpers import Watch

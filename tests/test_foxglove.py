@@ -24,9 +24,9 @@ from websockets.sync.client import connect
 from ws_client import recv_json
 
 from agents.neighbours import select_pair
-from deploy import foxglove_scene as fs
-from deploy.foxglove_live import STATE_TOPIC, LiveScene
-from deploy.recording import McapRecorder, iter_messages
+from deploy.recording.mcap_io import McapRecorder, iter_messages
+from deploy.view import scene as fs
+from deploy.view.live import STATE_TOPIC, LiveScene
 from protocol.errors import LaunchError
 from protocol.messages import WorldState
 from world.scenario import load

@@ -34,7 +34,7 @@ import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from deploy.zenoh_config import session_config
+from deploy.zenoh.config import session_config
 from protocol import Command, Keys, SenseRequest, WorldInfo
 from tests.hostile_payloads import (
     KINDS,

@@ -11,7 +11,7 @@ from procs import Proc, free_port
 from websockets.sync.client import connect
 from ws_client import recv_json
 
-from deploy.recording import iter_messages
+from deploy.recording.mcap_io import iter_messages
 
 
 def live_states(port: int, count: int, timeout: float = 30.0) -> tuple[set[str], list[dict]]:

@@ -2,7 +2,7 @@
 
 The integration test runs real ``tfa world``, ``tfa record`` and ``tfa agent`` processes on a
 free loopback port, stops one agent (its token vanishes), injects undecodable bytes, stops the
-recorder with SIGINT, and reads the file back with ``deploy.recording`` and ``tfa report``.
+recorder with SIGINT, and reads the file back with ``deploy.recording.mcap_io`` and ``tfa report``.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy.recorder import INVALID, peek_type
-from deploy.recording import iter_messages, read_metadata
+from deploy.recording.mcap_io import iter_messages, read_metadata
+from deploy.recording.recorder import INVALID, peek_type
 from protocol import (
     Command,
     LivelinessEvent,

@@ -10,7 +10,7 @@ from procs import Proc, endpoint, free_port
 from swarm_helpers import Watch
 
 from deploy.cli import main
-from deploy.recording import iter_messages, read_metadata
+from deploy.recording.mcap_io import iter_messages, read_metadata
 from protocol.messages import WorldState
 
 

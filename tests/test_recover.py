@@ -12,8 +12,8 @@ import pytest
 from mcap.reader import make_reader
 
 from deploy.cli import main
-from deploy.mcap_recover import recover
-from deploy.recording import McapRecorder, iter_messages, read_metadata
+from deploy.recording.mcap_io import McapRecorder, iter_messages, read_metadata
+from deploy.recording.recover import recover
 from protocol.messages import Command, WorldState
 from tests.procs import Proc
 from world.scenario import load
@@ -104,7 +104,7 @@ def test_user_errors_exit_2_without_traceback(tmp_path: Path,
 WRITER = r"""
 import sys, time
 import numpy as np
-from deploy.recording import McapRecorder
+from deploy.recording.mcap_io import McapRecorder
 from world.scenario import load
 from protocol.messages import WorldState
 scen = load("flock20")

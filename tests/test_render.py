@@ -12,8 +12,8 @@ from hypothesis import strategies as hs
 from PIL import Image
 
 from deploy.cli import main
-from deploy.recording import McapRecorder, RecordedMessage
-from deploy.render import Renderer, frame_indices, frame_metrics, load, load_track
+from deploy.recording.mcap_io import McapRecorder, RecordedMessage
+from deploy.view.render import Renderer, frame_indices, frame_metrics, load, load_track
 from protocol.messages import WorldState
 from world import metrics
 from world.scenario import load as load_scenario

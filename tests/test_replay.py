@@ -12,9 +12,9 @@ import pytest
 import zenoh
 
 from deploy.cli import main
-from deploy.recording import McapRecorder, RecordedMessage, iter_messages
-from deploy.replay import plan, rename_key
-from deploy.zenoh_config import session_config
+from deploy.recording.mcap_io import McapRecorder, RecordedMessage, iter_messages
+from deploy.recording.replay import plan, rename_key
+from deploy.zenoh.config import session_config
 from protocol.errors import ConfigError
 from protocol.messages import Command, LivelinessEvent, WorldInfo, WorldState
 from tests.procs import Proc, endpoint, free_port

@@ -13,7 +13,7 @@ import pytest
 
 from deploy.cli import main
 from deploy.commands.report import load_recording, summarise
-from deploy.recording import McapRecorder
+from deploy.recording.mcap_io import McapRecorder
 from protocol import Keys
 from protocol.messages import Command, WorldState
 from world.scenario import parse

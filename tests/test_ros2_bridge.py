@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from deploy.zenoh_config import session_config
+from deploy.zenoh.config import session_config
 from tests import world_contract as contract
 from tests.procs import Proc, endpoint, free_port
 from tests.test_world_contract import SCENARIO as WORLD_SCENARIO

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from deploy.cli import main
-from deploy.recording import iter_messages, read_metadata
+from deploy.recording.mcap_io import iter_messages, read_metadata
 from protocol.messages import WorldState
 from world.batch import simulate
 from world.scenario import load, parse

@@ -1,4 +1,4 @@
-"""``tfa spawn`` and ``deploy.launcher``: real processes on free loopback ports.
+"""``tfa spawn`` and ``deploy.launch.launcher``: real processes on free loopback ports.
 
 Convergence of ten agent processes (fig5 with n = 10) is judged on the recorded WorldState;
 start-up failures must leave nothing running (checked in /proc by the test's unique endpoint).
@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from deploy.launcher import Launcher, SwarmSpec
-from deploy.recording import iter_messages, read_metadata
+from deploy.launch.launcher import Launcher, SwarmSpec
+from deploy.recording.mcap_io import iter_messages, read_metadata
 from protocol import WorldState
 from protocol.errors import ConfigError, LaunchError
 from tests.procs import Proc, free_port

@@ -1,4 +1,5 @@
-"""``tfa spawn --profile secure|tls`` and ``deploy.credentials``: real processes, free ports.
+"""``tfa spawn --profile secure|tls`` and ``deploy.security.credentials``: real processes, free
+ports.
 
 The two integration tests run the ``tfa spawn`` lines of ``deploy/README.md`` (section "One
 command"), on a free port: the whole swarm must exit 0, its recording must hold all 3 robots
@@ -18,12 +19,12 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from deploy.acl import Users
 from deploy.cli import main
-from deploy.credentials import USERS_FILE, Credentials, missing_certs
-from deploy.launcher import Launcher, SwarmSpec
-from deploy.recording import iter_messages
-from deploy.zenoh_config import read_password, session_config
+from deploy.launch.launcher import Launcher, SwarmSpec
+from deploy.recording.mcap_io import iter_messages
+from deploy.security.acl import Users
+from deploy.security.credentials import USERS_FILE, Credentials, missing_certs
+from deploy.zenoh.config import read_password, session_config
 from protocol import Command, Keys, WorldState
 from protocol.errors import ConfigError, LaunchError
 from tests.procs import REPO, Proc, free_port

@@ -19,9 +19,9 @@ from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from deploy.acl import acl_config
-from deploy.certs import issue, make_ca
-from deploy.zenoh_config import session_config
+from deploy.security.acl import acl_config
+from deploy.security.certs import issue, make_ca
+from deploy.zenoh.config import session_config
 from protocol import Keys, SenseReply, SenseRequest
 from protocol.errors import ConfigError
 from tests.procs import Proc, free_port

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy.zenoh_config import session_config
+from deploy.zenoh.config import session_config
 from protocol import Command, ProtocolError, SenseReply, SenseRequest, WorldInfo, WorldState
 from tests import world_contract as contract
 from tests.procs import Proc, endpoint, free_port

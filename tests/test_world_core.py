@@ -165,7 +165,7 @@ def test_dense_crowd_reply_keeps_the_nearest_and_stays_valid() -> None:
 
 
 def test_service_callbacks_never_raise_into_zenoh() -> None:
-    from deploy.zenoh_config import session_config
+    from deploy.zenoh.config import session_config
     from world.service import WorldService
 
     log = io.StringIO()

@@ -19,7 +19,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from deploy.zenoh_config import session_config
+from deploy.zenoh.config import session_config
 from protocol import Command, Keys, ProtocolError, SenseExchange, SenseRequest, WorldState
 from tests.procs import Proc, endpoint, free_port
 from tests.world_contract import ZenohPort, row_of
@@ -54,7 +54,7 @@ dead_body = "{dead_body}"
 #: A robot's session that only declares its token and commands (0.5, 0) at 20 Hz until killed.
 TOKEN_HOLDER = """
 import sys, time, zenoh
-from deploy.zenoh_config import session_config
+from deploy.zenoh.config import session_config
 from protocol import Command, Keys
 ep, swarm, rid = sys.argv[1], sys.argv[2], int(sys.argv[3])
 keys = Keys(swarm)

@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from deploy.zenoh_config import session_config
+from deploy.zenoh.config import session_config
 from protocol import SenseRequest
 from tests.procs import Proc, endpoint, free_port
 from tests.world_contract import ZenohPort

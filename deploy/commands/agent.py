@@ -14,7 +14,7 @@ import threading
 from pathlib import Path
 
 from deploy.cli_args import add_swarm_argument
-from deploy.zenoh_config import add_zenoh_arguments, config_from_args
+from deploy.zenoh.config import add_zenoh_arguments, config_from_args
 
 HELP = "run one robot as its own process: sense, decide (TFA), command"
 EXAMPLE = ("  tfa agent --id 3 --swarm default --connect tcp/127.0.0.1:7447\n"

@@ -12,7 +12,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from deploy.audit import DEFAULT_SLACK, DEFAULT_TOL, AuditResult, audit_recording
+from deploy.analysis.audit import DEFAULT_SLACK, DEFAULT_TOL, AuditResult, audit_recording
 
 HELP = "recompute every recorded command with the TFA law and flag robots that deviate"
 EXAMPLE = ("  tfa spawn flock20 --duration 20 --record run.mcap\n"

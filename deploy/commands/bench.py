@@ -9,7 +9,7 @@ HELP = "benchmarks of the batch simulator and of the process runtime"
 EXAMPLE = "  tfa bench sim --sizes 1000 10000 100000\n  tfa bench spawn --n 20 100 200"
 
 #: target -> module with ``add_arguments(parser)`` and ``run(args) -> int``.
-TARGETS = {"sim": "deploy.bench_sim", "spawn": "deploy.bench_spawn"}
+TARGETS = {"sim": "deploy.bench.sim", "spawn": "deploy.bench.spawn"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

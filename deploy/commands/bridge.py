@@ -30,8 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from deploy.zenoh.config import session_config
     from world.ros2.bridge import BridgeService  # heavy imports only once the flags are fine
-    from deploy.zenoh_config import session_config
     from world.ros2.config import load
 
     if args.status_every < 0:

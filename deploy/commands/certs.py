@@ -1,8 +1,9 @@
 """``tfa certs``: a CA and the certificates of the ``tls`` profile, in one folder.
 
 Rules:
-1. A thin shell over ``deploy.certs``: writes ``ca.pem`` (and ``ca.key``), ``router.pem/.key``,
-   ``world.pem/.key``, ``recorder.pem/.key`` and ``robot-<i>.pem/.key`` for i in 0..N-1.
+1. A thin shell over ``deploy.security.certs.write_certs``: writes ``ca.pem`` (and ``ca.key``),
+   ``router.pem/.key``, ``world.pem/.key``, ``recorder.pem/.key`` and ``robot-<i>.pem/.key`` for
+   i in 0..N-1.
 2. Private keys are written with mode 0600; an existing file is never overwritten.
 3. Prints one ``CERTS dir=<DIR> robots=<N> hosts=<hosts>`` line when done.
 """
@@ -10,8 +11,6 @@ Rules:
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import os
 from pathlib import Path
 
 from protocol.errors import ConfigError
@@ -33,33 +32,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.acl import Users
-    from deploy.certs import issue, make_ca
+    from deploy.security.certs import write_certs
 
     if args.robots < 0 or args.days < 1:
         raise ConfigError("--robots must be >= 0 and --days >= 1")
     hosts = tuple(args.host or ("localhost", "127.0.0.1"))
-    users = Users()
-    names = ["router", users.world, users.recorder,
-             *(users.robot(i) for i in range(args.robots))]
-    out: Path = args.out
-    clash = [p.name for n in ["ca", *names] for p in (out / f"{n}.pem", out / f"{n}.key")
-             if p.exists()]
-    if clash:
-        raise ConfigError(f"--out {out}: would overwrite {', '.join(clash[:3])}")
-    out.mkdir(parents=True, exist_ok=True)
-    now = dt.datetime.now(dt.UTC)
-    ca = make_ca(now, args.days)
-
-    def write(name: str, cert: bytes, key: bytes) -> None:
-        (out / f"{name}.pem").write_bytes(cert)
-        fd = os.open(out / f"{name}.key", os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-        with os.fdopen(fd, "wb") as f:
-            f.write(key)
-
-    write("ca", ca.cert_pem, ca.key_pem)
-    for name in names:
-        leaf = issue(ca, name, now, hosts if name == "router" else (), args.days)
-        write(name, leaf.cert_pem, leaf.key_pem)
-    print(f"CERTS dir={out} robots={args.robots} hosts={','.join(hosts)}", flush=True)
+    write_certs(args.out, args.robots, hosts, args.days)
+    print(f"CERTS dir={args.out} robots={args.robots} hosts={','.join(hosts)}", flush=True)
     return 0

@@ -1,4 +1,5 @@
-"""``tfa record``: record every message of a swarm to MCAP (thin shell over ``deploy.recorder``).
+"""``tfa record``: record every message of a swarm to MCAP (thin shell over
+``deploy.recording.recorder``).
 
 Prints ``READY record out=<path>`` once subscribed; finalises the file on SIGINT or SIGTERM,
 printing ``FINAL record out=<path> messages=<count>``. Exits 0 when every message was written,
@@ -15,8 +16,8 @@ import threading
 from pathlib import Path
 
 from deploy.cli_args import add_swarm_argument
-from deploy.foxglove_live import add_live_argument
-from deploy.zenoh_config import add_zenoh_arguments, config_from_args
+from deploy.view.live import add_live_argument
+from deploy.zenoh.config import add_zenoh_arguments, config_from_args
 
 HELP = "record every message of a swarm to MCAP"
 EXAMPLE = "  tfa record --out run.mcap --swarm default --connect tcp/127.0.0.1:7447"
@@ -31,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.recorder import Recorder
+    from deploy.recording.recorder import Recorder
     from protocol.errors import ConfigError
 
     if not args.out.parent.is_dir():

@@ -8,7 +8,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn
 
-from deploy.mcap_recover import recover
+from deploy.recording.recover import recover
 
 HELP = "rebuild an MCAP recording cut off by a crash (keeps every complete record)"
 EXAMPLE = "  tfa recover run.mcap run-fixed.mcap\n  tfa report run-fixed.mcap"

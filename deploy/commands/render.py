@@ -52,7 +52,7 @@ def _check(args: argparse.Namespace) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from deploy.render import Renderer, check_format, frame_indices, load, overlay_text, render
+    from deploy.view.render import Renderer, check_format, frame_indices, load, overlay_text, render
 
     _check(args)
     if args.out is not None:

@@ -14,7 +14,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from deploy.cli_args import swarm_name
-from deploy.zenoh_config import add_zenoh_arguments, config_from_args
+from deploy.zenoh.config import add_zenoh_arguments, config_from_args
 
 HELP = "re-publish a recording over Zenoh at the recorded pace"
 EXAMPLE = ("  tfa replay run.mcap --speed 2 --swarm again --connect tcp/127.0.0.1:7447\n"
@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
-    from deploy.replay import Replayer, load_plan
+    from deploy.recording.replay import Replayer, load_plan
 
     actions = load_plan(str(args.recording), args.speed, args.swarm)
     conf = config_from_args(args)

@@ -2,8 +2,8 @@
 
 Rules:
 1. A thin shell: it reads the ``world_state`` channel and the ``scenario`` metadata of each
-   recording (``deploy.recording``), computes ``world.metrics`` on the positions and prints them
-   (a rich table, or JSON); ``--png`` draws ``deploy.plots.report_figure``.
+   recording (``deploy.recording.mcap_io``), computes ``world.metrics`` on the positions and
+   prints them (a rich table, or JSON); ``--png`` draws ``deploy.view.plots.report_figure``.
 2. Works on any recording (``tfa sim`` or ``tfa spawn``): nothing but positions, times and the
    scenario is used. Robots are matched across frames by id; a robot absent from a frame is NaN.
 3. User mistakes (missing file, not MCAP, no world_state, no scenario) raise ``RecordingError``
@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from deploy import plots
-from deploy.recording import iter_messages, read_metadata, read_scenario
+from deploy.recording.mcap_io import iter_messages, read_metadata, read_scenario
+from deploy.view import plots
 from protocol.errors import ProtocolError, RecordingError
 from protocol.messages import WorldState
 from world import metrics

@@ -1,7 +1,7 @@
 """``tfa reproduce [FIG...] --out DIR [--seeds K] [--quick]``: the paper's experiments and checks.
 
 Rules:
-1. A shell over ``world.batch`` (runs), ``world.metrics`` (measures) and ``deploy.plots``
+1. A shell over ``world.batch`` (runs), ``world.metrics`` (measures) and ``deploy.view.plots``
    (figures). It writes ``DIR/<fig>.png`` per figure and ``DIR/checks.md``; the check functions
    (``check_fig3``, ``check_small_swarms``, ``check_fig6``, ``check_flocking``) are the same ones
    ``tests/test_reproduction.py`` runs, sized down.
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from deploy import plots
+from deploy.view import plots
 from protocol.errors import ConfigError
 from world import metrics
 from world.batch import simulate

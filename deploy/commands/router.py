@@ -1,10 +1,11 @@
 """``tfa router``: a standalone Zenoh router (a router-mode session; no zenohd binary).
 
 Rules:
-1. A thin shell: flags -> ``zenoh.Config`` (``deploy.zenoh_config``) -> an open session held
+1. A thin shell: flags -> ``zenoh.Config`` (``deploy.zenoh.config``) -> an open session held
    until SIGINT or SIGTERM, then closed; exit code 0.
 2. ``--profile secure`` adds user/password authentication (``--users FILE``, a ``user:password``
-   dictionary) and the swarm's access-control rules from ``deploy.acl`` (``--swarm``, ``--n``).
+   dictionary) and the swarm's access-control rules from ``deploy.security.acl`` (``--swarm``,
+   ``--n``).
    ``--profile tls`` adds the same rules keyed on certificate common names (``--certs DIR``;
    the router's own certificate is ``DIR/router.pem`` unless ``--user`` names another).
 3. Prints exactly one ``READY router profile=<p> listen=<endpoints>`` line once the session is
@@ -19,7 +20,7 @@ import threading
 from types import FrameType
 
 from deploy.cli_args import swarm_name
-from deploy.zenoh_config import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
+from deploy.zenoh.config import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
 from protocol.errors import ConfigError
 
 HELP = "run a standalone Zenoh router (profiles local, secure or tls; no zenohd needed)"
@@ -42,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _secure_extra(args: argparse.Namespace, by: str = "usernames") -> dict[str, object]:
     from pathlib import Path
 
-    from deploy.acl import acl_config
+    from deploy.security.acl import acl_config
 
     if args.n is None or args.n < 0:
         raise ConfigError("profile secure: give --n (the number of robots, >= 0)")

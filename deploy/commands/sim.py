@@ -2,7 +2,8 @@
 
 Rules:
 1. A thin shell over ``world.batch.simulate``: it parses flags, loads the scenario, streams each
-   recorded ``WorldState`` into ``deploy.recording.McapRecorder`` and prints one summary line.
+   recorded ``WorldState`` into ``deploy.recording.mcap_io.McapRecorder`` and prints one summary
+   line.
 2. ``--n`` and ``--duration`` become ``scenario.n`` / ``scenario.duration`` overrides, so they are
    checked like the file and the recorded scenario is the one that ran.
 3. Bad input raises ``ConfigError`` (printed by the CLI without a traceback, exit 2).
@@ -18,8 +19,8 @@ import time
 import numpy as np
 
 from deploy.cli_args import add_overrides_argument
-from deploy.foxglove_live import add_live_argument
-from deploy.recording import McapRecorder
+from deploy.recording.mcap_io import McapRecorder
+from deploy.view.live import add_live_argument
 from protocol.errors import ConfigError
 from protocol.keys import Keys
 from protocol.messages import WorldState

@@ -1,8 +1,9 @@
 """``tfa spawn``: a world, N agents and a recorder from a scenario, each its own process.
 
-Thin shell over ``deploy.launcher`` (processes) and ``deploy.spawn_status`` (what is shown).
+Thin shell over ``deploy.launch.launcher`` (processes) and ``deploy.launch.spawn_status`` (what
+is shown).
 ``--profile secure|tls`` adds a ``tfa router`` with the swarm's access rules and gives every
-process its own identity (``deploy.credentials``: fresh passwords, or certificates).
+process its own identity (``deploy.security.credentials``: fresh passwords, or certificates).
 Exit status: 0 when every process stopped with code 0, 1 otherwise, 2 when start-up failed.
 """
 
@@ -15,7 +16,7 @@ import time
 from pathlib import Path
 
 from deploy.cli_args import add_swarm_argument
-from deploy.foxglove_live import add_live_argument
+from deploy.view.live import add_live_argument
 
 HELP = "start a world, N agents and a recorder from a scenario (the main job)"
 EXAMPLE = ("  tfa spawn                                  # flock20: 20 robots, obstacles\n"
@@ -69,8 +70,8 @@ def _ignore_stop_signals() -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.launcher import Launcher, SwarmSpec
-    from deploy.spawn_status import SwarmMonitor, table
+    from deploy.launch.launcher import Launcher, SwarmSpec
+    from deploy.launch.spawn_status import SwarmMonitor, table
     from protocol.errors import ConfigError
 
     if args.n is not None and args.n < 1:

@@ -19,7 +19,7 @@ from pathlib import Path
 from types import FrameType
 
 from deploy.cli_args import add_overrides_argument, add_swarm_argument
-from deploy.zenoh_config import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
+from deploy.zenoh.config import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
 from protocol.errors import ConfigError
 from world import scenario as scenarios
 

@@ -27,7 +27,7 @@ from typing import Any
 import msgpack
 import zenoh
 
-from deploy.recording import McapRecorder
+from deploy.recording.mcap_io import McapRecorder
 from protocol.errors import ConfigError, LaunchError, ProtocolError
 from protocol.keys import Keys
 from protocol.messages import MESSAGE_TYPES, LivelinessEvent, WorldInfo

@@ -7,16 +7,16 @@ Rules:
 2. ``create()`` makes the private folder (mode 0700): a temporary one, deleted by
    ``remove()``, or ``--secrets DIR``, which is kept. ``secure``: a router dictionary
    ``users.txt`` of fresh random passwords (``secrets.token_urlsafe``) for the identities of
-   ``deploy.acl.Users`` (world, recorder, robot-0..n-1) and one ``<user>.pw`` each, every file
-   mode 0600, written once (never overwritten). ``tls``: the certificates of ``tfa certs`` (the
-   same command, in-process) for n robots and host ``localhost``; none with ``--certs DIR``.
+   ``deploy.security.acl.Users`` (world, recorder, robot-0..n-1) and one ``<user>.pw`` each,
+   every file mode 0600, written once (never overwritten). ``tls``: the certificates of ``tfa
+   certs`` (the same function, ``deploy.security.certs.write_certs``) for n robots and host
+   ``localhost``; none with ``--certs DIR``.
 3. It hands out the zenoh flags of each identity, never a password (processes read their own
    password file), and the zenoh config of the launcher's own session. It starts no process.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import secrets
 import shutil
@@ -26,8 +26,8 @@ from pathlib import Path
 
 import zenoh
 
-from deploy.acl import Users, dictionary_text
-from deploy.zenoh_config import profiles, read_password, session_config
+from deploy.security.acl import Users, dictionary_text
+from deploy.zenoh.config import profiles, read_password, session_config
 from protocol.errors import ConfigError
 
 #: The host of the tls router's endpoint and of its certificate's SAN.
@@ -206,10 +206,7 @@ def _write_private(path: Path, text: str) -> None:
 
 
 def _make_certs(folder: Path, n: int) -> None:
-    """``tfa certs --out FOLDER --robots N --host localhost``, run in-process."""
-    from deploy.commands import certs
+    """What ``tfa certs --out FOLDER --robots N --host localhost`` writes."""
+    from deploy.security.certs import write_certs
 
-    parser = argparse.ArgumentParser(prog="tfa certs")
-    certs.add_arguments(parser)
-    certs.run(parser.parse_args(["--out", str(folder), "--robots", str(n),
-                                 "--host", TLS_HOST]))
+    write_certs(folder, n, (TLS_HOST,))

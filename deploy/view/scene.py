@@ -3,7 +3,7 @@
 Rules:
 1. It owns the picture of a world instant: robots as arrows along their velocity, disc obstacles
    as flat cylinders, the target as a sphere, and each robot's selected neighbours as lines. It
-   must not know who writes the bytes (``deploy.recording`` and ``deploy.foxglove_live`` do).
+   must not know who writes the bytes (``deploy.recording.mcap_io`` and ``deploy.view.live`` do).
 2. Messages are the foxglove-sdk's protobuf schemas (``foxglove.messages``): the channel's
    schema is ``foxglove.SceneUpdate`` with encoding ``protobuf`` and the FileDescriptorSet the
    SDK ships, so any MCAP reader can decode it without the SDK.

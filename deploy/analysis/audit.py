@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from agents.avoidance import repulsion
 from agents.controller import Params, decide_batch
-from deploy.recording import RecordedMessage, iter_messages, read_scenario
+from deploy.recording.mcap_io import RecordedMessage, iter_messages, read_scenario
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import Command, SenseExchange, SenseReply
 from world.scenario import Scenario

@@ -9,7 +9,7 @@ Rules:
    ``--zenoh-config FILE`` replaces the profile's file; the flags always override both.
 5. The ``secure`` profile: a client must name ``--user`` and ``--password-file``; a router
    needs its authentication and access-control sections (``extra``), which ``tfa router``
-   builds with ``deploy.acl``.
+   builds with ``deploy.security.acl``.
 6. The ``tls`` profile: every process names ``--certs DIR`` (from ``tfa certs``) and its
    identity ``--user NAME``, and uses ``DIR/ca.pem``, ``DIR/NAME.pem`` and ``DIR/NAME.key``.
 """
@@ -26,7 +26,7 @@ from protocol.errors import ConfigError
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("router", "peer", "client")
-PROFILE_DIR = Path(__file__).resolve().parent / "zenoh"
+PROFILE_DIR = Path(__file__).resolve().parent
 DEFAULT_PROFILE = "local"
 
 

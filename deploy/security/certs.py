@@ -1,10 +1,12 @@
 """X.509 v3 certificates for the ``tls`` profile: one CA, the router, and one per process.
 
 Rules:
-1. Pure: keys and certificates in, PEM bytes out; the caller passes the clock (``now``) and
-   writes the files (``deploy/commands/certs.py``).
+1. Pure: keys and certificates in, PEM bytes out; the caller passes the clock (``now``). The
+   one function that writes files is ``write_certs`` (a folder of them, for ``tfa certs`` and
+   ``deploy.security.credentials``): private keys with mode 0600, no file ever overwritten.
 2. The common name (CN) is the process's identity, the same name the ACL keys on
-   (``deploy.acl.Users``: ``world``, ``recorder``, ``robot-<id>``; the router is ``router``).
+   (``deploy.security.acl.Users``: ``world``, ``recorder``, ``robot-<id>``; the router is
+   ``router``).
 3. Every leaf may act as TLS server and client (mutual TLS); the router's leaf carries the
    subject alternative names of the hosts it is reached at (DNS names or IP addresses).
 """
@@ -13,12 +15,17 @@ from __future__ import annotations
 
 import datetime as dt
 import ipaddress
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+from deploy.security.acl import Users
+from protocol.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -99,3 +106,38 @@ def issue(ca: Issued, cn: str, now: dt.datetime, hosts: tuple[str, ...] = (),
         builder = builder.add_extension(
             x509.SubjectAlternativeName([_san(h) for h in hosts]), critical=False)
     return _pem(builder.sign(ca.key, hashes.SHA256()), key)
+
+
+def write_certs(out: Path, robots: int, hosts: tuple[str, ...], days: int = 365) -> None:
+    """Writes the ``tls`` folder: ``ca.pem``/``ca.key`` and a ``.pem``/``.key`` pair for
+    ``router``, ``world``, ``recorder`` and ``robot-<i>``, i in 0..robots-1.
+
+    Args:
+        out: The folder (created if missing).
+        robots: The number of robot certificates.
+        hosts: Names or IPs the router is reached at (its leaf's SAN).
+        days: Validity.
+
+    Raises:
+        ConfigError: A file to write already exists (nothing is written then).
+    """
+    users = Users()
+    names = ["router", users.world, users.recorder, *(users.robot(i) for i in range(robots))]
+    clash = [p.name for n in ["ca", *names] for p in (out / f"{n}.pem", out / f"{n}.key")
+             if p.exists()]
+    if clash:
+        raise ConfigError(f"--out {out}: would overwrite {', '.join(clash[:3])}")
+    out.mkdir(parents=True, exist_ok=True)
+    now = dt.datetime.now(dt.UTC)
+    ca = make_ca(now, days)
+
+    def write(name: str, cert: bytes, key: bytes) -> None:
+        (out / f"{name}.pem").write_bytes(cert)
+        fd = os.open(out / f"{name}.key", os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "wb") as f:
+            f.write(key)
+
+    write("ca", ca.cert_pem, ca.key_pem)
+    for name in names:
+        leaf = issue(ca, name, now, hosts if name == "router" else (), days)
+        write(name, leaf.cert_pem, leaf.key_pem)

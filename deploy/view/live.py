@@ -3,7 +3,7 @@
 Rules:
 1. It owns one foxglove-sdk WebSocket server (its own ``foxglove.Context``, so two servers in
    a process never mix channels) with two channels: ``/scene`` (``foxglove.SceneUpdate``,
-   protobuf, drawn by ``deploy.foxglove_scene``, at most one per ``1/scene_rate_hz`` slot of
+   protobuf, drawn by ``deploy.view.scene``, at most one per ``1/scene_rate_hz`` slot of
    log time) and ``/world_state`` (JSON: t, tick, ids, pos, vel, alive).
 2. It must not know where states come from: ``tfa sim``, ``tfa spawn`` or a replay call
    ``publish(state)``; ``McapRecorder.serve_live(port)`` forwards every state it records.
@@ -21,7 +21,7 @@ from typing import Any
 import foxglove
 from foxglove import messages as fm
 
-from deploy import foxglove_scene as fs
+from deploy.view import scene as fs
 from protocol.errors import LaunchError
 from protocol.messages import WorldState
 from world.scenario import Scenario

@@ -2,8 +2,9 @@
 
 Rules:
 1. A benchmark prints figures; nothing here asserts a target. For each N it launches a real
-   swarm (``deploy.launcher``: world, N ``tfa agent`` processes, no recorder), waits for every
-   token, lets ``--warmup`` seconds pass, then measures a window of ``--duration`` seconds.
+   swarm (``deploy.launch.launcher``: world, N ``tfa agent`` processes, no recorder), waits
+   for every token, lets ``--warmup`` seconds pass, then measures a window of ``--duration``
+   seconds.
 2. The scenario is ``--scenario`` (default flock20) with ``n = N`` and its start box scaled by
    sqrt(N / n) so the density, hence the sensing load per robot, stays that of the scenario.
 3. Figures and how each is measured:
@@ -35,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from agents.timing import ON_TIME_FRACTION, on_time_fraction, percentiles
-from deploy.launcher import Launcher, SwarmSpec, port_free
+from deploy.launch.launcher import Launcher, SwarmSpec, port_free
 from protocol.errors import ConfigError
 from world.scenario import load
 

@@ -1,4 +1,4 @@
-"""One launched process of a swarm and the checks around it (``deploy.launcher`` runs them).
+"""One launched process of a swarm and the checks around it (``deploy.launch.launcher`` runs them).
 
 Rules:
 1. A ``Part`` holds a process started in its own process group, its exit code, and its last

@@ -7,7 +7,7 @@ Rules:
    (no pyplot, an Agg canvas, the static background blitted) and writes GIFs with Pillow,
    streaming frames (memory stays flat however long the run), MP4s with matplotlib's
    ``FFMpegWriter`` when ffmpeg is on PATH.
-2. Paper conventions (as ``deploy.plots``): robots as notched arrowheads along their motion,
+2. Paper conventions (as ``deploy.view.plots``): robots as notched arrowheads along their motion,
    thin trails of the last ``trail`` seconds, obstacles as grey discs with the safety margin
    dashed, the target as a star; dead robots (agent gone) hollow. The light lines are each
    robot's edges to its (s1, s2) as ``world.metrics`` selects them, the edges the overlay's
@@ -35,8 +35,8 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 from PIL import Image
 
-from deploy.plots import Geometry, Trace, draw_scene, extent
-from deploy.recording import RecordedMessage, iter_messages, read_metadata, read_scenario
+from deploy.recording.mcap_io import RecordedMessage, iter_messages, read_metadata, read_scenario
+from deploy.view.plots import Geometry, Trace, draw_scene, extent
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import WorldState
 from world import metrics

@@ -28,7 +28,7 @@ from typing import Any, Literal
 
 import zenoh
 
-from deploy.recording import RecordedMessage, iter_messages
+from deploy.recording.mcap_io import RecordedMessage, iter_messages
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.keys import check_swarm
 from protocol.messages import LivelinessEvent, WorldInfo

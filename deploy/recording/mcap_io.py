@@ -13,14 +13,14 @@ Rules:
 4. Readers raise ``RecordingError`` for a missing, empty or foreign file, never a traceback.
 5. Foxglove scene. Once the scenario is known (``scenario(...)``), every ``world_state`` written
    also yields a ``foxglove.SceneUpdate`` (protobuf, schema from foxglove-sdk) on topic
-   ``/scene`` (``deploy.foxglove_scene``), at most one per ``1/scene_rate_hz`` (0.1 s) slot
+   ``/scene`` (``deploy.view.scene``), at most one per ``1/scene_rate_hz`` (0.1 s) slot
    of log time (longer slots above 200 robots: ``foxglove_scene.SceneGate``), and none for a
    state of more than ``MAX_SCENE_ROBOTS`` (5000) robots. The msgpack channels are untouched;
    ``iter_messages`` yields only msgpack (protocol) channels. A scene that cannot be drawn
    (unparsable scenario, undecodable state) is skipped, never an error: the raw recording
    comes first. ``scene=False`` turns it off.
 6. Live view. ``serve_live(port)`` also sends every ``world_state`` written (scene + state) to
-   a Foxglove WebSocket server on localhost (``deploy.foxglove_live``).
+   a Foxglove WebSocket server on localhost (``deploy.view.live``).
 """
 
 from __future__ import annotations
@@ -156,7 +156,7 @@ class McapRecorder:
         if self._scene_on and self._scene_scenario is not None:
             # Import the scene code (foxglove-sdk, scipy) now, before messages flow: a first
             # import inside write() would stall the stream (seconds on a loaded machine).
-            from deploy import foxglove_scene  # noqa: F401
+            from deploy.view import scene  # noqa: F401
 
     def serve_live(self, port: int | None, host: str = "127.0.0.1") -> None:
         """Also serves every ``world_state`` written over the Foxglove WebSocket (rule 6).
@@ -168,7 +168,7 @@ class McapRecorder:
         """
         if port is None or self._live is not None:
             return
-        from deploy.foxglove_live import LiveScene
+        from deploy.view.live import LiveScene
         self._live = LiveScene(port=port, host=host, scenario=self._scene_scenario).open()
 
     @property
@@ -235,7 +235,7 @@ class McapRecorder:
             self._live.publish(state, log_time)
         if not (self._scene_on and self.scene_off is None and self._scene_scenario is not None):
             return
-        from deploy.foxglove_scene import SceneGate, encode_scene
+        from deploy.view.scene import SceneGate, encode_scene
         if self._scene_gate is None:
             self._scene_gate = SceneGate(self._scene_rate_hz)
         if not self._scene_gate.due(log_time, len(state.ids)):
@@ -250,7 +250,7 @@ class McapRecorder:
         self.scene_count += 1
 
     def _scene_channel_id(self) -> int:
-        from deploy import foxglove_scene as fs
+        from deploy.view import scene as fs
         writer = self._require()
         sid = writer.register_schema(fs.SCHEMA_NAME, fs.SCHEMA_ENCODING, fs.schema_data())
         return writer.register_channel(fs.SCENE_TOPIC, fs.SCHEMA_ENCODING, sid,

@@ -15,12 +15,13 @@ Rules:
 4. Stopping: SIGINT to every process group (agents, then world, then recorder, so the recording
    sees the tokens vanish, then the router), a bounded wait, SIGKILL as the fallback; every exit
    code is kept.
-5. Under ``secure`` and ``tls`` (``deploy.credentials``) the world is a client of a ``tfa router``
-   started first, and every part, the launcher's own session too, has its own identity: the
-   world ``world``, the recorder ``recorder``, agent i ``robot-<i>``. The launcher's session
-   uses ``recorder``, the least-privileged identity its liveliness and status subscribers pass
-   (``deploy.acl``: it may subscribe, query ``world/info``, and publish nothing). A temporary
-   credentials folder is removed after a clean stop or a failed start-up.
+5. Under ``secure`` and ``tls`` (``deploy.security.credentials``) the world is a client of a
+   ``tfa router`` started first, and every part, the launcher's own session too, has its own
+   identity: the world ``world``, the recorder ``recorder``, agent i ``robot-<i>``. The
+   launcher's session uses ``recorder``, the least-privileged identity its liveliness and
+   status subscribers pass (``deploy.security.acl``: it may subscribe, query ``world/info``,
+   and publish nothing). A temporary credentials folder is removed after a clean stop or a
+   failed start-up.
 6. Knows nothing of the control law; it only starts, watches and stops processes.
 """
 
@@ -42,10 +43,10 @@ from typing import Any
 
 import zenoh
 
-from deploy.child import PARENT_ENV
-from deploy.credentials import Credentials
-from deploy.credentials import endpoint as profile_endpoint
-from deploy.launch_part import Part, port_free
+from deploy.launch import PARENT_ENV
+from deploy.launch.part import Part, port_free
+from deploy.security.credentials import Credentials
+from deploy.security.credentials import endpoint as profile_endpoint
 from protocol.errors import LaunchError, TfaError
 from protocol.keys import Keys
 from world.scenario import Scenario, load
@@ -79,7 +80,7 @@ class SwarmSpec:
         agent_nice: Niceness added to every agent (0: none). With more agents than the cores
             can run, a positive value keeps the world (which serves them all) responsive.
         profile: ``local`` (the world is the router), ``secure`` or ``tls`` (a ``tfa router``
-            with the swarm's access rules; see ``deploy.credentials``).
+            with the swarm's access rules; see ``deploy.security.credentials``).
         secrets: The credentials folder of ``secure``/``tls`` (kept), or None for a temporary
             one.
         certs: ``tls`` only: an existing ``tfa certs`` folder instead of new certificates.

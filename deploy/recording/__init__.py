@@ -1,0 +1,10 @@
+"""Recording: MCAP files written and read (``mcap_io``), the live recorder of a swarm
+(``recorder``), the rebuilding of a file cut off by a crash (``recover``) and the replay of a
+recording over Zenoh (``replay``).
+
+Rules:
+1. Owns the bytes of a recording: its channels, metadata and chunking. Messages stay exactly as
+   on the wire (``protocol.messages``); the ``/scene`` channel is drawn by ``deploy.view``.
+2. May import ``protocol``, ``world`` (the scenario model), ``deploy.view`` and
+   ``deploy.zenoh``; never the command line (``deploy.cli``, ``deploy.commands``).
+"""
