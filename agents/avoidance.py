@@ -49,4 +49,5 @@ def repulsion(obstacle_points: ArrayLike, margin: ArrayLike,
     keep = dist > 0.0
     if valid is not None:
         keep = keep & np.asarray(valid, dtype=bool)
-    return np.where(keep[..., None], push, 0.0).sum(axis=-2)
+    total: NDArray[np.float64] = np.where(keep[..., None], push, 0.0).sum(axis=-2)
+    return total

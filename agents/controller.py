@@ -155,7 +155,9 @@ def half_disc(points: ArrayLike, valid: ArrayLike, direction: ArrayLike) -> NDAr
     """
     pts = np.asarray(points, dtype=np.float64)
     u = np.asarray(direction, dtype=np.float64)
-    return np.asarray(valid, dtype=bool) & (np.einsum("nkd,nd->nk", pts, u) > 0.0)
+    ahead: NDArray[np.bool_] = np.asarray(valid, dtype=bool) & (
+        np.einsum("nkd,nd->nk", pts, u) > 0.0)
+    return ahead
 
 
 def _take(points: NDArray[np.float64], index: NDArray[np.intp]) -> NDArray[np.float64]:
@@ -248,4 +250,5 @@ def decide(observation: Observation, params: Params) -> NDArray[np.float64]:
     tgt = None if observation.target is None else np.asarray(observation.target).reshape(1, 2)
     out = decide_batch(nb, np.ones(nb.shape[:2], bool), ob, np.ones(ob.shape[:2], bool), tgt,
                        params)
-    return out.velocity[0]
+    velocity: NDArray[np.float64] = out.velocity[0]
+    return velocity

@@ -86,4 +86,5 @@ def goal_position(s1: ArrayLike, s2: ArrayLike, d_u: ArrayLike,
     apex = pc + sign * h * normal
 
     centroid = (s1 + s2) / 3.0
-    return np.where(too_far[..., None], centroid, apex)
+    goal: NDArray[np.float64] = np.where(too_far[..., None], centroid, apex)
+    return goal

@@ -117,10 +117,10 @@ class TickLog:
     period: float
     capacity: int = TICK_CAPACITY
     dropped: int = 0
-    due: array = field(default_factory=lambda: array("d"))
-    lateness: array = field(default_factory=lambda: array("d"))
-    latency: array = field(default_factory=lambda: array("d"))
-    ran: array = field(default_factory=lambda: array("b"))
+    due: array[float] = field(default_factory=lambda: array("d"))
+    lateness: array[float] = field(default_factory=lambda: array("d"))
+    latency: array[float] = field(default_factory=lambda: array("d"))
+    ran: array[int] = field(default_factory=lambda: array("b"))
 
     def __post_init__(self) -> None:
         if self.capacity < 2:

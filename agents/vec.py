@@ -41,7 +41,7 @@ def norm_xy(x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     sq = x * x + y * y
-    out = np.sqrt(sq)
+    out: NDArray[np.float64] = np.sqrt(sq)
     small = sq < _TINY  # NaN is not small: it stays NaN
     if small.any():  # rare, so the common case costs one compare, not a full np.where copy
         out = np.where(small, 0.0, out)[()]  # [()]: a 0-d result stays a scalar

@@ -72,8 +72,9 @@ class Message:
 
     def encode(self) -> bytes:
         """Returns the msgpack bytes of this message."""
-        return msgpack.packb({"type": self.TYPE, "v": PROTOCOL_VERSION, **self.to_map()},
-                             use_bin_type=True)
+        data: bytes = msgpack.packb({"type": self.TYPE, "v": PROTOCOL_VERSION, **self.to_map()},
+                                    use_bin_type=True)
+        return data
 
     @classmethod
     def check_header(cls, data: dict[str, Any]) -> dict[str, Any]:
@@ -321,12 +322,11 @@ class SenseExchange(Message):
 
     @classmethod
     def from_map(cls, d: dict[str, Any]) -> Self:
-        parts = []
-        for name, kind in (("request", SenseRequest), ("reply", SenseReply)):
+        for name in ("request", "reply"):
             if not isinstance(d[name], dict):
                 raise ProtocolError("bad-field", f"{name} must be a map")
-            parts.append(kind.from_map(kind.check_header(d[name])))
-        request, reply = parts
+        request = SenseRequest.from_map(SenseRequest.check_header(d["request"]))
+        reply = SenseReply.from_map(SenseReply.check_header(d["reply"]))
         if request.id != reply.id or request.seq != reply.seq:
             raise ProtocolError("id-mismatch", "request and reply differ in id or seq")
         return cls(request=request, reply=reply)

@@ -50,12 +50,12 @@ def as_int(value: Any, field: str, lo: int = 0, hi: int = 2**63 - 1) -> int:
 def as_float(value: Any, field: str, limit: float = MAX_ABS_COORD) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ProtocolError("bad-field", f"{field} must be a number, got {type(value).__name__}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ProtocolError("not-finite", f"{field} is {value}")
-    if abs(value) > limit:
-        raise ProtocolError("out-of-range", f"|{field}|={abs(value):g} exceeds {limit:g}")
-    return value
+    number = float(value)
+    if not math.isfinite(number):
+        raise ProtocolError("not-finite", f"{field} is {number}")
+    if abs(number) > limit:
+        raise ProtocolError("out-of-range", f"|{field}|={abs(number):g} exceeds {limit:g}")
+    return number
 
 
 def as_str(value: Any, field: str, max_len: int = 1 << 20) -> str:

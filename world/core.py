@@ -116,7 +116,8 @@ class WorldCore:
     def present(self) -> NDArray[np.bool_]:
         """Shape ``(n,)``: bodies that exist for sensing and state."""
         if self.remove_dead:
-            return self.status != GONE
+            alive: NDArray[np.bool_] = self.status != GONE
+            return alive
         return np.ones(self.n, dtype=bool)
 
     def _make_index(self) -> SpatialIndex:

@@ -98,8 +98,9 @@ class Counters:
 
 def encode_stats(snapshot: dict[str, Any], extra: dict[str, Any]) -> bytes:
     """The stats reply: ``{"type": "world_stats", "v": 1, **snapshot, **extra}`` in msgpack."""
-    return msgpack.packb({"type": STATS_TYPE, "v": PROTOCOL_VERSION, **snapshot, **extra},
-                         use_bin_type=True)
+    data: bytes = msgpack.packb({"type": STATS_TYPE, "v": PROTOCOL_VERSION, **snapshot, **extra},
+                                use_bin_type=True)
+    return data
 
 
 def decode_stats(payload: bytes) -> dict[str, Any]:

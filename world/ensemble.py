@@ -68,7 +68,7 @@ def ensemble_runs(scenario: Scenario, seeds: Sequence[int], n: int | None,
             raise SimulationError(f"{scenario.name}: tick {k - 1}: a position became non-finite")
         pos = new.reshape(S, N, 2)
         history[k] = pos
-    times = np.arange(ticks + 1) * dt
+    times = np.arange(ticks + 1, dtype=np.float64) * dt
     return times, np.moveaxis(history, 1, 0)
 
 

@@ -157,7 +157,8 @@ def aggregation_labels(positions: ArrayLike, link: float,
     edges = np.concatenate([near, extra]).astype(np.intp)
     graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
     _, labels = connected_components(graph, directed=False)
-    return labels.astype(np.intp)
+    out: NDArray[np.intp] = np.asarray(labels, dtype=np.intp)
+    return out
 
 
 def count_aggregations(positions: ArrayLike, link: float, pairs: ArrayLike | None = None) -> int:

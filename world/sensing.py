@@ -116,7 +116,8 @@ class SpatialIndex:
         hits = self._rows[np.asarray(near, dtype=np.intp)]
         hits.sort()
         keep = candidates(self.positions, [i], hits[None, :], sr).valid[0]
-        return hits[keep]
+        within: NDArray[np.intp] = hits[keep]
+        return within
 
 
 def sense_one(index: SpatialIndex, i: int, sr: float, obstacles: ArrayLike,

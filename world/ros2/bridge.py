@@ -120,6 +120,8 @@ class BridgeService(WorldService):
         log: Where log lines go.
     """
 
+    core: BridgeCore  # the world service's core, with the ROS side's pose handling
+
     def __init__(self, config: BridgeConfig, conf: zenoh.Config, status_every: float = 5.0,
                  log: TextIO | None = None) -> None:
         super().__init__(config.scenario, config.swarm, int(config.scenario.scenario.seed),
