@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from agents.avoidance import repulsion
 from agents.neighbours import select_pairs
 from agents.tfa import IRREGULAR_RULES, IrregularRule, goal_position
-from agents.vec import norm
+from agents.vec import norm, unit
 
 Mode = Literal["aggregate", "flock"]
 SpeedModel = Literal["constant", "proportional"]
@@ -137,9 +137,53 @@ def flock_direction(target: ArrayLike) -> NDArray[np.float64]:
     Returns:
         Shape ``(..., 2)``, unitless.
     """
-    tgt = np.asarray(target, dtype=np.float64)
-    tdist = norm(tgt)
-    return tgt / np.where(tdist > 0, tdist, 1.0)[..., None]
+    return unit(target)
+
+
+def cruise_speed(goal_distance: ArrayLike, params: Params) -> NDArray[np.float64]:
+    """The speed model toward p_g before the one-period overshoot cap, units/s.
+
+    Args:
+        goal_distance: Shape ``(n,)``, |p_g|, units.
+        params: ``constant``: v_max; ``proportional``: min(v_max, gain·|p_g|).
+
+    Returns:
+        Shape ``(n,)``.
+    """
+    gdist = np.asarray(goal_distance, dtype=np.float64)
+    if params.speed_model == "constant":
+        return np.full(gdist.shape, params.v_max)
+    speed: NDArray[np.float64] = np.minimum(params.v_max, params.gain * gdist)
+    return speed
+
+
+def obstacle_velocity(obstacle_points: ArrayLike, valid: ArrayLike,
+                      params: Params) -> NDArray[np.float64]:
+    """The obstacle term v_max · repulsion (Eq. 1–2) added to the TFA velocity, units/s.
+
+    Args:
+        obstacle_points: Shape ``(n, M, 2)``, nearest obstacle points, robot frame, units.
+        valid: Shape ``(n, M)``, bool.
+        params: Gives v_max and the margin d.
+
+    Returns:
+        Shape ``(n, 2)``.
+    """
+    return params.v_max * repulsion(obstacle_points, params.margin, valid)
+
+
+def clip_speed(velocity: ArrayLike, v_max: float) -> NDArray[np.float64]:
+    """Scales each velocity down to at most ``v_max`` (units/s), keeping its direction.
+
+    Args:
+        velocity: Shape ``(..., 2)``, units/s.
+        v_max: Top speed, units/s.
+    """
+    vel = np.asarray(velocity, dtype=np.float64)
+    speed = norm(vel)
+    clipped: NDArray[np.float64] = vel * np.minimum(
+        1.0, v_max / np.where(speed > 0, speed, 1.0))[..., None]
+    return clipped
 
 
 def half_disc(points: ArrayLike, valid: ArrayLike, direction: ArrayLike) -> NDArray[np.bool_]:
@@ -215,18 +259,12 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     i2 = np.where(has_pair, i2, -1)
 
     gdist = norm(goal)
-    if params.speed_model == "constant":
-        speed = np.full(n, params.v_max)
-    else:
-        speed = np.minimum(params.v_max, params.gain * gdist)
-    speed = np.minimum(speed, gdist / params.period)
-    vel = goal / np.where(gdist > 0, gdist, 1.0)[:, None] * speed[:, None]
-
+    speed = np.minimum(cruise_speed(gdist, params), gdist / params.period)
+    vel = unit(goal) * speed[:, None]
     obs = np.asarray(obstacles, dtype=np.float64)
-    if obs.size:
-        vel = vel + params.v_max * repulsion(obs, params.margin, obstacle_valid)
-    speed_now = norm(vel)
-    vel = vel * np.minimum(1.0, params.v_max / np.where(speed_now > 0, speed_now, 1.0))[:, None]
+    if obs.size:  # without obstacles nothing is added, so no -0.0 turns into 0.0
+        vel = vel + obstacle_velocity(obs, obstacle_valid, params)
+    vel = clip_speed(vel, params.v_max)
     return Decision(velocity=vel, goal=goal, i1=i1.astype(np.intp), i2=i2.astype(np.intp))
 
 

@@ -36,6 +36,26 @@ def norm(v: ArrayLike) -> NDArray[np.float64]:
     return norm_xy(a[..., 0], a[..., 1])
 
 
+def unit(v: ArrayLike) -> NDArray[np.float64]:
+    """Unit vectors along 2-D vectors, (0, 0) for a zero vector.
+
+    Args:
+        v: Shape ``(..., 2)``.
+
+    Returns:
+        Shape ``(..., 2)``, unitless.
+
+    Examples:
+        >>> unit([[3.0, 4.0], [0.0, 0.0]])
+        array([[0.6, 0.8],
+               [0. , 0. ]])
+    """
+    a = np.asarray(v, dtype=np.float64)
+    length = norm(a)
+    out: NDArray[np.float64] = a / np.where(length > 0, length, 1.0)[..., None]
+    return out
+
+
 def norm_xy(x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
     """Euclidean length from separate components, shape of the broadcast of ``x`` and ``y``."""
     x = np.asarray(x, dtype=np.float64)

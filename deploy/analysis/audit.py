@@ -34,8 +34,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.avoidance import repulsion
-from agents.controller import Params, decide_batch
+from agents.controller import (
+    Params,
+    clip_speed,
+    cruise_speed,
+    decide_batch,
+    obstacle_velocity,
+)
+from agents.vec import norm, unit
 from deploy.recording.mcap_io import RecordedMessage, iter_messages, read_scenario
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import Command, SenseExchange, SenseReply
@@ -179,11 +185,6 @@ def _pad(arrays: list[NDArray[np.float64]]) -> tuple[NDArray[np.float64], NDArra
     return out, valid
 
 
-def _clip(v: NDArray[np.float64], v_max: float) -> NDArray[np.float64]:
-    norm = np.hypot(v[..., 0], v[..., 1])
-    return v * np.minimum(1.0, v_max / np.where(norm > 0, norm, 1.0))[..., None]
-
-
 def pair_deviations(pairs: list[Pair], params: Params, slack: float) -> NDArray[np.float64]:
     """Deviation of each pair's command from the law (rule 3), units/s.
 
@@ -212,21 +213,17 @@ def _deviations(pairs: list[Pair], params: Params, slack: float) -> NDArray[np.f
     vel = np.stack([p.vel for p in pairs])
     dec = decide_batch(nb, nb_ok, ob, ob_ok, target, params)
     exact = np.hypot(*(vel - dec.velocity).T)
-    # The period-free part of the law: direction to p_g, speed model, repulsion.
-    g = dec.goal
-    gdist = np.hypot(g[:, 0], g[:, 1])
-    u = g / np.where(gdist > 0, gdist, 1.0)[:, None]
-    if params.speed_model == "constant":
-        base = np.full(len(pairs), params.v_max)
-    else:
-        base = np.minimum(params.v_max, params.gain * gdist)
-    rep = (params.v_max * repulsion(ob, params.margin, ob_ok) if ob.shape[1]
-           else np.zeros_like(vel))
+    # The period-free part of the law, from the law's own pieces: direction to p_g, speed
+    # model, obstacle term; only the overshoot cap depends on the period.
+    gdist = norm(dec.goal)
+    u = unit(dec.goal)
+    base = cruise_speed(gdist, params)
+    rep = obstacle_velocity(ob, ob_ok, params) if ob.shape[1] else np.zeros_like(vel)
     lo = np.minimum(base, gdist / (params.period * slack))
     hi = np.minimum(base, gdist * slack / params.period)
     for _round in range(_ROUNDS):
         s = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, _GRID)[None, :]
-        cand = _clip(u[:, None, :] * s[..., None] + rep[:, None, :], params.v_max)
+        cand = clip_speed(u[:, None, :] * s[..., None] + rep[:, None, :], params.v_max)
         dev = np.hypot(*np.moveaxis(cand - vel[:, None, :], -1, 0))
         best = np.argmin(dev, axis=1)
         step = (hi - lo) / (_GRID - 1)
