@@ -7,12 +7,10 @@ Rules:
 2. Messages are the foxglove-sdk's protobuf schemas (``foxglove.messages``): the channel's
    schema is ``foxglove.SceneUpdate`` with encoding ``protobuf`` and the FileDescriptorSet the
    SDK ships, so any MCAP reader can decode it without the SDK.
-3. The neighbour lines are recomputed from ground-truth positions with the law itself:
-   ``agents.controller.decide_batch`` on each robot's full SR set (a KD-tree ball query,
-   inclusive, candidates in increasing index as ``world.sensing`` lists them), so the selection
-   is the agents' own, including flocking's half disc SA_d (a lone robot ahead is linked alone:
-   its s1 is virtual). Sensor noise and dropout are not modelled: the lines show the selection
-   on the true positions. Rows are decided in blocks of at most ``_BLOCK`` candidate slots.
+3. The neighbour lines are the law's own selection on ground-truth positions
+   (``world.selection.selected_pairs`` with the scenario's ``Params`` and target): flocking's
+   half disc SA_d included (a lone robot ahead is linked alone: its s1 is virtual). Sensor
+   noise and dropout are not modelled: the lines show the selection on the true positions.
    A swarm so dense that its SR sets would hold more than ``MAX_CANDIDATES`` robot pairs in
    all (estimated from a sample of 64 robots) gets no lines in that update: arrows only.
 4. Everything is drawn in the world frame ``FRAME_ID`` (x east, y north, z up), z = 0.
@@ -27,10 +25,10 @@ from foxglove import messages as fm
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from agents.controller import Params, decide_batch
+from agents.controller import Params
 from protocol.messages import WorldState
 from world.scenario import Scenario
-from world.sensing import obstacle_points
+from world.selection import selected_pairs
 
 FRAME_ID = "world"
 SCENE_TOPIC = "/scene"
@@ -38,8 +36,6 @@ SCHEMA_NAME = "foxglove.SceneUpdate"
 SCHEMA_ENCODING = "protobuf"
 #: Robots drawn per update at most; a larger WorldState gets no scene (documented cap).
 MAX_SCENE_ROBOTS = 5000
-#: Largest rows x candidates decided at once (memory bound for dense swarms).
-_BLOCK = 1 << 20
 #: Above this many (robot, sensed robot) pairs a scene has no neighbour lines (rule 3).
 MAX_CANDIDATES = 2_000_000
 
@@ -114,7 +110,7 @@ def neighbour_edges(pos: NDArray[np.float64], scenario: Scenario,
 
     Args:
         pos: Shape ``(n, 2)``, world frame, units (finite).
-        scenario: Gives SR, obstacles, target and the control parameters.
+        scenario: Gives SR, the target and the control parameters.
         params: Control parameters; defaults to ``scenario.params()``.
 
     Returns:
@@ -126,41 +122,12 @@ def neighbour_edges(pos: NDArray[np.float64], scenario: Scenario,
     n = len(pos)
     if n < 2:
         return np.zeros((0, 2), dtype=np.intp)
-    p = params or scenario.params()
     sr = float(scenario.swarm.sr)
-    discs = np.array([(*o.center, o.radius) for o in scenario.obstacles]).reshape(-1, 3)
-    obs_pts, obs_ok = obstacle_points(pos, discs, sr)
-    target = None if scenario.target is None else np.asarray(scenario.target.position, float)
-
-    tree = cKDTree(pos)
-    bound = float(np.nextafter(sr, np.inf))  # ball queries must include robots at exactly SR
     sample = np.unique(np.linspace(0, n - 1, 64).astype(np.intp))
-    if tree.query_ball_point(pos[sample], bound, return_length=True).mean() * n > MAX_CANDIDATES:
+    sensed = cKDTree(pos).query_ball_point(pos[sample], sr, return_length=True)
+    if sensed.mean() * n > MAX_CANDIDATES:
         return np.zeros((0, 2), dtype=np.intp)
-    s1 = np.full(n, -1, dtype=np.intp)
-    s2 = np.full(n, -1, dtype=np.intp)
-    hits = tree.query_ball_point(pos, bound, return_sorted=True)
-    lens = np.fromiter(map(len, hits), dtype=np.intp, count=n)
-    width = max(1, int(lens.max()))
-    rows_per_block = max(1, _BLOCK // width)
-    for start in range(0, n, rows_per_block):
-        rows = np.arange(start, min(n, start + rows_per_block))
-        blens = lens[rows]
-        flat = np.concatenate([np.asarray(hits[i], dtype=np.intp) for i in rows])
-        row = np.repeat(np.arange(len(rows)), blens)
-        col = np.arange(len(flat)) - np.repeat(np.cumsum(blens) - blens, blens)
-        idx = np.zeros((len(rows), width), dtype=np.intp)
-        valid = np.zeros((len(rows), width), dtype=bool)
-        idx[row, col] = flat
-        valid[row, col] = True
-        rel = pos[idx] - pos[rows][:, None, :]
-        # Self excluded; the inclusive SR rule on the vectors the law receives.
-        valid &= (idx != rows[:, None]) & (np.hypot(rel[..., 0], rel[..., 1]) <= sr)
-        tgt = None if target is None else target[None, :] - pos[rows]
-        dec = decide_batch(rel, valid, obs_pts[rows], obs_ok[rows], tgt, p)
-        for out, sel in ((s1, dec.i1), (s2, dec.i2)):
-            picked = np.take_along_axis(idx, np.maximum(sel, 0)[:, None], axis=1)[:, 0]
-            out[rows] = np.where(sel >= 0, picked, -1)
+    s1, s2 = selected_pairs(pos, sr, params or scenario.params(), scenario.geometry().target)
     me = np.arange(n)
     pairs = [np.stack([me, s1], 1)[s1 >= 0], np.stack([me, s2], 1)[s2 >= 0],
              np.stack([s1, s2], 1)[(s1 >= 0) & (s2 >= 0)]]
@@ -180,18 +147,19 @@ def _point(x: float, y: float, z: float = 0.0) -> fm.Vector3:
 def static_entities(scenario: Scenario, stamp: fm.Timestamp) -> list[fm.SceneEntity]:
     """Obstacles (flat cylinders, height d_u/4) and the target (a sphere), world frame."""
     d_u = float(scenario.swarm.d_u)
+    geo = scenario.geometry()
     ident = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
     cylinders = [
         fm.CylinderPrimitive(
-            pose=fm.Pose(position=_point(*o.center, d_u / 8.0), orientation=ident),
-            size=fm.Vector3(x=2 * o.radius, y=2 * o.radius, z=d_u / 4.0),
+            pose=fm.Pose(position=_point(cx, cy, d_u / 8.0), orientation=ident),
+            size=fm.Vector3(x=2 * r, y=2 * r, z=d_u / 4.0),
             bottom_scale=1.0, top_scale=1.0, color=_OBSTACLE)
-        for o in scenario.obstacles]
+        for cx, cy, r in geo.obstacles]
     out = [fm.SceneEntity(timestamp=stamp, frame_id=FRAME_ID, id="obstacles",
                           cylinders=cylinders)]
-    if scenario.target is not None:
-        r = max(scenario.target.reach_radius / 5.0, d_u / 4.0)
-        sphere = fm.SpherePrimitive(pose=fm.Pose(position=_point(*scenario.target.position),
+    if geo.target is not None and geo.reach_radius is not None:
+        r = max(geo.reach_radius / 5.0, d_u / 4.0)
+        sphere = fm.SpherePrimitive(pose=fm.Pose(position=_point(*geo.target),
                                                  orientation=ident),
                                     size=fm.Vector3(x=r, y=r, z=r), color=_TARGET)
         out.append(fm.SceneEntity(timestamp=stamp, frame_id=FRAME_ID, id="target",
