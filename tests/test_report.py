@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from deploy.analysis.report import load_recording, summarise
 from deploy.cli import main
-from deploy.commands.report import load_recording, summarise
 from deploy.recording.mcap_io import McapRecorder
 from protocol import Keys
 from protocol.messages import Command, WorldState

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy.commands import reproduce as rp
+from deploy.analysis import reproduction as rp
 from world.batch import simulate
 from world.ensemble import ensemble_runs, simulate_many
 from world.scenario import load

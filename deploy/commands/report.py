@@ -1,11 +1,10 @@
 """``tfa report run.mcap [more.mcap ...] [--json] [--png out.png]``: metrics of recordings.
 
 Rules:
-1. A thin shell: it reads the ``world_state`` channel and the ``scenario`` metadata of each
-   recording (``deploy.recording.mcap_io``), computes ``world.metrics`` on the positions and
-   prints them (a rich table, or JSON); ``--png`` draws ``deploy.view.plots.report_figure``.
-2. Works on any recording (``tfa sim`` or ``tfa spawn``): nothing but positions, times and the
-   scenario is used. Robots are matched across frames by id; a robot absent from a frame is NaN.
+1. A thin shell over ``deploy.analysis.report`` (reads each recording and computes its
+   metrics): it prints them (a rich table, or JSON); ``--png`` draws
+   ``deploy.view.plots.report_figure``.
+2. Works on any recording (``tfa sim`` or ``tfa spawn``); see ``deploy.analysis.report``.
 3. User mistakes (missing file, not MCAP, no world_state, no scenario) raise ``RecordingError``
    or ``ConfigError``: one clear line, exit 2, no traceback.
 """
@@ -15,135 +14,33 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from dataclasses import dataclass
-from pathlib import Path
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
-
-from deploy.recording.mcap_io import iter_messages, read_metadata, read_scenario
+from deploy.analysis import report
 from deploy.view import plots
-from protocol.errors import ProtocolError, RecordingError
-from protocol.messages import WorldState
 from world import metrics
-from world.scenario import Scenario
 
 HELP = "print the metrics of a recording and draw its trajectories"
 EXAMPLE = ("  tfa report run.mcap\n  tfa report run.mcap --png run.png\n"
            "  tfa report a.mcap b.mcap --json")
 
-#: Curves are evaluated on at most this many frames (evenly strided) unless --stride is given.
-MAX_CURVE_FRAMES = 1500
+#: A progress bar is shown (on a terminal) from this many robot-frames of curves.
+PROGRESS_FROM = 200_000
 
 
-@dataclass(frozen=True)
-class Recording:
-    """The positions of one recording.
-
-    Attributes:
-        path: The file.
-        scenario: The scenario from its metadata.
-        seed: The seed from its metadata (None if not recorded).
-        source: ``sim`` or ``spawn`` (from the ``run`` metadata), or ``""``.
-        ids: Shape ``(n,)``, robot ids (the union over frames, sorted).
-        times: Shape ``(T,)``, world time, s.
-        positions: Shape ``(T, n, 2)``, units; NaN where a robot is absent from a frame.
-    """
-
-    path: Path
-    scenario: Scenario
-    seed: int | None
-    source: str
-    ids: NDArray[np.int64]
-    times: NDArray[np.float64]
-    positions: NDArray[np.float64]
-
-
-def load_recording(path: str | Path) -> Recording:
-    """Reads the world states and scenario of a recording.
-
-    Raises:
-        RecordingError: missing or foreign file, no ``world_state`` messages, no scenario.
-        ConfigError: the recorded scenario is not a valid scenario.
-    """
-    p = Path(path)
-    meta = read_metadata(p)
-    frames: list[WorldState] = []
-    topic = None
-    for k, msg in enumerate(iter_messages(p, types=["world_state"])):
-        topic = msg.topic if topic is None else topic
-        if msg.topic != topic:
-            continue  # one swarm per report: the first world_state topic
-        try:
-            frames.append(WorldState.decode(msg.data))
-        except ProtocolError as exc:
-            raise RecordingError(f"{p}: world_state message {k} is invalid: {exc}") from None
-    if not frames:
-        raise RecordingError(f"{p} has no world_state messages (tfa_type 'world_state'); "
-                             f"record a swarm with 'tfa sim' or 'tfa spawn --record'")
-    scenario = read_scenario(p, meta)
-    seed_text = meta["scenario"].get("seed", "")
-    ids = np.unique(np.concatenate([f.ids for f in frames])).astype(np.int64)
-    pos = np.full((len(frames), len(ids), 2), np.nan)
-    for k, f in enumerate(frames):
-        pos[k, np.searchsorted(ids, f.ids)] = f.pos
-    return Recording(path=p, scenario=scenario,
-                     seed=int(seed_text) if seed_text.isdigit() else None,
-                     source=meta.get("run", {}).get("source", ""), ids=ids,
-                     times=np.array([f.t for f in frames]), positions=pos)
-
-
-def summarise(times: NDArray[np.float64], positions: NDArray[np.float64], scenario: Scenario,
-              tol: float = metrics.DEFAULT_TOL, window: float = metrics.DEFAULT_WINDOW,
-              stride: int | None = None) -> tuple[dict[str, Any], metrics.Curves]:
-    """The metrics of a run and its curves.
-
-    Args:
-        times: Shape ``(T,)``, s.
-        positions: Shape ``(T, n, 2)``, units.
-        scenario: Gives d_u, SR, obstacles and target.
-        tol: Relative spacing tolerance.
-        window: Seconds in tolerance needed to count as converged.
-        stride: Evaluate curves every ``stride`` frames (the last frame always); None: auto.
-
-    Returns:
-        ``(summary, curves)``: a JSON-ready dict and the ``world.metrics.Curves``.
-    """
-    geo = plots.Geometry.of(scenario)
-    T = len(times)
-    step = stride or max(1, math.ceil(T / MAX_CURVE_FRAMES))
-    frames = np.unique(np.r_[np.arange(0, T, step), T - 1])
+@contextmanager
+def _progress(name: str, frames: int, robots: int) -> Iterator[Callable[[int], None]]:
+    """A transient progress bar on stderr over ``frames`` curve frames; yields its tick."""
     from rich.console import Console
     from rich.progress import Progress
 
     console = Console(stderr=True)
     with Progress(console=console, transient=True,
-                  disable=not console.is_terminal or len(frames) * positions.shape[1] < 200_000
-                  ) as bar:
-        task = bar.add_task(f"metrics of {scenario.name}", total=len(frames))
-        c = metrics.curves(times[frames], positions[frames], geo.sr, geo.d_u, geo.obstacles,
-                           geo.target, tol, on_frame=lambda _k: bar.advance(task))
-    final = metrics.frame_metrics(positions[-1], geo.sr, geo.d_u, geo.obstacles, geo.target, tol)
-    clearance = metrics.min_obstacle_clearance(positions, geo.obstacles)
-    out: dict[str, Any] = {
-        "scenario": scenario.name, "mode": scenario.scenario.mode, "robots": final.n,
-        "frames": T, "duration_s": float(times[-1] - times[0]), "d_u": geo.d_u, "sr": geo.sr,
-        "final_edges_within_tol": final.edges_within, "tol": tol,
-        "final_mean_side_error": final.mean_side_error,
-        "final_max_side_error": final.max_side_error,
-        "final_neighbour_error": final.neighbour_error,
-        "final_aggregations": final.aggregations,
-        "time_to_converge_s": metrics.converged_at(c, tol, window), "window_s": window,
-        "min_pair_distance": float(np.nanmin(c.min_distance)),
-        "min_obstacle_clearance": None if not len(geo.obstacles) else clearance,
-        "penetration": bool(len(geo.obstacles) and clearance <= 0.0),  # on or inside a disc
-        "curve_stride": step,
-    }
-    if geo.target is not None:
-        out["final_target_distance"] = final.target_distance
-        out["reached_target"] = bool(final.target_distance <= geo.reach_radius)
-    return out, c
+                  disable=not console.is_terminal or frames * robots < PROGRESS_FROM) as bar:
+        task = bar.add_task(f"metrics of {name}", total=frames)
+        yield lambda _k: bar.advance(task)
 
 
 def _json_value(v: Any) -> Any:
@@ -214,7 +111,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds in tolerance to count as converged (default 5)")
     parser.add_argument("--stride", type=int, default=None,
                         help="evaluate curves every STRIDE frames (default: at most "
-                             f"{MAX_CURVE_FRAMES} frames)")
+                             f"{report.MAX_CURVE_FRAMES} frames)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -226,18 +123,16 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--window must be >= 0, got {args.window}")
     if args.stride is not None and args.stride < 1:
         raise ConfigError(f"--stride must be >= 1, got {args.stride}")
-    recs = [load_recording(p) for p in args.recordings]
+    recs = [report.load_recording(p) for p in args.recordings]
     summaries, traces = [], []
     for rec in recs:
-        summary, c = summarise(rec.times, rec.positions, rec.scenario, args.tol, args.window,
-                               args.stride)
+        frames = len(report.curve_frames(len(rec.times), args.stride))
+        with _progress(rec.scenario.name, frames, rec.positions.shape[1]) as tick:
+            summary, c = report.summarise(rec.times, rec.positions, rec.scenario, args.tol,
+                                          args.window, args.stride, on_frame=tick)
         summary = {"file": str(rec.path), "source": rec.source, "seed": rec.seed, **summary}
         summaries.append(summary)
-        label = f"{rec.scenario.name} seed {rec.seed}" if rec.seed is not None \
-            else rec.scenario.name
-        traces.append(plots.Trace(label=label, times=rec.times, positions=rec.positions,
-                                  geometry=plots.Geometry.of(rec.scenario), curves=c,
-                                  subtitle=subtitle(summary)))
+        traces.append(report.trace(rec.label, rec.times, rec.positions, rec.scenario, summary, c))
     if args.json:
         doc = [{k: _json_value(v) for k, v in s.items()} for s in summaries]
         print(json.dumps(doc[0] if len(doc) == 1 else doc, indent=2))
@@ -249,16 +144,3 @@ def run(args: argparse.Namespace) -> int:
             print(f"wrote {out}")
     return 0
 
-
-def subtitle(summary: dict[str, Any]) -> str:
-    """Key metrics for a figure title."""
-    parts = [f"n={summary['robots']}"]
-    e = summary["final_edges_within_tol"]
-    if isinstance(e, float) and math.isfinite(e):
-        parts.append(f"edges ±{summary['tol']:.0%}: {e:.0%}")
-    parts.append(f"aggregations {summary['final_aggregations']}")
-    if summary.get("min_obstacle_clearance") is not None:
-        parts.append(f"min clearance {summary['min_obstacle_clearance']:.2f}")
-    if "reached_target" in summary:
-        parts.append("target reached" if summary["reached_target"] else "target not reached")
-    return ", ".join(parts)
