@@ -10,13 +10,19 @@ Exit status: 0 when every process stopped with code 0, 1 otherwise, 2 when start
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import sys
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from deploy.cli_args import add_swarm_argument
 from deploy.view.live import add_live_argument
+
+if TYPE_CHECKING:
+    from deploy.launch.spawn_status import SwarmMonitor
 
 HELP = "start a world, N agents and a recorder from a scenario (the main job)"
 EXAMPLE = ("  tfa spawn                                  # flock20: 20 robots, obstacles\n"
@@ -69,9 +75,32 @@ def _ignore_stop_signals() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
+@contextlib.contextmanager
+def _status(monitor: SwarmMonitor, title: str, tty: bool) -> Iterator[Callable[[], None]]:
+    """The status shown while the swarm runs, as a tick for ``Launcher.watch``: a live table on a
+    terminal, else one line a second."""
+    from deploy.launch.spawn_status import table
+
+    if tty:
+        from rich.live import Live
+
+        with Live(table(monitor.snapshot(), title), refresh_per_second=2) as live:
+            yield lambda: live.update(table(monitor.snapshot(), title))
+        return
+    next_line = time.monotonic() + 1.0
+
+    def line() -> None:
+        nonlocal next_line
+        if time.monotonic() >= next_line:
+            print(f"spawn: {monitor.snapshot().line()}", flush=True)
+            next_line += 1.0
+
+    yield line
+
+
 def run(args: argparse.Namespace) -> int:
     from deploy.launch.launcher import Launcher, SwarmSpec
-    from deploy.launch.spawn_status import SwarmMonitor, table
+    from deploy.launch.spawn_status import SwarmMonitor
     from protocol.errors import ConfigError
 
     if args.n is not None and args.n < 1:
@@ -108,21 +137,8 @@ def run(args: argparse.Namespace) -> int:
         end = time.monotonic() + duration
         title = f"tfa spawn {launcher.scenario.name} ({launcher.n} robots)"
         try:
-            if tty:
-                from rich.live import Live
-                with Live(table(monitor.snapshot(), title), refresh_per_second=2) as live:
-                    while time.monotonic() < end and not failed:
-                        time.sleep(min(0.5, max(0.0, end - time.monotonic())))
-                        live.update(table(monitor.snapshot(), title))
-                        failed = [p.name for p in launcher.exited()]
-            else:
-                next_line = time.monotonic() + 1.0
-                while time.monotonic() < end and not failed:
-                    time.sleep(min(0.5, max(0.0, end - time.monotonic())))
-                    if time.monotonic() >= next_line:
-                        print(f"spawn: {monitor.snapshot().line()}", flush=True)
-                        next_line += 1.0
-                    failed = [p.name for p in launcher.exited()]
+            with _status(monitor, title, tty) as tick:
+                failed = launcher.watch(end, tick)
         except KeyboardInterrupt:
             _ignore_stop_signals()
             print("spawn: interrupted, stopping", flush=True)

@@ -36,6 +36,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -289,6 +290,24 @@ class Launcher:
     def exited(self) -> list[Part]:
         """Parts that have exited on their own (while the swarm should be running)."""
         return [p for p in self.parts if p.popen.poll() is not None]
+
+    def watch(self, until: float, tick: Callable[[], None], period: float = 0.5) -> list[str]:
+        """Runs the swarm until ``time.monotonic()`` reaches ``until`` or a part exits.
+
+        Args:
+            until: The end, in ``time.monotonic()`` seconds.
+            tick: Called every ``period`` seconds (a status display); it prints, not this.
+            period: Seconds between ticks (the last one is shorter, to end at ``until``).
+
+        Returns:
+            The names of the parts that exited on their own ([] when ``until`` came first).
+        """
+        failed: list[str] = []
+        while time.monotonic() < until and not failed:
+            time.sleep(min(period, max(0.0, until - time.monotonic())))
+            tick()
+            failed = [p.name for p in self.exited()]
+        return failed
 
     # ------------------------------------------------------------------ stopping
     def stop(self) -> dict[str, int]:
