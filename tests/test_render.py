@@ -63,7 +63,7 @@ def test_overlay_numbers_are_world_metrics() -> None:
     i1, i2 = metrics.select_neighbours(live, 20.0)
     assert overlay.n == 14 and overlay.t == 1.5
     assert overlay.edges_within == metrics.edge_fraction_within(live, i1, i2, 4.0)
-    assert overlay.aggregations == metrics.count_aggregations(live, 8.0)
+    assert overlay.aggregations == metrics.aggregations(live, 20.0, 4.0)  # tfa report's rule
     np.testing.assert_array_equal(edges, metrics.edge_pairs(i1, i2))
 
 

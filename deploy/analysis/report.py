@@ -128,9 +128,11 @@ def summarise(times: NDArray[np.float64], positions: NDArray[np.float64], scenar
     geo = plots.Geometry.of(scenario)
     T = len(times)
     frames = curve_frames(T, stride)
+    # The edges measured are the ones the scenario's own law selects (flocking: SA_d).
     c = metrics.curves(times[frames], positions[frames], geo.sr, geo.d_u, geo.obstacles,
-                       geo.target, tol, on_frame=on_frame)
-    final = metrics.frame_metrics(positions[-1], geo.sr, geo.d_u, geo.obstacles, geo.target, tol)
+                       geo.target, tol, on_frame=on_frame, params=geo.params)
+    final = metrics.frame_metrics(positions[-1], geo.sr, geo.d_u, geo.obstacles, geo.target, tol,
+                                  params=geo.params)
     clearance = metrics.min_obstacle_clearance(positions, geo.obstacles)
     out: dict[str, Any] = {
         "scenario": scenario.name, "mode": scenario.scenario.mode, "robots": final.n,

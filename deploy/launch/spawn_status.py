@@ -81,6 +81,8 @@ class SwarmMonitor:
         self._keys = keys
         self._d_u = float(scenario.swarm.d_u)
         self._sr = float(scenario.swarm.sr)
+        self._params = scenario.params()
+        self._target = scenario.geometry().target
         self._n = scenario.n
         self._alive = alive
         self._lock = threading.Lock()
@@ -132,7 +134,8 @@ class SwarmMonitor:
         if state is not None and state.alive.any():
             pos = state.pos[np.asarray(state.alive, bool)]
             if len(pos) >= 2:
-                i1, i2 = select_neighbours(pos, self._sr)
+                i1, i2 = select_neighbours(pos, self._sr, params=self._params,
+                                           target=self._target)
                 formation = edge_fraction_within(pos, i1, i2, self._d_u, DEFAULT_TOL)
         return Snapshot(
             wall=now - self._t0, robots_alive=int(self._alive()), n=self._n,

@@ -23,8 +23,10 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 from numpy.typing import ArrayLike, NDArray
 
+from agents.controller import Params
 from protocol.errors import ConfigError
 from world import metrics
+from world.scenario import Scenario
 
 COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#7f7f7f")
 
@@ -40,6 +42,7 @@ class Geometry:
         obstacles: Shape ``(m, 3)``: ``(cx, cy, radius)``.
         target: Shape ``(2,)`` or None.
         reach_radius: Radius around the target that counts as reached, units.
+        params: The law whose selected triangles are drawn; None: aggregation's.
     """
 
     sr: float
@@ -48,18 +51,16 @@ class Geometry:
     obstacles: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
     target: NDArray[np.float64] | None = None
     reach_radius: float = 0.0
+    params: Params | None = None
 
     @classmethod
-    def of(cls, scenario: object) -> Geometry:
-        """The geometry of a ``world.scenario.Scenario``."""
-        sc = scenario  # typed loosely so this module does not import the scenario loader
-        obstacles = np.array([[*o.center, o.radius] for o in sc.obstacles],  # type: ignore[attr-defined]
-                             dtype=np.float64).reshape(-1, 3)
-        tgt = sc.target  # type: ignore[attr-defined]
-        return cls(sr=float(sc.swarm.sr), d_u=float(sc.swarm.d_u),  # type: ignore[attr-defined]
-                   margin=float(sc.control.margin), obstacles=obstacles,  # type: ignore[attr-defined]
-                   target=None if tgt is None else np.asarray(tgt.position, dtype=np.float64),
-                   reach_radius=0.0 if tgt is None else float(tgt.reach_radius))
+    def of(cls, scenario: Scenario) -> Geometry:
+        """The geometry of a scenario (``Scenario.geometry()``), with the law it runs."""
+        geo = scenario.geometry()
+        return cls(sr=scenario.swarm.sr, d_u=scenario.swarm.d_u, margin=scenario.control.margin,
+                   obstacles=geo.obstacles, target=geo.target,
+                   reach_radius=0.0 if geo.reach_radius is None else geo.reach_radius,
+                   params=scenario.params())
 
 
 @dataclass(frozen=True)
@@ -157,7 +158,7 @@ def draw_trajectories(ax: Axes, trace: Trace, color: str = COLORS[0]) -> None:
     final = pos[-1]
     present = np.isfinite(final).all(axis=1)
     last = final[present]
-    i1, i2 = metrics.select_neighbours(last, geo.sr)
+    i1, i2 = metrics.select_neighbours(last, geo.sr, params=geo.params, target=geo.target)
     tri = [(last[a], last[b]) for a, b in metrics.edge_pairs(i1, i2)]
     has = (i1 >= 0) & (i2 >= 0)
     tri += [(last[a], last[b]) for a, b in zip(i1[has], i2[has], strict=True)]

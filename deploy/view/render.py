@@ -10,8 +10,9 @@ Rules:
 2. Paper conventions (as ``deploy.view.plots``): robots as notched arrowheads along their motion,
    thin trails of the last ``trail`` seconds, obstacles as grey discs with the safety margin
    dashed, the target as a star; dead robots (agent gone) hollow. The light lines are each
-   robot's edges to its (s1, s2) as ``world.metrics`` selects them, the edges the overlay's
-   "within 5% of d_u" counts; aggregations are ``world.metrics.count_aggregations``.
+   robot's edges to its (s1, s2) as the scenario's law selects them (``world.metrics``, as in
+   ``tfa report``), the edges the overlay's "within 5% of d_u" counts; aggregations are
+   ``tfa report``'s: those edges plus contacts closer than ``DEFAULT_LINK``·d_u.
 3. Time: frame k shows the last state with ``t <= t0 + k·speed/fps`` (world time), and the
    last frame shows the last state; a run too long for ``max_frames`` is sped up, and the
    command says so.
@@ -35,6 +36,7 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 from PIL import Image
 
+from agents.controller import Params
 from deploy.recording.mcap_io import RecordedMessage, iter_messages, read_metadata, read_scenario
 from deploy.view.plots import Geometry, Trace, draw_scene, extent
 from protocol.errors import ConfigError, ProtocolError, RecordingError
@@ -124,21 +126,24 @@ def frame_indices(times: NDArray[np.float64], fps: float, speed: float) -> NDArr
 
 
 def frame_metrics(pos: NDArray[np.float64], sr: float, d_u: float, t: float,
-                  tol: float = metrics.DEFAULT_TOL) -> tuple[Overlay, NDArray[np.intp]]:
+                  tol: float = metrics.DEFAULT_TOL, params: Params | None = None,
+                  target: NDArray[np.float64] | None = None
+                  ) -> tuple[Overlay, NDArray[np.intp]]:
     """The overlay numbers and the drawn edges of one frame (rule 2).
 
     Args:
         pos: Shape ``(n, 2)``; non-finite rows are absent robots.
         sr: Sensing range; d_u: desired side; t: time shown, s; tol: relative tolerance.
+        params, target: The law whose selected edges are drawn and counted (``tfa report``'s).
 
     Returns:
         ``(overlay, edges)``; edges has shape ``(e, 2)``, rows into the finite positions.
     """
     live = pos[np.isfinite(pos).all(axis=1)]
-    i1, i2 = metrics.select_neighbours(live, sr)
+    i1, i2 = metrics.select_neighbours(live, sr, params=params, target=target)
     edges = metrics.edge_pairs(i1, i2)
     frac = metrics.edge_fraction_within(live, i1, i2, d_u, tol)
-    aggs = metrics.count_aggregations(live, 2.0 * d_u) if len(live) else 0
+    aggs = metrics.count_aggregations(live, metrics.DEFAULT_LINK * d_u, edges)
     return Overlay(t=t, n=len(live), edges_within=frac, aggregations=aggs), edges
 
 
@@ -246,7 +251,8 @@ class Renderer:
         tr = self.track
         pos = tr.pos[k]
         present = np.isfinite(pos).all(axis=1)
-        overlay, edges = frame_metrics(pos, self.geo.sr, self.geo.d_u, float(tr.times[k]))
+        overlay, edges = frame_metrics(pos, self.geo.sr, self.geo.d_u, float(tr.times[k]),
+                                       params=self.geo.params, target=self.geo.target)
         live = pos[present]
         self.edges.set_segments(list(np.stack([live[edges[:, 0]], live[edges[:, 1]]], axis=1))
                                 if len(edges) else [])
