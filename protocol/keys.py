@@ -87,10 +87,6 @@ class Keys:
         return f"{self.prefix}/alive/*"
 
     @property
-    def served_all(self) -> str:
-        return f"{self.prefix}/world/served/*"
-
-    @property
     def world_alive(self) -> str:
         return f"{self.prefix}/world/alive"
 

@@ -66,12 +66,6 @@ def as_str(value: Any, field: str, max_len: int = 1 << 20) -> str:
     return value
 
 
-def as_bool(value: Any, field: str) -> bool:
-    if not isinstance(value, bool):
-        raise ProtocolError("bad-field", f"{field} must be a boolean, got {type(value).__name__}")
-    return value
-
-
 def as_vec2(value: Any, field: str, limit: float = MAX_ABS_COORD) -> tuple[float, float]:
     if not isinstance(value, list | tuple) or len(value) != 2:
         raise ProtocolError("bad-field", f"{field} must be a list of 2 numbers")

@@ -250,14 +250,6 @@ def report_figure(traces: Sequence[Trace], tol: float = metrics.DEFAULT_TOL) -> 
     return fig
 
 
-def trajectory_figure(traces: Sequence[Trace]) -> Figure:
-    """Trajectory panels only, side by side (e.g. Fig. 6's one and several aggregations)."""
-    fig = Figure(figsize=(5.2 * len(traces), 5.4), layout="constrained")
-    for j, trace in enumerate(traces):
-        draw_trajectories(fig.add_subplot(1, len(traces), j + 1), trace, COLORS[0])
-    return fig
-
-
 def aggregation_figure(traces: Sequence[Trace], counts: Sequence[int], n: int) -> Figure:
     """Fig. 6: example runs side by side, plus the histogram of aggregation counts over seeds.
 
