@@ -25,6 +25,7 @@ import threading
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.vec import norm
 from protocol.errors import ProtocolError
 from protocol.keys import Keys
 from protocol.messages import (
@@ -69,7 +70,7 @@ def nearest_rows(points: NDArray[np.float64], limit: int) -> NDArray[np.float64]
     """
     if len(points) <= limit:
         return points
-    keep = np.sort(np.argsort(np.hypot(points[:, 0], points[:, 1]), kind="stable")[:limit])
+    keep = np.sort(np.argsort(norm(points), kind="stable")[:limit])
     return points[keep]
 
 
