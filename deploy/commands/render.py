@@ -50,9 +50,15 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from deploy.view.render import Renderer, check_format, frame_indices, load, overlay_text, render
+    from deploy.view.render import (
+        Renderer,
+        check_format,
+        fit_frames,
+        load,
+        overlay_text,
+        render,
+        state_at,
+    )
 
     _check(args)
     if args.out is not None:
@@ -61,18 +67,12 @@ def run(args: argparse.Namespace) -> int:
     renderer = Renderer(track, scenario, title, trail=args.trail, dpi=args.dpi)
     if args.frame_png is not None:
         at = track.times[-1] if args.frame_at is None else args.frame_at
-        k = int(np.clip(np.searchsorted(track.times, at, side="right") - 1, 0,
-                        len(track.times) - 1))
-        overlay = renderer.save_png(k, args.frame_png)
+        overlay = renderer.save_png(state_at(track.times, at), args.frame_png)
         print(f"wrote {args.frame_png}: {overlay_text(overlay)}")
     if args.out is None:
         return 0
-    speed = args.speed
-    frames = frame_indices(track.times, args.fps, speed)
-    if len(frames) > args.max_frames:
-        while len(frames) > args.max_frames:  # ends: a huge speed leaves the first and last
-            speed = speed * (len(frames) + 1) / args.max_frames
-            frames = frame_indices(track.times, args.fps, speed)
+    speed, frames = fit_frames(track.times, args.fps, args.speed, args.max_frames)
+    if speed != args.speed:
         print(f"tfa render: {track.times[-1] - track.times[0]:.1f} s of run at --speed "
               f"{args.speed:g} would need more than {args.max_frames} frames: speed {speed:.3g}")
     err = Console(stderr=True)

@@ -125,6 +125,22 @@ def frame_indices(times: NDArray[np.float64], fps: float, speed: float) -> NDArr
     return idx
 
 
+def fit_frames(times: NDArray[np.float64], fps: float, speed: float,
+               max_frames: int) -> tuple[float, NDArray[np.intp]]:
+    """``(speed, frame_indices)`` of an animation of at most ``max_frames`` (>= 2) frames
+    (rule 3): ``speed`` itself when its frames fit, else faster until they do."""
+    frames = frame_indices(times, fps, speed)
+    while len(frames) > max_frames:  # ends: a huge speed leaves the first and last
+        speed = speed * (len(frames) + 1) / max_frames
+        frames = frame_indices(times, fps, speed)
+    return speed, frames
+
+
+def state_at(times: NDArray[np.float64], t: float) -> int:
+    """The index of the last state at or before ``t`` (the first state before it starts)."""
+    return int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1))
+
+
 def frame_metrics(pos: NDArray[np.float64], sr: float, d_u: float, t: float,
                   tol: float = metrics.DEFAULT_TOL, params: Params | None = None,
                   target: NDArray[np.float64] | None = None
