@@ -1,9 +1,8 @@
 """``tfa sim``: run a scenario in the batch simulator and record it to MCAP.
 
 Rules:
-1. A thin shell over ``world.batch.simulate``: it parses flags, loads the scenario, streams each
-   recorded ``WorldState`` into ``deploy.recording.mcap_io.McapRecorder`` and prints one summary
-   line.
+1. A thin shell over ``deploy.recording.simulation`` (``world.batch.simulate`` streamed into
+   an MCAP file): it parses flags, loads the scenario and prints one summary line.
 2. ``--n`` and ``--duration`` become ``scenario.n`` / ``scenario.duration`` overrides, so they are
    checked like the file and the recorded scenario is the one that ran.
 3. Bad input raises ``ConfigError`` (printed by the CLI without a traceback, exit 2).
@@ -14,17 +13,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 import numpy as np
 
 from deploy.cli_args import add_overrides_argument
-from deploy.recording.mcap_io import McapRecorder
 from deploy.view.live import add_live_argument
 from protocol.errors import ConfigError
-from protocol.keys import Keys
-from protocol.messages import WorldState
-from world.batch import simulate, tick_count
 from world.scenario import load
 
 HELP = "run a scenario in the vectorised batch simulator and record it to MCAP"
@@ -33,9 +27,6 @@ EXAMPLE = ("  tfa sim fig9b --seed 3 --out fig9b.mcap\n"
            "      --duration 5 --record-every 10 --out big.mcap\n"
            "  tfa sim fig5 --set swarm.d_u=4 --set control.v_max=2 --out fig5.mcap\n"
            "  tfa sim fig9b --live 8765 --out fig9b.mcap   # watch in Foxglove: ws://127.0.0.1:8765")
-SWARM = "sim"
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario name (e.g. fig9b) or path to a .toml file")
     parser.add_argument("--out", required=True, metavar="RUN.mcap", help="MCAP file to write")
@@ -63,41 +54,22 @@ def _overrides(args: argparse.Namespace) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from deploy.recording.simulation import record_simulation
+
     if args.record_every < 1:
         raise ConfigError(f"--record-every must be >= 1, got {args.record_every}")
     scen = load(args.scenario, _overrides(args))
     seed = int(scen.scenario.seed if args.seed is None else args.seed)
     if not 0 <= seed < 2**63:
         raise ConfigError(f"--seed must be a non-negative integer, got {seed}")
-    topic = Keys(SWARM).state
-    ticks = tick_count(scen)
-    progress = not args.quiet and sys.stderr.isatty()
-    started = time.perf_counter()
-    last: list[WorldState] = []
-    with McapRecorder(args.out) as rec:
-        rec.scenario(scen.to_toml(), scen.name, seed)
-        rec.run_info("sim", SWARM, n=scen.n, dt=scen.scenario.dt, ticks=ticks,
-                     record_every=args.record_every)
-        rec.serve_live(args.live)
-        if args.live is not None:
-            print(f"tfa sim: live view on ws://127.0.0.1:{args.live} (paced at real time)",
-                  flush=True)
-
-        def write(state: WorldState) -> None:
-            if args.live is not None:  # a live viewer wants simulated time at wall pace
-                ahead = started + state.t - time.perf_counter()
-                if ahead > 0:
-                    time.sleep(ahead)
-            rec.write(topic, "world_state", state.encode(), round(state.t * 1e9))
-            last[:] = [state]
-
-        simulate(scen, seed, record_every=args.record_every, progress=progress,
-                 on_state=write, keep_history=False)
-        written = rec.count
-    wall = time.perf_counter() - started
-    final = last[0]
-    centroid = final.pos.mean(axis=0)
-    print(f"tfa sim: {scen.name} seed={seed} n={scen.n} ticks={ticks} t={final.t:.2f}s "
-          f"states={written} centroid=({centroid[0]:.2f}, {centroid[1]:.2f}) "
-          f"wall={wall:.2f}s ({scen.n * ticks / max(wall, 1e-9):.3g} robot-steps/s) -> {args.out}")
+    done = record_simulation(
+        scen, seed, args.out, args.record_every, args.live,
+        progress=not args.quiet and sys.stderr.isatty(),
+        on_live=lambda url: print(f"tfa sim: live view on {url} (paced at real time)",
+                                  flush=True))
+    centroid = done.final.pos.mean(axis=0)
+    print(f"tfa sim: {scen.name} seed={seed} n={scen.n} ticks={done.ticks} t={done.final.t:.2f}s "
+          f"states={done.messages} centroid=({centroid[0]:.2f}, {centroid[1]:.2f}) "
+          f"wall={done.wall:.2f}s ({scen.n * done.ticks / max(done.wall, 1e-9):.3g} "
+          f"robot-steps/s) -> {args.out}")
     return 0

@@ -1,6 +1,6 @@
 """Recording: MCAP files written and read (``mcap_io``), the live recorder of a swarm
-(``recorder``), the rebuilding of a file cut off by a crash (``recover``) and the replay of a
-recording over Zenoh (``replay``).
+(``recorder``), a batch simulation recorded as it runs (``simulation``), the rebuilding of a
+file cut off by a crash (``recover``) and the replay of a recording over Zenoh (``replay``).
 
 Rules:
 1. Owns the bytes of a recording: its channels, metadata and chunking. Messages stay exactly as
