@@ -14,7 +14,7 @@ Rules:
 5. Foxglove scene. Once the scenario is known (``scenario(...)``), every ``world_state`` written
    also yields a ``foxglove.SceneUpdate`` (protobuf, schema from foxglove-sdk) on topic
    ``/scene`` (``deploy.view.scene``), at most one per ``1/scene_rate_hz`` (0.1 s) slot
-   of log time (longer slots above 200 robots: ``foxglove_scene.SceneGate``), and none for a
+   of log time (longer slots above 200 robots: ``deploy.view.scene.SceneGate``), and none for a
    state of more than ``MAX_SCENE_ROBOTS`` (5000) robots. The msgpack channels are untouched;
    ``iter_messages`` yields only msgpack (protocol) channels. A scene that cannot be drawn
    (unparsable scenario, undecodable state) is skipped, never an error: the raw recording
