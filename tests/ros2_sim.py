@@ -1,7 +1,9 @@
-"""Simulated kinematic robots behind a ROS 2 bridge: Odometry out, Twist in, over rmw_zenoh keys.
+"""Simulated kinematic robots behind a ROS 2 bridge: poses out, Twist(Stamped) in, over rmw_zenoh.
 
-Run as ``python -m tests.ros2_sim CONFIG --connect EP [--seed S]``: one process, one Zenoh
-client session, every robot of the bridge config. Prints ``READY ros2_sim n=<n>`` once declared.
+Run as ``python -m tests.ros2_sim CONFIG --connect EP [--seed S] [--cmd-type T]``: one process,
+one Zenoh client session, every robot of the bridge config. Prints ``READY ros2_sim n=<n>`` once
+declared. ``--cmd-type`` makes every robot subscribe to that type instead of its configured one
+(a robot set up differently from the bridge).
 
 Rules:
 1. Kinematics only: a unicycle integrates ``x += v cos(th) dt, y += v sin(th) dt, th += w dt``
@@ -10,6 +12,9 @@ Rules:
 3. Start positions are the scenario's (``world.core.start_positions``), headings seeded.
 4. Poses go out on each robot's ``pose_topic`` as its ``pose_type`` (Odometry or PoseStamped),
    with rmw_zenoh's attachment; the sim also declares its node and MP/MS tokens.
+5. The sim's wire code is its own (``tests.ros2_wire_sim``): keys, tokens, GIDs, attachments
+   and CDR written from rmw_zenoh's design and ROS's ``.msg`` files, without the bridge's
+   ``world.ros2.keys`` or ``world.ros2.cdr`` (so the two sides cannot share a mistake there).
 """
 
 from __future__ import annotations
@@ -26,10 +31,9 @@ import numpy as np
 import zenoh
 
 from deploy.zenoh.config import session_config
+from tests import ros2_wire_sim as wire
 from world.core import start_positions
-from world.ros2 import cdr
 from world.ros2.config import BridgeConfig, load
-from world.ros2.keys import Node, encode_attachment, gid_of, topic_key
 
 
 def open_retrying(conf: zenoh.Config, wait: float) -> zenoh.Session:
@@ -57,8 +61,11 @@ class SimRobots:
     """
 
     def __init__(self, config: BridgeConfig, conf: zenoh.Config, seed: int, dt: float = 0.01,
-                 cmd_timeout: float = 0.5, connect_wait: float = 30.0) -> None:
+                 cmd_timeout: float = 0.5, connect_wait: float = 30.0,
+                 cmd_type: str | None = None) -> None:
         self.connect_wait = connect_wait
+        #: Per robot, the ROS type its cmd_vel subscription takes.
+        self.cmd_types = [wire.CMD_TYPES[cmd_type or r.cmd_type] for r in config.robots]
         self.config = config
         self.n = len(config.robots)
         self.pos = start_positions(config.scenario, seed, self.n)
@@ -78,19 +85,22 @@ class SimRobots:
         self._session = open_retrying(self._conf, self.connect_wait)
         s, d = self._session, self.config.domain
         zid = str(s.info.zid())
-        node = Node(d, zid, 0, "ros2_sim")
-        self._held.append(s.liveliness().declare_token(node.token()))
+        self._held.append(s.liveliness().declare_token(wire.node_token(d, zid, "ros2_sim")))
         self._gids = []
         for r in self.config.robots:
-            pose_type = cdr.POSE_TYPES[r.pose_type]
-            self._pubs.append(s.declare_publisher(topic_key(d, r.pose_topic, pose_type)))
-            self._gids.append(gid_of(zid, 2 * r.id + 1))
+            pose_type = wire.POSE_TYPES[r.pose_type]
+            cmd_type = self.cmd_types[r.id]
+            mp = wire.endpoint_token(d, zid, 2 * r.id + 1, "MP", "ros2_sim", r.pose_topic,
+                                     pose_type)
+            ms = wire.endpoint_token(d, zid, 2 * r.id + 2, "MS", "ros2_sim", r.cmd_topic,
+                                     cmd_type)
+            self._pubs.append(s.declare_publisher(wire.data_key(d, r.pose_topic, pose_type)))
+            self._gids.append(wire.gid(mp))
             self._held += [
-                s.liveliness().declare_token(node.endpoint_token(2 * r.id + 1, "MP",
-                                                                 r.pose_topic, pose_type)),
-                s.liveliness().declare_token(node.endpoint_token(2 * r.id + 2, "MS",
-                                                                 r.cmd_topic, cdr.TWIST)),
-                s.declare_subscriber(topic_key(d, r.cmd_topic, cdr.TWIST), self._on_twist(r.id)),
+                s.liveliness().declare_token(mp),
+                s.liveliness().declare_token(ms),
+                s.declare_subscriber(wire.data_key(d, r.cmd_topic, cmd_type),
+                                     self._on_twist(r.id, cmd_type)),
             ]
         self._thread.start()
         return self
@@ -104,9 +114,9 @@ class SimRobots:
     def stop(self) -> None:
         self._stop.set()
 
-    def _on_twist(self, i: int) -> Any:
+    def _on_twist(self, i: int, cmd_type: str) -> Any:
         def take(sample: zenoh.Sample) -> None:
-            vx, vy, wz = cdr.decode_twist(sample.payload.to_bytes())
+            vx, vy, wz = wire.decode_cmd(sample.payload.to_bytes(), cmd_type)
             with self._lock:
                 self.twist[i] = (vx, vy, wz)
                 self.twist_at[i] = time.monotonic()
@@ -137,12 +147,14 @@ class SimRobots:
             tw = getattr(self, "applied", np.zeros((self.n, 3)))
         for r, pub in zip(self.config.robots, self._pubs, strict=True):
             i = r.id
+            stamp_ns = round(stamp * 1e9)
             if r.pose_type == "Odometry":
-                data = cdr.encode_odometry(pos[i, 0], pos[i, 1], yaw[i], stamp,
-                                           (tw[i, 0], tw[i, 1]), tw[i, 2])
+                data = wire.odometry(float(pos[i, 0]), float(pos[i, 1]), float(yaw[i]), stamp_ns,
+                                     (float(tw[i, 0]), float(tw[i, 1])), float(tw[i, 2]))
             else:
-                data = cdr.encode_pose_stamped(pos[i, 0], pos[i, 1], yaw[i], stamp)
-            att = encode_attachment(int(stamp / self.dt), time.time_ns(), self._gids[i])
+                data = wire.pose_stamped(float(pos[i, 0]), float(pos[i, 1]), float(yaw[i]),
+                                         stamp_ns)
+            att = wire.attachment(int(stamp / self.dt), time.time_ns(), self._gids[i])
             pub.put(data, attachment=att)
 
 
@@ -152,11 +164,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--connect", required=True)
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--dt", type=float, default=0.01)
+    parser.add_argument("--cmd-type", choices=sorted(wire.CMD_TYPES), default=None)
     args = parser.parse_args(argv)
     config = load(args.config)
     seed = int(config.scenario.scenario.seed) if args.seed is None else args.seed
     conf = session_config("client", connect=[args.connect])
-    with SimRobots(config, conf, seed, dt=args.dt) as sim:
+    with SimRobots(config, conf, seed, dt=args.dt, cmd_type=args.cmd_type) as sim:
         signal.signal(signal.SIGINT, lambda *_: threading.Thread(target=sim.stop).start())
         signal.signal(signal.SIGTERM, lambda *_: threading.Thread(target=sim.stop).start())
         print(f"READY ros2_sim n={sim.n}", flush=True)

@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from deploy.zenoh.config import session_config
+from tests import ros2_wire_sim as wire
 from tests import world_contract as contract
 from tests.procs import Proc, endpoint, free_port
 from tests.test_world_contract import SCENARIO as WORLD_SCENARIO
@@ -37,9 +38,10 @@ TOLERANCE = 0.1
 N = 8
 
 
-def bridge_toml(listen: str, drive: str = "unicycle", pose_type: str = "Odometry") -> str:
+def bridge_toml(listen: str, drive: str = "unicycle", pose_type: str = "Odometry",
+                cmd_type: str = "Twist") -> str:
     lines = ['[bridge]', 'swarm = "contract"', 'scenario = "contract.toml"',
-             'stale_after = 0.5', 'pose_wait = 30.0', '',
+             'stale_after = 0.5', 'pose_wait = 30.0', f'cmd_type = "{cmd_type}"', '',
              '[zenoh]', 'mode = "router"', f'listen = ["{listen}"]', '',
              '[drive]', 'max_linear = 2.5', 'max_angular = 8.0', 'k_turn = 8.0',
              'align_angle = 0.3', '']
@@ -50,10 +52,11 @@ def bridge_toml(listen: str, drive: str = "unicycle", pose_type: str = "Odometry
     return "\n".join(lines)
 
 
-#: (drive, pose type) of the robots behind the bridge: unicycles with Odometry (TurtleBot-like),
-#: holonomic robots under motion capture (PoseStamped, velocity by finite differences).
-ROBOTS = {"unicycle-odometry": ("unicycle", "Odometry"),
-          "holonomic-posestamped": ("holonomic", "PoseStamped")}
+#: (drive, pose type, command type) of the robots behind the bridge: unicycles with Odometry
+#: taking Twist (a TurtleBot3 before Jazzy), holonomic robots under motion capture (PoseStamped,
+#: velocity by finite differences) taking TwistStamped.
+ROBOTS = {"unicycle-odometry-twist": ("unicycle", "Odometry", "Twist"),
+          "holonomic-posestamped-twiststamped": ("holonomic", "PoseStamped", "TwistStamped")}
 
 
 @pytest.fixture(scope="module", params=list(ROBOTS))
@@ -75,6 +78,7 @@ def bridge_port(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPat
         code = bridge.stop()
         assert code == 0, bridge.output
         assert "FINAL bridge stats=" in bridge.output
+        assert "WARNING" not in bridge.output, bridge.output  # the sim takes what is sent
         assert sim.stop() == 0, sim.output
 
 
@@ -99,7 +103,9 @@ def test_config_file_is_valid(tmp_path: Path) -> None:
 @pytest.mark.integration
 def test_graph_tokens_and_zero_twist_on_exit(tmp_path: Path) -> None:
     """The bridge shows in the ROS graph (node, MP and MS tokens, as ``ros2 topic list`` reads
-    them), moves a commanded robot, and on SIGINT leaves every robot's last Twist at zero.
+    them), moves a commanded robot with TwistStamped, and on SIGINT leaves every robot's last
+    command at zero. Every command's attachment carries the GID rmw_zenoh would derive from
+    the publisher's MP token (computed here by the test robots' own wire code).
 
     The test's own session is the router, so it still hears the bridge's last puts.
     """
@@ -108,28 +114,33 @@ def test_graph_tokens_and_zero_twist_on_exit(tmp_path: Path) -> None:
     import zenoh
 
     from protocol import Command, Keys
-    from world.ros2 import cdr
 
     (tmp_path / "contract.toml").write_text(SCENARIO, encoding="utf-8")
     ep = endpoint(free_port())
     cfg = tmp_path / "bridge.toml"
-    cfg.write_text(bridge_toml(ep).replace('mode = "router"', 'mode = "client"')
+    cfg.write_text(bridge_toml(ep, cmd_type="TwistStamped").replace('mode = "router"',
+                                                                     'mode = "client"')
                    .replace("listen = ", "connect = "), encoding="utf-8")
     cond = threading.Condition()
     last: dict[str, tuple[float, float, float]] = {}
+    gids: dict[str, set[bytes]] = {}
     moved: set[str] = set()
 
     def on_twist(sample: zenoh.Sample) -> None:
         robot = str(sample.key_expr).split("/")[1]
-        twist = cdr.decode_twist(sample.payload.to_bytes())
+        twist = wire.decode_cmd(sample.payload.to_bytes(), wire.CMD_TYPES["TwistStamped"])
+        att = sample.attachment.to_bytes() if sample.attachment is not None else b""
         with cond:
             last[robot] = twist
+            gids.setdefault(robot, set()).add(att[17:])
             if any(twist):
                 moved.add(robot)
             cond.notify_all()
 
     with zenoh.open(session_config("router", listen=[ep])) as router:
-        sub = router.declare_subscriber("0/*/cmd_vel/geometry_msgs::msg::dds_::Twist_/*", on_twist)
+        sub = router.declare_subscriber(
+            f"0/*/cmd_vel/geometry_msgs::msg::dds_::TwistStamped_/"
+            f"{wire.HASHES[wire.CMD_TYPES['TwistStamped']]}", on_twist)
         with Proc([sys.executable, "-m", "tests.ros2_sim", str(cfg), "--connect", ep],
                   raw=True) as sim, \
              Proc(["bridge", "ros2", str(cfg), "--status-every", "0"]) as bridge:
@@ -139,8 +150,9 @@ def test_graph_tokens_and_zero_twist_on_exit(tmp_path: Path) -> None:
                                                                           timeout=5.0)]
             mine = [t for t in tokens if "/tfa_bridge" in t]
             assert sum("/NN/" in t for t in mine) == 1, mine
-            assert sum("/MP/" in t and "%r3%cmd_vel/geometry_msgs::msg::dds_::Twist_/RIHS01_"
-                       in t for t in mine) == 1, mine
+            mp3 = [t for t in mine if "/MP/" in t and
+                   "%r3%cmd_vel/geometry_msgs::msg::dds_::TwistStamped_/RIHS01_" in t]
+            assert len(mp3) == 1, mine
             assert sum("/MS/" in t and "%r3%odom/nav_msgs::msg::dds_::Odometry_/" in t
                        for t in mine) == 1, mine
             keys = Keys("contract")
@@ -151,10 +163,37 @@ def test_graph_tokens_and_zero_twist_on_exit(tmp_path: Path) -> None:
                     if cond.wait_for(lambda: "r3" in moved, timeout=0.05):
                         told = True
                         break
-            assert told, "the bridge never sent r3 a moving Twist"
+            assert told, "the bridge never sent r3 a moving TwistStamped"
+            with cond:
+                assert gids["r3"] == {wire.gid(mp3[0])}, (gids["r3"], mp3[0])
             assert bridge.stop() == 0, bridge.output
+            assert "WARNING" not in bridge.output, bridge.output
             with cond:
                 assert cond.wait_for(lambda: len(last) == 8 and not any(
                     any(t) for t in last.values()), timeout=5.0), last
             assert sim.stop() == 0, sim.output
         sub.undeclare()
+
+
+@pytest.mark.integration
+def test_cmd_type_mismatch_is_warned_once_per_robot(tmp_path: Path) -> None:
+    """Robots subscribed to TwistStamped (a stock Jazzy TurtleBot3) behind a bridge that sends
+    Twist: the bridge names each robot in one warning line, once, and still runs."""
+    (tmp_path / "contract.toml").write_text(SCENARIO, encoding="utf-8")
+    ep = endpoint(free_port())
+    cfg = tmp_path / "bridge.toml"
+    cfg.write_text(bridge_toml(ep, cmd_type="Twist"), encoding="utf-8")
+    with Proc(["bridge", "ros2", str(cfg), "--status-every", "0"]) as bridge, \
+         Proc([sys.executable, "-m", "tests.ros2_sim", str(cfg), "--connect", ep,
+               "--cmd-type", "TwistStamped"], raw=True) as sim:
+        sim.wait_for(r"^READY ros2_sim n=8")
+        bridge.wait_for(r"^READY bridge swarm=contract n=8 domain=0")
+        for i in range(N):
+            bridge.wait_for(rf"^bridge: WARNING robot {i}: /ros2_sim subscribes to "
+                            rf"/r{i}/cmd_vel as geometry_msgs/msg/TwistStamped .* but the "
+                            rf"bridge sends geometry_msgs/msg/Twist .*cmd_type = \"TwistStamped\"")
+        assert bridge.stop() == 0, bridge.output
+        assert sim.stop() == 0, sim.output
+    warnings = [ln for ln in bridge.output.splitlines() if "WARNING" in ln]
+    assert sorted(warnings) == sorted(set(warnings)) and len(warnings) == N, warnings
+    assert '"cmd_type_mismatch": 8' in bridge.output, bridge.output

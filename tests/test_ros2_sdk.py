@@ -17,6 +17,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from deploy.zenoh.config import session_config
 from protocol import Command
@@ -120,6 +121,14 @@ def test_sdk_pose_in_twist_out(registry: object, bridge: tuple[Proc, str]) -> No
         streamer = threading.Thread(target=stream, daemon=True)
         streamer.start()
         proc.wait_for(r"^READY bridge swarm=sdk n=1 domain=0")
+        with zenoh.open(session_config("client", connect=[ep])) as probe:
+            tokens = [str(r.ok.key_expr) for r in probe.liveliness().get("@ros2_lv/0/**",
+                                                                         timeout=5.0)]
+        # The SDK's own subscription token parses as rmw_zenoh's, with what the bridge sends.
+        ms = [e for e in map(keys.parse_endpoint, tokens)
+              if e is not None and e.kind == "MS" and e.topic == "/r0/cmd_vel"]
+        assert [(e.node, e.ros_type, e.type_hash) for e in ms] == \
+            [("/robot", cdr.TWIST, keys.type_hash(cdr.TWIST))], tokens
         with contract.ZenohPort(session_config("client", connect=[ep]), "sdk") as world:
             state = world.advance(0.1)
             assert state.pos.tolist() == [[X, Y]] and not state.vel.any()
@@ -144,3 +153,6 @@ def test_sdk_pose_in_twist_out(registry: object, bridge: tuple[Proc, str]) -> No
         if ZenohSession._instance is not None:
             ZenohSession._instance.close()
     assert proc.stop() == 0, proc.output
+    # The SDK's own MS token for /r0/cmd_vel advertises the type and hash the bridge sends,
+    # and its tokens are of rmw_zenoh's form (none rejected by the bridge's graph watch).
+    assert "WARNING" not in proc.output and "rejected graph" not in proc.output, proc.output

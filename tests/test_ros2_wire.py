@@ -54,11 +54,15 @@ def test_liveliness_tokens_match_rmw_zenoh_docs() -> None:
         DOC_TALKER_PUB
 
 
-@pytest.mark.parametrize("ros_type", [cdr.TWIST, cdr.POSE_STAMPED, cdr.ODOMETRY])
+ALL_TYPES = (cdr.TWIST, cdr.TWIST_STAMPED, cdr.POSE_STAMPED, cdr.ODOMETRY)
+
+
+@pytest.mark.parametrize("ros_type", ALL_TYPES)
 def test_type_hashes_are_rihs01(ros_type: str) -> None:
     h = keys.type_hash(ros_type)
     assert h.startswith("RIHS01_") and len(h) == 7 + 64 and int(h[7:], 16) >= 0
-    assert len({keys.type_hash(t) for t in (cdr.TWIST, cdr.POSE_STAMPED, cdr.ODOMETRY)}) == 3
+    assert len({keys.type_hash(t) for t in ALL_TYPES}) == 4
+    assert keys.ros_type_of(keys.dds_type(ros_type)) == ros_type
 
 
 @given(st.integers(-2**63, 2**63 - 1), st.integers(-2**63, 2**63 - 1),
@@ -158,10 +162,39 @@ def test_config_errors_name_the_key(tmp_path: Path) -> None:
              "pose_topic": _config(tmp_path, robots='[[robots]]\nid = 0\n'
                                    'pose_topic = "a"\ncmd_topic = "/b"\n'),
              "drive": _config(tmp_path, robots='[[robots]]\nid = 0\npose_topic = "/a"\n'
-                              'cmd_topic = "/b"\ndrive = "tank"\n')}
+                              'cmd_topic = "/b"\ndrive = "tank"\n'),
+             "[bridge].cmd_type: 'TwistStampd' is not one of Twist, TwistStamped":
+                 _config(tmp_path, 'cmd_type = "TwistStampd"'),
+             "robots[0].cmd_type: 3 is not one of": _config(
+                 tmp_path, robots='[[robots]]\nid = 0\npose_topic = "/a"\ncmd_topic = "/b"\n'
+                 'cmd_type = 3\n'),
+             "robots[0]: unknown key(s) cmd_typ;": _config(
+                 tmp_path, robots='[[robots]]\nid = 0\npose_topic = "/a"\ncmd_topic = "/b"\n'
+                 'cmd_typ = "Twist"\n'),
+             "robots[0]: missing key(s) cmd_topic": _config(
+                 tmp_path, robots='[[robots]]\nid = 0\npose_topic = "/a"\n'),
+             "[bridge].cmd_frame: 'base link' must have no spaces":
+                 _config(tmp_path, 'cmd_frame = "base link"'),
+             "robots[0].pose_type: ['Odometry'] is not one of": _config(
+                 tmp_path, robots='[[robots]]\nid = 0\npose_topic = "/a"\ncmd_topic = "/b"\n'
+                 'pose_type = ["Odometry"]\n')}
     for needle, text in cases.items():
-        with pytest.raises(ConfigError, match=re.escape(needle)):
+        with pytest.raises(ConfigError, match=re.escape(needle)) as err:
             parse(text, "<t>", tmp_path)
+        assert "\n" not in str(err.value)
+
+
+def test_cmd_type_defaults_and_overrides(tmp_path: Path) -> None:
+    robots = ('[[robots]]\nid = 0\npose_topic = "/a"\ncmd_topic = "/b"\n'
+              '[[robots]]\nid = 1\npose_topic = "/c"\ncmd_topic = "/d"\ncmd_type = "Twist"\n'
+              'cmd_frame = "base_footprint"\n')
+    plain = parse(_config(tmp_path, robots=robots), "<t>", tmp_path)
+    assert [(r.cmd_type, r.cmd_frame) for r in plain.robots] == \
+        [("Twist", "base_link"), ("Twist", "base_footprint")]
+    stamped = parse(_config(tmp_path, 'cmd_type = "TwistStamped"\ncmd_frame = ""',
+                            robots=robots), "<t>", tmp_path)
+    assert [(r.cmd_ros_type, r.cmd_frame) for r in stamped.robots] == \
+        [(cdr.TWIST_STAMPED, ""), (cdr.TWIST, "base_footprint")]
 
 
 def test_stale_pose_and_gone_agent_get_zero_twist(tmp_path: Path) -> None:
@@ -196,3 +229,5 @@ def test_readme_worked_config_parses(tmp_path: Path) -> None:
     assert [r.pose_topic for r in cfg.robots] == [f"/vrpn_mocap/tb{k}/pose" for k in (1, 2, 3)]
     assert cfg.scenario.n == 3 and cfg.zenoh["mode"] == "client"
     assert cfg.scenario.control.v_max <= cfg.drive.max_linear
+    # A stock Jazzy TurtleBot3 subscribes to TwistStamped (enable_stamped_cmd_vel: true).
+    assert {r.cmd_ros_type for r in cfg.robots} == {cdr.TWIST_STAMPED}

@@ -9,14 +9,18 @@ Rules:
    (Odometry's twist rotated to the compass frame, or the pose's finite difference): what the
    robot does, not what it was told.
 3. Each tick the applied compass velocity (speed limit, command watchdog, gone agent, and a pose
-   older than ``stale_after`` all give zero) becomes a body-frame Twist (``world.ros2.drive``)
-   put on the robot's ``cmd_vel`` with rmw_zenoh's attachment (express: not batched). Leaving
-   the service puts a zero Twist to every robot, three times 50 ms apart, before the session
-   closes.
-4. ROS names, tokens and attachments come from ``world.ros2.keys``; CDR from ``world.ros2.cdr``.
-   The bridge declares a node token and one MP/MS token per topic so ROS tools see it.
+   older than ``stale_after`` all give zero) becomes a body-frame twist (``world.ros2.drive``)
+   put on the robot's ``cmd_vel`` as its ``cmd_type`` (Twist, or TwistStamped stamped with the
+   same wall-clock ns as the attachment, in ``cmd_frame``), with rmw_zenoh's attachment
+   (express: not batched). Leaving the service puts a zero twist to every robot, three times
+   50 ms apart, before the session closes.
+4. ROS names, tokens, GIDs and attachments come from ``world.ros2.keys``; CDR from
+   ``world.ros2.cdr``. The bridge declares a node token and one MP/MS token per topic so ROS
+   tools see it; each publisher's GID is the hash of its own MP token, as rmw_zenoh's.
 5. The bridge is ready only once every robot has sent a pose (``pose_wait`` seconds at most);
    before that no tick runs, so no state ever shows a made-up position.
+6. The bridge watches the domain's graph tokens (``world.ros2.graph``) and logs one warning
+   line per robot whose ``cmd_vel`` subscriber advertises another type than it sends.
 """
 
 from __future__ import annotations
@@ -36,7 +40,9 @@ from world import physics
 from world.core import GONE, WorldCore
 from world.ros2 import cdr, drive
 from world.ros2.config import BridgeConfig
+from world.ros2.graph import CmdTypeWatch, Sent
 from world.ros2.keys import (
+    ADMIN,
     Node,
     encode_attachment,
     gid_of,
@@ -134,6 +140,8 @@ class BridgeService(WorldService):
         self._seq = [0] * self.core.n
         self._ros_lock = threading.Lock()
         self.core.on_twists = self.put_twists
+        self.watch = CmdTypeWatch(config.domain, (Sent(r.id, r.cmd_topic, r.cmd_ros_type)
+                                                  for r in config.robots))
 
     def _prepare(self, s: zenoh.Session) -> None:
         """Declares the ROS side, then waits for every robot's first pose (the world's
@@ -157,17 +165,32 @@ class BridgeService(WorldService):
         for r in self.config.robots:
             pose_type = cdr.POSE_TYPES[r.pose_type]
             self._cmd_pubs.append(s.declare_publisher(  # express: no batching delay
-                topic_key(self.config.domain, r.cmd_topic, cdr.TWIST), express=True))
-            self._gids.append(gid_of(zid, eid))
-            held.append(s.liveliness().declare_token(
-                node.endpoint_token(eid, "MP", r.cmd_topic, cdr.TWIST)))
+                topic_key(self.config.domain, r.cmd_topic, r.cmd_ros_type), express=True))
+            token = node.endpoint_token(eid, "MP", r.cmd_topic, r.cmd_ros_type)
+            self._gids.append(gid_of(token))
+            held.append(s.liveliness().declare_token(token))
             held.append(s.declare_subscriber(
                 topic_key_any_hash(self.config.domain, r.pose_topic, pose_type),
                 self._guard("pose", self._on_pose(r.id))))
             held.append(s.liveliness().declare_token(
                 node.endpoint_token(eid + 1, "MS", r.pose_topic, pose_type)))
             eid += 2
+        held.append(s.liveliness().declare_subscriber(
+            f"{ADMIN}/{self.config.domain}/**", self._guard("graph", self._on_graph),
+            history=True))
         self._held += held
+
+    def _on_graph(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        try:
+            warning = self.watch.feed(str(sample.key_expr))
+        except ProtocolError as exc:
+            self.counters.reject("graph", exc, str(sample.key_expr))
+            return
+        if warning is not None:
+            self.counters.count("cmd_type_mismatch")
+            print(warning, file=self.log, flush=True)
 
     def _on_pose(self, i: int) -> Any:
         def take(sample: zenoh.Sample) -> None:
@@ -182,16 +205,23 @@ class BridgeService(WorldService):
         return take
 
     def put_twists(self, twists: NDArray[np.float64]) -> None:
-        """Puts one Twist per robot on its cmd_vel, with rmw_zenoh's attachment."""
+        """Puts one command per robot on its cmd_vel, with rmw_zenoh's attachment.
+
+        Args:
+            twists: Shape ``(n, 3)`` body twists ``(vx, vy, wz)``, units/s and rad/s.
+        """
         with self._ros_lock:
             for i, pub in enumerate(self._cmd_pubs):
+                r = self.config.robots[i]
                 self._seq[i] += 1
-                att = encode_attachment(self._seq[i], time.time_ns(), self._gids[i])
-                pub.put(cdr.encode_twist(*twists[i]), attachment=att)
+                now_ns = time.time_ns()
+                att = encode_attachment(self._seq[i], now_ns, self._gids[i])
+                tw = (float(twists[i, 0]), float(twists[i, 1]), float(twists[i, 2]))
+                pub.put(cdr.encode_cmd(r.cmd_ros_type, tw, now_ns, r.cmd_frame), attachment=att)
         self.counters.count("twists", len(self._cmd_pubs))
 
     def send_zero(self, rounds: int = 3, gap: float = 0.05) -> None:
-        """A zero Twist to every robot, ``rounds`` times ``gap`` s apart (on exit): the last
+        """A zero twist to every robot, ``rounds`` times ``gap`` s apart (on exit): the last
         word a robot hears must be stop, even if one put is lost as the session closes."""
         for k in range(rounds):
             self.put_twists(np.zeros((self.core.n, 3)))

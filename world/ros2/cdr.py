@@ -17,6 +17,9 @@ from protocol.errors import ProtocolError
 from world.ros2.keys import typestore
 
 TWIST = "geometry_msgs/msg/Twist"
+TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
+#: Command types by their config name (``cmd_type``).
+CMD_TYPES = {"Twist": TWIST, "TwistStamped": TWIST_STAMPED}
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 ODOMETRY = "nav_msgs/msg/Odometry"
 POSE_TYPES = {"PoseStamped": POSE_STAMPED, "Odometry": ODOMETRY}
@@ -56,11 +59,13 @@ def _quat(yaw: float) -> Any:
 
 
 def _header(stamp: float, frame: str) -> Any:
-    sec = math.floor(stamp)
+    return _header_ns(round(stamp * 1e9), frame)
+
+
+def _header_ns(stamp_ns: int, frame: str) -> Any:
+    sec, nanosec = divmod(int(stamp_ns), 10**9)
     return _t("std_msgs/msg/Header")(
-        stamp=_t("builtin_interfaces/msg/Time")(sec=int(sec),
-                                                nanosec=round((stamp - sec) * 1e9) % 10**9),
-        frame_id=frame)
+        stamp=_t("builtin_interfaces/msg/Time")(sec=sec, nanosec=nanosec), frame_id=frame)
 
 
 def _vec(x: float, y: float, z: float) -> Any:
@@ -77,6 +82,45 @@ def decode_twist(data: bytes) -> tuple[float, float, float]:
     """``(vx, vy, wz)`` of a CDR Twist."""
     msg = _decode(data, TWIST)
     return float(msg.linear.x), float(msg.linear.y), float(msg.angular.z)
+
+
+def encode_twist_stamped(vx: float, vy: float, wz: float, stamp_ns: int,
+                         frame: str = "base_link") -> bytes:
+    """A ``geometry_msgs/msg/TwistStamped`` as CDR: the body twist of ``encode_twist`` under a
+    header stamped ``stamp_ns`` (ns since the epoch) in frame ``frame``."""
+    msg = _t(TWIST_STAMPED)(header=_header_ns(stamp_ns, frame),
+                            twist=_t(TWIST)(linear=_vec(vx, vy, 0.0), angular=_vec(0.0, 0.0, wz)))
+    return bytes(typestore().serialize_cdr(msg, TWIST_STAMPED))
+
+
+def decode_twist_stamped(data: bytes) -> tuple[tuple[float, float, float], int, str]:
+    """``((vx, vy, wz), stamp_ns, frame_id)`` of a CDR TwistStamped."""
+    msg = _decode(data, TWIST_STAMPED)
+    tw = msg.twist
+    stamp = int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
+    return ((float(tw.linear.x), float(tw.linear.y), float(tw.angular.z)), stamp,
+            str(msg.header.frame_id))
+
+
+def encode_cmd(ros_type: str, twist: tuple[float, float, float], stamp_ns: int,
+               frame: str) -> bytes:
+    """A body twist ``(vx, vy, wz)`` as CDR of ``ros_type`` (Twist or TwistStamped; a Twist
+    carries neither stamp nor frame)."""
+    if ros_type == TWIST:
+        return encode_twist(*twist)
+    if ros_type == TWIST_STAMPED:
+        return encode_twist_stamped(*twist, stamp_ns, frame)
+    raise ProtocolError("bad-type", f"{ros_type!r} is not a command type "
+                                    f"({', '.join(CMD_TYPES.values())})")
+
+
+def decode_cmd(data: bytes, ros_type: str) -> tuple[float, float, float]:
+    """The body twist ``(vx, vy, wz)`` of a CDR Twist or TwistStamped."""
+    if ros_type == TWIST_STAMPED:
+        return decode_twist_stamped(data)[0]
+    if ros_type == TWIST:
+        return decode_twist(data)
+    raise ProtocolError("bad-type", f"{ros_type!r} is not a command type")
 
 
 def _decode(data: bytes, ros_type: str) -> Any:

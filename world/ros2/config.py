@@ -1,11 +1,14 @@
 """The bridge's TOML config (``tfa bridge ros2 CONFIG``): strict, every error names its key.
 
 Rules:
-1. Sections ``[bridge]``, ``[zenoh]``, ``[drive]``, ``[[robots]]``; unknown keys are errors.
+1. Sections ``[bridge]``, ``[zenoh]``, ``[drive]``, ``[[robots]]``; unknown keys and values
+   are errors, each naming its key in one line.
 2. Robot ids are 0..n-1, each once; the scenario (name or path, relative to the config file)
    gives SR, speed limit, tick, watchdog, obstacles and target; its ``scenario.n`` is set to the
    number of robots.
-3. No session here, and no Zenoh config: the command builds that from ``zenoh`` (``mode``,
+3. ``cmd_type`` (``Twist`` or ``TwistStamped``) and ``cmd_frame`` (the TwistStamped header's
+   frame id) are set in ``[bridge]`` for every robot and may be overridden per robot.
+4. No session here, and no Zenoh config: the command builds that from ``zenoh`` (``mode``,
    ``connect``, ``listen``) with the profiles of ``deploy/``, which this layer does not import.
 """
 
@@ -20,7 +23,7 @@ from typing import Any
 from protocol.errors import ConfigError, ProtocolError
 from protocol.keys import check_swarm
 from world import scenario as scenarios
-from world.ros2.cdr import POSE_TYPES
+from world.ros2.cdr import CMD_TYPES, POSE_TYPES
 from world.ros2.drive import DriveLimits
 from world.ros2.keys import check_topic
 
@@ -29,13 +32,30 @@ DRIVES = ("unicycle", "holonomic")
 
 @dataclass(frozen=True)
 class Robot:
-    """One robot: where its pose comes from, where its Twist goes, how it drives."""
+    """One robot: where its pose comes from, where its command goes, how it drives.
+
+    Attributes:
+        id: Robot id, 0..n-1 (our protocol's id of its agent).
+        pose_topic: Absolute ROS topic of its pose.
+        cmd_topic: Absolute ROS topic of its velocity command.
+        pose_type: A key of ``cdr.POSE_TYPES`` (``PoseStamped`` or ``Odometry``).
+        drive: ``unicycle`` or ``holonomic``.
+        cmd_type: A key of ``cdr.CMD_TYPES`` (``Twist`` or ``TwistStamped``).
+        cmd_frame: Frame id in a TwistStamped's header (unused for Twist).
+    """
 
     id: int
     pose_topic: str
     cmd_topic: str
     pose_type: str = "PoseStamped"
     drive: str = "unicycle"
+    cmd_type: str = "Twist"
+    cmd_frame: str = "base_link"
+
+    @property
+    def cmd_ros_type(self) -> str:
+        """The ROS type of the command, e.g. ``geometry_msgs/msg/TwistStamped``."""
+        return CMD_TYPES[self.cmd_type]
 
 
 @dataclass(frozen=True)
@@ -82,22 +102,41 @@ def _typed(where: str, value: Any, kind: type | tuple[type, ...]) -> Any:
     return value
 
 
-def _robot(i: int, raw: Any) -> Robot:
+def _cmd_type(where: str, value: Any) -> str:
+    if not isinstance(value, str) or value not in CMD_TYPES:
+        raise ConfigError(f"{where}: {value!r} is not one of {', '.join(CMD_TYPES)}")
+    return str(value)
+
+
+def _frame(where: str, value: Any) -> str:
+    frame = _typed(where, value, str)
+    if not all(c.isprintable() and not c.isspace() for c in frame):
+        raise ConfigError(f"{where}: {frame!r} must have no spaces or control characters")
+    return str(frame)
+
+
+def _robot(i: int, raw: Any, cmd_type: str, cmd_frame: str) -> Robot:
     where = f"robots[{i}]"
     if not isinstance(raw, dict):
         raise ConfigError(f"{where} must be a table")
     allowed = {f.name for f in fields(Robot)}
-    if set(raw) - allowed or not {"id", "pose_topic", "cmd_topic"} <= set(raw):
-        raise ConfigError(f"{where}: keys must be among {sorted(allowed)} and include id, "
-                          f"pose_topic, cmd_topic; got {sorted(raw)}")
-    robot = Robot(**raw)
+    unknown = set(raw) - allowed
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}; allowed: "
+                          f"{', '.join(sorted(allowed))}")
+    missing = {"id", "pose_topic", "cmd_topic"} - set(raw)
+    if missing:
+        raise ConfigError(f"{where}: missing key(s) {', '.join(sorted(missing))}")
+    robot = Robot(**{"cmd_type": cmd_type, "cmd_frame": cmd_frame, **raw})
     _typed(f"{where}.id", robot.id, int)
+    _cmd_type(f"{where}.cmd_type", robot.cmd_type)
+    _frame(f"{where}.cmd_frame", robot.cmd_frame)
     for key in ("pose_topic", "cmd_topic"):
         try:
             check_topic(getattr(robot, key))
         except ProtocolError as exc:
             raise ConfigError(f"{where}.{key}: {exc}") from None
-    if robot.pose_type not in POSE_TYPES:
+    if not isinstance(robot.pose_type, str) or robot.pose_type not in POSE_TYPES:
         raise ConfigError(f"{where}.pose_type: {robot.pose_type!r} is not one of "
                           f"{', '.join(POSE_TYPES)}")
     if robot.drive not in DRIVES:
@@ -115,13 +154,16 @@ def parse(text: str, where: str = "<config>", base: Path | None = None) -> Bridg
     if unknown:
         raise ConfigError(f"{where}: unknown section(s) {', '.join(sorted(unknown))}")
     b = _table(doc, "bridge", {"swarm", "scenario", "domain", "node", "stale_after",
-                               "pose_wait"})
+                               "pose_wait", "cmd_type", "cmd_frame"})
     z = _table(doc, "zenoh", {"mode", "connect", "listen"})
     d = _table(doc, "drive", {f.name for f in fields(DriveLimits)})
     raw_robots = doc.get("robots")
     if not isinstance(raw_robots, list) or not raw_robots:
         raise ConfigError(f"{where}: needs at least one [[robots]] table")
-    robots = tuple(sorted((_robot(i, r) for i, r in enumerate(raw_robots)), key=lambda r: r.id))
+    cmd_type = _cmd_type("[bridge].cmd_type", b.get("cmd_type", "Twist"))
+    cmd_frame = _frame("[bridge].cmd_frame", b.get("cmd_frame", "base_link"))
+    robots = tuple(sorted((_robot(i, r, cmd_type, cmd_frame) for i, r in enumerate(raw_robots)),
+                          key=lambda r: r.id))
     if [r.id for r in robots] != list(range(len(robots))):
         raise ConfigError(f"{where}: robot ids must be 0..{len(robots) - 1}, each once; got "
                           f"{[r.id for r in robots]}")

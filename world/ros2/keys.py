@@ -9,7 +9,11 @@ Rules:
      <node>[/<topic>/<type>/<hash>/<qos>]``, where every ``/`` inside a name becomes ``%`` and an
      empty name is ``%``;
    - attachment: zenoh-ext serialisation of ``(int64 sequence_number, int64 source_timestamp
-     [ns], 16-byte source GID)``, little-endian, the GID preceded by its LEB128 length (16).
+     [ns], 16-byte source GID)``, little-endian, the GID preceded by its LEB128 length (16);
+   - GID: XXH3-128 (seed 0) of the entity's whole liveliness token string, stored as the
+     hash's low 64 bits then its high 64 bits, each little-endian (rmw_zenoh's
+     ``liveliness_utils.cpp``, ``Entity::Entity``: ``memcpy(gid, &low64, 8)`` then
+     ``&high64`` on a little-endian host), so ``ros2 topic info -v`` and the attachment agree.
 2. Type hashes are computed by ``rosbags`` (RIHS01 over the type description), never typed in.
 3. Nothing here knows our own protocol (``protocol/``) or the robots.
 """
@@ -21,6 +25,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
+import xxhash
 from rosbags.typesys import Stores, get_typestore
 
 from protocol.errors import ProtocolError
@@ -42,6 +47,16 @@ def dds_type(ros_type: str) -> str:
     """``geometry_msgs/msg/Twist`` -> ``geometry_msgs::msg::dds_::Twist_``."""
     pkg, kind, name = _split_type(ros_type)
     return f"{pkg}::{kind}::dds_::{name}_"
+
+
+def ros_type_of(dds: str) -> str:
+    """``geometry_msgs::msg::dds_::Twist_`` -> ``geometry_msgs/msg/Twist``; raises
+    ProtocolError if ``dds`` is not of that form."""
+    parts = dds.split("::")
+    if len(parts) != 4 or parts[2] != "dds_" or not parts[3].endswith("_") or \
+            not all(parts[:2]) or len(parts[3]) < 2:
+        raise ProtocolError("bad-type", f"DDS type {dds!r} is not pkg::msg::dds_::Name_")
+    return f"{parts[0]}/{parts[1]}/{parts[3][:-1]}"
 
 
 def _split_type(ros_type: str) -> tuple[str, str, str]:
@@ -85,6 +100,11 @@ def mangle(name: str) -> str:
     return name.replace("/", "%") if name else "%"
 
 
+def demangle(chunk: str) -> str:
+    """A token chunk back to a name: ``%`` -> ``/`` (so ``%`` alone is ``/``)."""
+    return chunk.replace("%", "/")
+
+
 def qos_chunk(depth: int = DEFAULT_QOS_DEPTH) -> str:
     """The QoS chunk with all defaults but the depth: ``::,<depth>:,:,:,,``."""
     return f"::,{depth}:,:,:,,"
@@ -125,10 +145,17 @@ class Node:
                 f"{type_hash(ros_type)}/{qos_chunk(depth)}")
 
 
-def gid_of(zid: str, eid: int) -> bytes:
-    """A 16-byte GID unique per (session, entity): the zid's bytes, then the entity id."""
-    raw = bytes.fromhex(zid.rjust(32, "0"))[-12:]
-    return raw + struct.pack("<I", eid & 0xFFFFFFFF)
+def gid_of(token: str) -> bytes:
+    """The 16-byte GID rmw_zenoh gives the entity whose liveliness token is ``token``.
+
+    Args:
+        token: The entity's whole liveliness key expression (``@ros2_lv/...``).
+
+    Returns:
+        XXH3-128 (seed 0) of the token's UTF-8 bytes: low 64 bits little-endian, then high 64
+        bits little-endian, i.e. the 128-bit value as 16 little-endian bytes.
+    """
+    return xxhash.xxh3_128_intdigest(token.encode("utf-8")).to_bytes(GID_SIZE, "little")
 
 
 def encode_attachment(seq: int, stamp_ns: int, gid: bytes) -> bytes:
@@ -145,3 +172,53 @@ def decode_attachment(data: bytes) -> tuple[int, int, bytes]:
                                               f"seq/timestamp/gid")
     seq, stamp = struct.unpack_from("<qq", data)
     return seq, stamp, bytes(data[17:])
+
+
+#: Number of ``/`` chunks in an endpoint (MP, MS, SS, SC) token; a node token has 9.
+ENDPOINT_CHUNKS = 13
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A publisher, subscription, service or client read from a graph token.
+
+    Attributes:
+        domain: ROS domain id.
+        zid: Zenoh session id of the process that declared it.
+        kind: ``MP``, ``MS``, ``SS`` or ``SC``.
+        node: Fully qualified node name (``/tb1/turtlebot3_node``).
+        topic: Topic name, absolute (``/tb1/cmd_vel``).
+        ros_type: ``pkg/msg/Name``.
+        type_hash: ``RIHS01_<64 hex>`` (or what the peer put there, e.g. Humble's
+            ``TypeHashNotSupported``).
+    """
+
+    domain: int
+    zid: str
+    kind: str
+    node: str
+    topic: str
+    ros_type: str
+    type_hash: str
+
+
+def parse_endpoint(token: str) -> Endpoint | None:
+    """Reads an endpoint token (module rule 1); None for a node token.
+
+    Raises:
+        ProtocolError: bad-token, if ``token`` is not an rmw_zenoh graph token.
+    """
+    parts = token.split("/")
+    if len(parts) == ENDPOINT_CHUNKS - 4 and parts[0] == ADMIN and parts[5] == "NN":
+        return None
+    if len(parts) != ENDPOINT_CHUNKS or parts[0] != ADMIN or not parts[1].isdigit() or \
+            parts[5] not in ("MP", "MS", "SS", "SC") or not all(parts[:12]):
+        raise ProtocolError("bad-token", f"not an rmw_zenoh graph token: {token[:120]!r}")
+    ns = demangle(parts[7])
+    node = f"{ns.rstrip('/')}/{demangle(parts[8])}"
+    try:
+        ros_type = ros_type_of(parts[10])
+    except ProtocolError as exc:
+        raise ProtocolError("bad-token", f"{exc}, in token {token[:120]!r}") from None
+    return Endpoint(int(parts[1]), parts[2], parts[5], node, demangle(parts[9]), ros_type,
+                    parts[11])
