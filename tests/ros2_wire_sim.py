@@ -27,8 +27,9 @@ import struct
 import xxhash
 
 #: RIHS01 hashes of ROS 2 Jazzy's message definitions, written out (never computed here).
-#: Twist, TwistStamped and Odometry are the strings public rmw_zenoh clients quote from live
-#: Jazzy graphs (``ros2 topic info -v``); String is rmw_zenoh's ``docs/design.md`` example;
+#: Twist, TwistStamped and Odometry: the full strings as quoted in public rmw_zenoh client code
+#: (TwistStamped's noted there as read with ``ros2 topic info -v`` from a robot); String:
+#: rmw_zenoh's ``docs/design.md`` example;
 #: PoseStamped: public quotes give its first 16 hex digits only; the rest is as rosbags and
 #: zenoh-ros2-sdk compute it (checked equal in tests/test_ros2_sdk.py).
 HASHES = {

@@ -33,6 +33,9 @@ from world.ros2.graph import CmdTypeWatch, Sent
 TWIST_HASH = "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a"
 STAMPED_HASH = "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64"
 STRING_HASH = "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
+ODOM_HASH = "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0"
+#: Publicly quoted: the first 16 hex digits; the rest as rosbags and zenoh-ros2-sdk compute it.
+POSE_HASH = "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8"
 ZID = "1f2e3d4c5b6a79880123456789abcdef"
 Z8 = "00" * 8  # float64 0.0
 
@@ -175,8 +178,17 @@ def test_cmd_vel_keys_and_tokens_written_out() -> None:
     assert bridge.endpoint_token(1, "MP", "/tb1/cmd_vel", cdr.TWIST_STAMPED) == (
         f"@ros2_lv/0/{ZID}/0/1/MP/%/%/tfa_bridge/%tb1%cmd_vel/"
         f"geometry_msgs::msg::dds_::TwistStamped_/{STAMPED_HASH}/::,10:,:,:,,")
+    # The pose side: the bridge's MS token, and the any-hash key it subscribes with.
+    assert bridge.endpoint_token(2, "MS", "/vrpn_mocap/tb1/pose", cdr.POSE_STAMPED) == (
+        f"@ros2_lv/0/{ZID}/0/2/MS/%/%/tfa_bridge/%vrpn_mocap%tb1%pose/"
+        f"geometry_msgs::msg::dds_::PoseStamped_/{POSE_HASH}/::,10:,:,:,,")
+    assert keys.topic_key_any_hash(0, "/tb1/odom", cdr.ODOMETRY) == \
+        "0/tb1/odom/nav_msgs::msg::dds_::Odometry_/*"
+    assert keys.topic_key(0, "/tb1/odom", cdr.ODOMETRY) == \
+        f"0/tb1/odom/nav_msgs::msg::dds_::Odometry_/{ODOM_HASH}"
     for t, h in [(cdr.TWIST, TWIST_HASH), (cdr.TWIST_STAMPED, STAMPED_HASH),
-                 ("std_msgs/msg/String", STRING_HASH)]:
+                 ("std_msgs/msg/String", STRING_HASH), (cdr.ODOMETRY, ODOM_HASH),
+                 (cdr.POSE_STAMPED, POSE_HASH)]:
         assert keys.type_hash(t) == h == sim.HASHES[t]
     assert sim.data_key(0, "/tb1/cmd_vel", cdr.TWIST_STAMPED) == \
         keys.topic_key(0, "/tb1/cmd_vel", cdr.TWIST_STAMPED)
