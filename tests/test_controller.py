@@ -35,7 +35,8 @@ def test_repulsion_equation_one():
 
 @given(arrays(np.float64, (5, 2), elements=st.floats(-10, 10, allow_nan=False)),
        st.floats(0.1, 10))
-@example(np.full((5, 2), 1.83129165e-159), 1.0)  # subnormal squares: found by hypothesis in CI
+# Squared lengths of ~6.7e-318, subnormal: agents.vec.norm reads them as 0, the bound must hold.
+@example(np.full((5, 2), 1.83129165e-159), 1.0)
 def test_each_repulsion_term_is_bounded_and_points_away(points, margin):
     for p in points:
         v = repulsion(p[None], margin)

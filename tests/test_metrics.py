@@ -76,8 +76,8 @@ def test_two_far_clusters_are_two_aggregations() -> None:
 
 def test_aggregation_rule_separates_decoupled_groups() -> None:
     # Two unit triangles (d_u = 3), the second 1.3·d_u above the first's apex: neither selects
-    # across (each robot's s1, s2 are its own triangle), so two aggregations; the 2·d_u
-    # distance rule would have merged them.
+    # across (each robot's s1, s2 are its own triangle), so two aggregations, where the 2·d_u
+    # distance rule (link 6) merges them into one.
     tri = np.array([[0.0, 0.0], [3.0, 0.0], [1.5, 3.0 * H]])
     top = tri * np.array([1.0, -1.0]) + np.array([0.0, 2 * 3.0 * H + 1.3 * 3.0])
     pos = np.concatenate([tri, top])

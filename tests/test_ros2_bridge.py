@@ -27,8 +27,8 @@ from tests.test_world_contract import SCENARIO as WORLD_SCENARIO
 
 #: The contract scenario with a 2 s command watchdog: a contract check sends one command and
 #: waits for the body to move with it; a unicycle first turns in place (up to ~0.6 s, longer
-#: when this shared machine stalls its processes), and with 1 s it sometimes had too little of
-#: the watchdog left to be seen moving.
+#: when this shared machine stalls its processes), which can leave too little of a 1 s
+#: watchdog for the body to be seen moving.
 #: And v_max 1 (lab robots are slow): a stalled process then costs half the position error.
 assert "watchdog = 1.0" in WORLD_SCENARIO and "v_max = 2.0" in WORLD_SCENARIO
 SCENARIO = WORLD_SCENARIO.replace("watchdog = 1.0", "watchdog = 2.0").replace("v_max = 2.0",

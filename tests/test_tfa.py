@@ -41,8 +41,8 @@ def _side(s1: tuple[float, float], s2: tuple[float, float]) -> float:
     is then set by rounding (a shift of |x| <= 80 moves a point by up to 1e-14, which turns a
     1e-9 segment by 1e-5 rad), and under ~1.5e-154 ``agents.vec.norm`` reads it as coincident,
     where the law takes the vertical-segment convention: the goal is discontinuous there, so
-    the equivariance and side properties do not hold and are not tested (hypothesis found
-    q1 = (0, 0), q2 = (-2.7e-230, 0), robot at (0, 1)). ``test_agrees_with_literal_pseudocode``
+    the equivariance and side properties do not hold and are not tested (e.g. q1 = (0, 0),
+    q2 = (-2.7e-230, 0), robot at (0, 1)). ``test_agrees_with_literal_pseudocode``
     keeps its own, wider 1e-3 gap.
     """
     seg = np.subtract(s2, s1)
