@@ -6,6 +6,9 @@ Rules:
    never a sleep.
 3. Teardown is SIGINT to the group, then a bounded wait; the exit code is returned for the test
    to assert. SIGKILL is only the last resort, and is reported as a failure.
+4. ``start_world`` and ``start_agents`` are the one place the usual ``tfa world`` (a router on
+   a fresh loopback endpoint, no status lines) and ``tfa agent`` command lines are written;
+   ``stop_all`` stops a group of them in parallel.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -131,3 +134,56 @@ class Proc:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def start_world(scenario: str | Path, swarm: str, *extra: str, n: int | None = None,
+                ep: str | None = None, ready: str = r"^READY world",
+                timeout: float = 30.0) -> tuple[Proc, str]:
+    """Starts ``tfa world`` as the router of ``swarm`` and waits for its readiness line.
+
+    Args:
+        scenario: A shipped scenario's name or a scenario file.
+        swarm: The swarm name.
+        extra: More ``tfa world`` arguments (``--set``, ``--seed``, ``--snapshot`` ...).
+        n: ``--n``, the number of robots; None keeps the scenario's.
+        ep: The endpoint it listens on; None picks a free loopback port.
+        ready: The pattern of the line that says it is ready.
+        timeout: Seconds to wait for that line.
+
+    Returns:
+        ``(proc, endpoint)``; the caller stops it (``with proc:``). A world that never gets
+        ready is stopped before the error is raised.
+    """
+    ep = endpoint(free_port()) if ep is None else ep
+    sized = [] if n is None else ["--n", str(n)]
+    proc = Proc(["world", str(scenario), *sized, "--swarm", swarm, "--listen", ep,
+                 "--status-every", "0", *extra])
+    try:
+        proc.wait_for(ready, timeout)
+    except BaseException:
+        proc.stop()
+        raise
+    return proc, ep
+
+
+def start_agents(swarm: str, ids: Iterable[int], ep: str, *extra: str) -> list[Proc]:
+    """One ``tfa agent`` per id, each a client of ``ep``; the caller waits for their READY."""
+    return [Proc(["agent", "--id", str(i), "--swarm", swarm, "--connect", ep, *extra])
+            for i in ids]
+
+
+def stop_all(procs: Sequence[Proc], timeout: float = 20.0) -> list[int]:
+    """SIGINT to every live one at once (they exit in parallel), then their exit codes.
+
+    A process still running after ``timeout`` s is ended by ``Proc.stop`` and gives -9.
+    """
+    for p in procs:
+        if p.popen.poll() is None:
+            p.signal(_SIGINT)
+    codes = []
+    for p in procs:
+        try:
+            codes.append(p.wait(timeout))
+        except subprocess.TimeoutExpired:
+            codes.append(p.stop())
+    return codes

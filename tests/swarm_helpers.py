@@ -3,7 +3,10 @@
 Rules:
 1. A ``Watch`` is a real Zenoh session (client or router) that keeps what it receives; tests
    block on ``wait(predicate)``, woken by each arrival, never by sleeping.
-2. ``leftovers(marker)`` lists live processes whose command line holds ``marker`` (the unique
+2. ``ask_stats``/``world_stats`` and ``sense_replies`` are one query each from a test's own
+   session to a real world (``world/stats``, ``sense/<id>``); each query's timeout is the only
+   wait.
+3. ``leftovers(marker)`` lists live processes whose command line holds ``marker`` (the unique
    endpoint of a test), to prove teardown left nothing behind.
 """
 
@@ -19,7 +22,8 @@ from typing import Any
 import zenoh
 
 from deploy.zenoh.config import session_config
-from protocol import Command, WorldState
+from protocol import Command, Keys, SenseRequest, WorldState
+from world.counters import decode_stats
 
 
 class Watch:
@@ -92,6 +96,32 @@ class Watch:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def ask_stats(session: zenoh.Session, keys: Keys, timeout: float = 5.0) -> dict[str, Any] | None:
+    """The world's decoded ``world/stats`` reply, or None when no ok reply came in ``timeout`` s."""
+    for reply in session.get(keys.stats, timeout=timeout):
+        if reply.ok is not None:
+            return decode_stats(reply.ok.payload.to_bytes())
+    return None
+
+
+def world_stats(session: zenoh.Session, keys: Keys, timeout: float = 5.0) -> dict[str, Any]:
+    """``ask_stats`` where the world must answer: no reply fails the test."""
+    stats = ask_stats(session, keys, timeout)
+    if stats is None:
+        raise AssertionError("the world did not answer its stats query")
+    return stats
+
+
+def sense_replies(session: zenoh.Session, keys: Keys, rid: int, seq: int = 1) -> list[bytes]:
+    """The payloads of the ok replies to one sense query for robot ``rid`` (3 s timeout).
+
+    Empty when nobody answered, e.g. where access rules deny the session robot ``rid``'s key.
+    """
+    request = SenseRequest(id=rid, seq=seq, t=time.monotonic()).encode()
+    return [r.ok.payload.to_bytes() for r in session.get(keys.sense(rid), payload=request,
+                                                         timeout=3.0) if r.ok is not None]
 
 
 def leftovers(marker: str) -> list[str]:

@@ -23,10 +23,10 @@ import zenoh
 
 from deploy.security.acl import ALL_MESSAGES, Users, acl_config, dictionary_text
 from deploy.zenoh.config import profiles, session_config
-from protocol import Command, Keys, SenseReply, SenseRequest, WorldInfo, WorldState
+from protocol import Command, Keys, SenseReply, WorldInfo, WorldState
 from protocol.errors import ConfigError
 from tests.procs import Proc, endpoint, free_port
-from world.counters import decode_stats
+from tests.swarm_helpers import sense_replies, world_stats
 
 SWARM = "acl"
 N = 3
@@ -139,19 +139,6 @@ class Inbox:
                 self.cond.wait(left)
 
 
-def _stats(session: zenoh.Session) -> dict:
-    for reply in session.get(KEYS.stats, timeout=5.0):
-        if reply.ok is not None:
-            return decode_stats(reply.ok.payload.to_bytes())
-    raise AssertionError("the world did not answer its stats query")
-
-
-def _sense(session: zenoh.Session, rid: int) -> list[bytes]:
-    request = SenseRequest(id=rid, seq=7, t=time.monotonic()).encode()
-    return [r.ok.payload.to_bytes() for r in session.get(KEYS.sense(rid), payload=request,
-                                                         timeout=3.0) if r.ok is not None]
-
-
 @pytest.fixture(scope="module")
 def secure_swarm(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path]]:
     """A secure router, a world (client, user world) and agent 2 (client, user robot-2)."""
@@ -188,7 +175,7 @@ def test_spoofed_command_is_never_applied(secure_swarm: tuple[str, Path]) -> Non
         states.wait(lambda xs: len(xs) >= 2, 30, "world states at the recorder")
         before = states.items[-1]
         index = {int(r): k for k, r in enumerate(before.ids)}
-        first = _stats(admin)
+        first = world_stats(admin, KEYS)
         start = first["traffic"].get("commands", 0)
         own = attacker.declare_publisher(KEYS.cmd(0))
         spoof = attacker.declare_publisher(KEYS.cmd(1))
@@ -207,7 +194,7 @@ def test_spoofed_command_is_never_applied(secure_swarm: tuple[str, Path]) -> Non
         assert not state.vel[index[1]].any()
     assert time.monotonic() - t_spam < 30
     with _client(ep, "world") as admin:
-        stats = _stats(admin)
+        stats = world_stats(admin, KEYS)
     # Only robot 0's 40 own commands and agent 2's arrived; the 40 spoofs never reached it.
     assert stats["traffic"]["commands"] - start >= 40
     assert stats["rejected_total"] == first["rejected_total"], stats
@@ -224,14 +211,15 @@ def test_impostor_queryable_gets_no_query(secure_swarm: tuple[str, Path]) -> Non
         held = [attacker.declare_queryable(KEYS.sense(1), impostor),
                 attacker.declare_queryable(KEYS.info, impostor)]
         # A barrier: the router handled the declarations before this round trip on the link.
-        assert len(_sense(attacker, 0)) == 1
+        assert len(sense_replies(attacker, KEYS, 0)) == 1
         for _ in range(5):
-            replies = _sense(victim, 1)
+            replies = sense_replies(victim, KEYS, 1)
             assert len(replies) == 1 and b"forged" not in replies  # the world's answer only
             assert SenseReply.decode(replies[0]).id == 1
             info = [r for r in victim.get(KEYS.info, timeout=3.0) if r.ok is not None]
             assert [r.ok.payload.to_bytes() for r in info] != [b"forged"] and len(info) == 1
-        assert _sense(attacker, 2) == []  # robot 0 cannot even ask the world about robot 2
+        # Robot 0 cannot even ask the world about robot 2.
+        assert sense_replies(attacker, KEYS, 2) == []
         del held
     assert caught.items == []
 
@@ -255,7 +243,7 @@ def test_recorder_cannot_pose_as_the_world(secure_swarm: tuple[str, Path]) -> No
                     if r.ok is not None]
             assert len(info) == 1 and info != [b"forged"], info
             WorldInfo.decode(info[0])
-            replies = _sense(victim, 1)
+            replies = sense_replies(victim, KEYS, 1)
             assert len(replies) == 1 and SenseReply.decode(replies[0]).id == 1
         assert caught.items == []
         del held
@@ -276,7 +264,8 @@ def test_robot_hears_nothing_and_cannot_fake_a_token(secure_swarm: tuple[str, Pa
                     s.payload.to_bytes()))]
         # Impersonating robot 1 from another session (a session hears its own token locally).
         token = faker.liveliness().declare_token(KEYS.alive(1))
-        assert len(_sense(attacker, 0)) == 1 and len(_sense(faker, 0)) == 1  # barriers
+        assert len(sense_replies(attacker, KEYS, 0)) == 1  # barriers
+        assert len(sense_replies(faker, KEYS, 0)) == 1
         for key in (KEYS.state, KEYS.served(0), KEYS.cmd(1)):  # posing as the world, robot 1
             faker.put(key, b"forged by robot 0")
         robot1.put(KEYS.cmd(1), Command(id=1, seq=0, t=0.0, vel=(0.0, 0.0)).encode())
@@ -343,7 +332,7 @@ def test_agents_token_comes_and_goes_through_the_rules(secure_swarm: tuple[str, 
     with _client(ep, "recorder") as recorder, _client(ep, "world") as admin:
         held = recorder.liveliness().declare_subscriber(
             KEYS.alive(0), lambda s: events.add(s.kind == zenoh.SampleKind.PUT))
-        gone = _stats(admin)["gone"]
+        gone = world_stats(admin, KEYS)["gone"]
         with Proc(["agent", "--id", "0", "--swarm", SWARM, "--profile", "secure",
                    "--connect", ep, "--user", "robot-0", "--password-file",
                    str(tmp / "robot-0.pw")]) as agent:
@@ -352,6 +341,6 @@ def test_agents_token_comes_and_goes_through_the_rules(secure_swarm: tuple[str, 
             assert agent.stop() == 0, agent.output
         events.wait(lambda xs: xs[-1] is False, 30, "agent 0's token going away")
         deadline = time.monotonic() + 10
-        while _stats(admin)["gone"] <= gone:  # the world saw it too (a query per round)
+        while world_stats(admin, KEYS)["gone"] <= gone:  # the world saw it too (query per round)
             assert time.monotonic() < deadline, "the world never saw agent 0 go"
         del held

@@ -22,9 +22,8 @@ from agents.controller import Observation, Params, decide
 from agents.process import AgentOptions, observation_of
 from agents.timing import ON_TIME_FRACTION, Schedule, TickLog
 from protocol import Keys, SenseReply, SenseRequest
-from tests.procs import Proc, endpoint, free_port
-from tests.swarm_helpers import Watch
-from world.counters import decode_stats
+from tests.procs import Proc, endpoint, free_port, start_agents, start_world
+from tests.swarm_helpers import Watch, ask_stats
 
 # --------------------------------------------------------------------------- unit: timing
 
@@ -160,24 +159,24 @@ def test_agent_holds_still_when_the_world_stops_answering_and_resumes() -> None:
 
 @pytest.mark.integration
 def test_agent_resumes_when_the_world_process_returns() -> None:
-    ep = endpoint(free_port())
-    world_args = ["world", "fig5", "--n", "3", "--swarm", "back", "--listen", ep,
-                  "--status-every", "0"]
-    world = Proc(world_args)
+    world, ep = start_world("fig5", "back", n=3)
     try:
-        world.wait_for(r"READY world")
         with Proc(["agent", "--id", "0", "--swarm", "back", "--connect", ep]) as agent:
             agent.wait_for(r"READY agent id=0")
             assert world.stop() == 0
             agent.wait_for(r"holding still")
-            world = Proc(world_args)
-            world.wait_for(r"READY world")
+            world, _ = start_world("fig5", "back", n=3, ep=ep)
             agent.wait_for(r"resuming", timeout=20)
             with Watch("client", ep) as watch:
                 watch.follow("tfa/back")
                 watch.wait(lambda: [c for c in watch.commands if c.vel != (0.0, 0.0)],
                            10, "commands of the resumed agent")
-                stats = watch.wait(lambda: _stats(watch.session, Keys("back")), 10, "stats")
+
+                def alive_stats() -> dict | None:
+                    """The world's stats once it counts a robot alive (a 2 s query each)."""
+                    got = ask_stats(watch.session, Keys("back"), timeout=2.0)
+                    return got if got and got.get("alive") else None
+                stats = watch.wait(alive_stats, 10, "stats")
                 assert stats["alive"] == 1 and stats["traffic"]["commands"] > 0
             assert agent.stop() == 0
     finally:
@@ -190,9 +189,8 @@ def test_agent_started_before_the_world_waits_for_it() -> None:
     ep = endpoint(free_port())
     with Proc(["agent", "--id", "1", "--swarm", "early", "--connect", ep]) as agent:
         agent.wait_for(r"no router yet, holding still")
-        with Proc(["world", "fig5", "--n", "3", "--swarm", "early", "--listen", ep,
-                   "--status-every", "0"]) as world:
-            world.wait_for(r"READY world")
+        world, _ = start_world("fig5", "early", n=3, ep=ep)
+        with world:
             agent.wait_for(r"READY agent id=1", timeout=30)
             assert agent.stop() == 0
             assert world.stop() == 0
@@ -206,22 +204,11 @@ def test_agent_that_never_finds_a_router_fails_clearly() -> None:
     assert "cannot open a zenoh session" in agent.output and "Traceback" not in agent.output
 
 
-def _stats(session: zenoh.Session, keys: Keys) -> dict | None:
-    for reply in session.get(keys.stats, timeout=2.0):
-        if reply.ok is not None:
-            stats = decode_stats(reply.ok.payload.to_bytes())
-            return stats if stats.get("alive") else None
-    return None
-
-
 @pytest.mark.integration
 def test_sigkilled_agent_is_noticed_through_liveliness_and_its_body_stops() -> None:
-    ep = endpoint(free_port())
-    with Proc(["world", "fig5", "--n", "3", "--swarm", "kill", "--listen", ep,
-               "--status-every", "0"]) as world:
-        world.wait_for(r"READY world")
-        agents = [Proc(["agent", "--id", str(i), "--swarm", "kill", "--connect", ep])
-                  for i in range(3)]
+    world, ep = start_world("fig5", "kill", n=3)
+    with world:
+        agents = start_agents("kill", range(3), ep)
         try:
             with Watch("client", ep) as watch:
                 watch.follow("tfa/kill")

@@ -23,7 +23,7 @@ from deploy.analysis.audit import audit_recording
 from deploy.cli import main
 from deploy.recording.mcap_io import McapRecorder
 from protocol.messages import Command, SenseExchange, SenseReply, SenseRequest, WorldState
-from tests.procs import Proc, endpoint, free_port
+from tests.procs import Proc, start_world
 from tests.swarm_helpers import Watch
 from world.scenario import load
 from world.sensing import SpatialIndex, sense_one
@@ -62,8 +62,8 @@ def make_recording(path: Path, laws: dict[int, Law] | None = None, seconds: floa
     period = {i: 0.1 * (1 + 0.1 * (2 * rng.random() - 1)) for i in range(n)}
     due = {i: rng.random() * period[i] for i in range(n)}
     seq = dict.fromkeys(range(n), 0)
-    discs = np.array([(*o.center, o.radius) for o in scen.obstacles])
-    target = np.asarray(scen.target.position)
+    geometry = scen.geometry()
+    discs, target = geometry.obstacles, geometry.target
     laws = laws or {}
     scale = clock_scale or {}
     dt = 0.01
@@ -171,13 +171,11 @@ def test_cli_exit_0_and_user_errors(tmp_path: Path, capsys: pytest.CaptureFixtur
 def test_real_swarm_with_one_agent_on_another_law(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     """World, recorder and three real agents; agent 2 runs with half the top speed."""
-    ep = endpoint(free_port())
     out = tmp_path / "run.mcap"
     other = tmp_path / "other.toml"
     other.write_text(load("flock20", ["control.v_max=1.0"]).to_toml())
-    with Proc(["world", "flock20", "--n", "3", "--swarm", SWARM, "--listen", ep,
-               "--status-every", "0"]) as world:
-        world.wait_for(r"READY world", timeout=60)
+    world, ep = start_world("flock20", SWARM, n=3, timeout=60)
+    with world:
         recorder = Proc(["record", "--out", str(out), "--swarm", SWARM, "--connect", ep])
         agents: list[Proc] = []
         try:

@@ -11,7 +11,6 @@ measured from those stamps.
 from __future__ import annotations
 
 import signal
-import subprocess
 import time
 from pathlib import Path
 
@@ -20,7 +19,7 @@ import pytest
 
 from deploy.recording.mcap_io import iter_messages
 from protocol import LivelinessEvent
-from tests.procs import Proc, endpoint, free_port
+from tests.procs import Proc, endpoint, free_port, start_agents, start_world, stop_all
 from tests.swarm_helpers import Watch
 from world.scenario import parse
 
@@ -31,39 +30,16 @@ DT = 0.1        # s, fig5's physics tick
 V_MAX = 1.0     # units/s, fig5's control.v_max
 
 
-def _world(swarm: str, n: int, ep: str, *extra: str, scenario: str = "fig5") -> Proc:
-    return Proc(["world", scenario, "--n", str(n), "--swarm", swarm, "--listen", ep,
-                 "--status-every", "0", *extra])
-
-
-def _agents(swarm: str, ids: range, ep: str) -> list[Proc]:
-    return [Proc(["agent", "--id", str(i), "--swarm", swarm, "--connect", ep]) for i in ids]
-
-
-def _stop_all(procs: list[Proc]) -> list[int]:
-    """SIGINT to every live one at once (they exit in parallel), then their exit codes."""
-    for p in procs:
-        if p.popen.poll() is None:
-            p.signal(signal.SIGINT)
-    codes = []
-    for p in procs:
-        try:
-            codes.append(p.wait(20))
-        except subprocess.TimeoutExpired:  # a hang: stop() ends it and reports -9
-            codes.append(p.stop())
-    return codes
-
-
 def test_sigkill_20_percent_of_agents_world_and_survivors_carry_on(tmp_path: Path) -> None:
     n, killed = 10, (3, 7)
     ep, out, swarm = endpoint(free_port()), tmp_path / "kill.mcap", "fk"
-    with _world(swarm, n, ep) as world:
-        world.wait_for(r"^READY world")
+    world, _ = start_world("fig5", swarm, n=n, ep=ep)
+    with world:
         recorder = Proc(["record", "--out", str(out), "--swarm", swarm, "--connect", ep])
         agents: list[Proc] = []
         try:
             recorder.wait_for(r"READY record out=")
-            agents = _agents(swarm, range(n), ep)
+            agents = start_agents(swarm, range(n), ep)
             with Watch("client", ep) as watch:
                 watch.follow(f"tfa/{swarm}")
                 for a in agents:
@@ -92,7 +68,7 @@ def test_sigkill_20_percent_of_agents_world_and_survivors_carry_on(tmp_path: Pat
             assert recorder.wait(20) == 0, recorder.output
         finally:
             recorder.stop()
-            codes = _stop_all(agents)
+            codes = stop_all(agents)
     assert world.popen.returncode == 0
     assert [codes[i] for i in killed] == [-signal.SIGKILL] * len(killed)
     assert [c for i, c in enumerate(codes) if i not in killed] == [0] * (n - len(killed)), \
@@ -110,9 +86,9 @@ def test_sigkill_20_percent_of_agents_world_and_survivors_carry_on(tmp_path: Pat
 def test_sigstopped_agent_stops_within_the_watchdog_and_resumes_on_sigcont() -> None:
     n, rid = 5, 2
     ep, swarm = endpoint(free_port()), "fs"
-    with _world(swarm, n, ep) as world:
-        world.wait_for(r"^READY world")
-        agents = _agents(swarm, range(n), ep)
+    world, _ = start_world("fig5", swarm, n=n, ep=ep)
+    with world:
+        agents = start_agents(swarm, range(n), ep)
         try:
             with Watch("client", ep) as watch:
                 watch.follow(f"tfa/{swarm}")
@@ -145,7 +121,7 @@ def test_sigstopped_agent_stops_within_the_watchdog_and_resumes_on_sigcont() -> 
                 print(f"\nSIGSTOP: body stopped {delay:.2f} s of world time after the stop "
                       f"(watchdog {WATCHDOG} s)")
         finally:
-            codes = _stop_all(agents)
+            codes = stop_all(agents)
     assert world.popen.returncode == 0, world.output
     assert codes == [0] * n, [(c, a.output[-2000:]) for c, a in zip(codes, agents, strict=True)
                               if c]
@@ -154,11 +130,11 @@ def test_sigstopped_agent_stops_within_the_watchdog_and_resumes_on_sigcont() -> 
 def test_world_sigkilled_and_restarted_from_its_snapshot(tmp_path: Path) -> None:
     n = 5
     ep, swarm, snap = endpoint(free_port()), "fw", tmp_path / "world.snap.toml"
-    world = _world(swarm, n, ep, "--snapshot", str(snap), "--snapshot-every", "0.5")
+    world, _ = start_world("fig5", swarm, "--snapshot", str(snap), "--snapshot-every", "0.5",
+                           n=n, ep=ep)
     agents: list[Proc] = []
     try:
-        world.wait_for(r"^READY world")
-        agents = _agents(swarm, range(n), ep)
+        agents = start_agents(swarm, range(n), ep)
         for a in agents:
             a.wait_for(r"READY agent", timeout=60)
         with Watch("client", ep) as watch:  # a client: it reconnects to the restarted world
@@ -175,9 +151,7 @@ def test_world_sigkilled_and_restarted_from_its_snapshot(tmp_path: Path) -> None
             snap_pos = np.array(saved.swarm.positions)
             assert snap_pos.shape == (n, 2)
 
-            world = Proc(["world", str(snap), "--swarm", swarm, "--listen", ep,
-                          "--status-every", "0"])
-            world.wait_for(r"^READY world")
+            world, _ = start_world(snap, swarm, ep=ep)
             ready = time.monotonic()
             firsts = watch.wait(lambda: _first_moves(watch, n, ready), 10,
                                 "a moving command from every agent")
@@ -195,7 +169,7 @@ def test_world_sigkilled_and_restarted_from_its_snapshot(tmp_path: Path) -> None
               f"restarted world's READY (upper bound; first state t={first_state.t:.2f} s, "
               f"max drift from snapshot {drift.max():.3f})")
     finally:
-        codes = _stop_all(agents)
+        codes = stop_all(agents)
         world_code = world.stop()
     assert codes == [0] * n and world_code == 0
 
@@ -225,7 +199,7 @@ def test_router_sigkilled_and_restarted_every_client_comes_back(tmp_path: Path) 
         recorder = Proc(["record", "--out", str(out), "--swarm", swarm, "--connect", ep])
         parts.append(recorder)
         recorder.wait_for(r"READY record out=")
-        agents = _agents(swarm, range(n), ep)
+        agents = start_agents(swarm, range(n), ep)
         parts += agents
         for a in agents:
             a.wait_for(r"READY agent", timeout=60)
@@ -247,7 +221,7 @@ def test_router_sigkilled_and_restarted_every_client_comes_back(tmp_path: Path) 
         assert resume < 3.0, firsts
         print(f"\nrouter restart: every agent commanding a move within {resume:.3f} s of the "
               "new router's READY")
-        codes = _stop_all(parts[2:]) + _stop_all(parts[1:2]) + _stop_all(parts[:1])
+        codes = stop_all(parts[2:]) + stop_all(parts[1:2]) + stop_all(parts[:1])
         assert codes == [0] * len(parts), [p.output[-1500:] for p in parts]
     finally:
         for p in parts:

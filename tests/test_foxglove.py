@@ -10,7 +10,6 @@ from __future__ import annotations
 import base64
 import json
 import math
-import struct
 import time
 from pathlib import Path
 
@@ -21,7 +20,6 @@ from hypothesis import given
 from hypothesis import strategies as hs
 from mcap.reader import make_reader
 from websockets.sync.client import connect
-from ws_client import recv_json
 
 from agents.neighbours import select_pair
 from deploy.recording.mcap_io import McapRecorder, iter_messages
@@ -29,6 +27,7 @@ from deploy.view import scene as fs
 from deploy.view.live import STATE_TOPIC, LiveScene
 from protocol.errors import LaunchError
 from protocol.messages import WorldState
+from tests.ws_client import advertised, message_data, recv_json
 from world.scenario import load
 
 STATE_KEY = "tfa/t1/world/state"
@@ -116,7 +115,8 @@ def test_scene_channel_decodes_with_its_declared_schema(tmp_path: Path) -> None:
                          if round(k * dt * 1e9) // 100_000_000 == s) for s in slots]
 
     by_time = {round(k * dt * 1e9): st for k, st in enumerate(states)}
-    target = np.asarray(scen.target.position)
+    geometry = scen.geometry()
+    target = geometry.target
     for log_time, data in scenes:
         st = by_time[log_time]
         update = cls.FromString(data)
@@ -138,7 +138,7 @@ def test_scene_channel_decodes_with_its_declared_schema(tmp_path: Path) -> None:
             assert (arrow.color.b > arrow.color.r) == bool(alive)  # dead robots are grey
         cyl = ents["obstacles"].cylinders
         assert [(c.pose.position.x, c.pose.position.y, c.size.x / 2) for c in cyl] == [
-            (*o.center, o.radius) for o in scen.obstacles]
+            tuple(row) for row in geometry.obstacles.tolist()]
         sphere = ents["target"].spheres[0]
         assert (sphere.pose.position.x, sphere.pose.position.y) == tuple(target)
         (line,) = ents["neighbours"].lines
@@ -188,10 +188,8 @@ def test_live_server_advertises_and_sends_scene_and_state() -> None:
     with LiveScene(port=0, scenario=scen) as live, \
             connect(live.url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
         recv_json(ws, "serverInfo")
-        channels = {}
-        while set(channels) != {fs.SCENE_TOPIC, STATE_TOPIC}:
-            for ch in recv_json(ws, "advertise")["channels"]:
-                channels[ch["topic"]] = ch
+        channels = advertised(ws, {fs.SCENE_TOPIC, STATE_TOPIC})
+        assert set(channels) == {fs.SCENE_TOPIC, STATE_TOPIC}
         scene_ch, state_ch = channels[fs.SCENE_TOPIC], channels[STATE_TOPIC]
         assert scene_ch["encoding"] == "protobuf"
         assert scene_ch["schemaName"] == "foxglove.SceneUpdate"
@@ -212,9 +210,8 @@ def test_live_server_advertises_and_sends_scene_and_state() -> None:
                 frame = ws.recv(timeout=0.05)
             except TimeoutError:
                 continue
-            if isinstance(frame, bytes) and frame[0] == 1:  # opcode 1: message data
-                sub_id, _t = struct.unpack_from("<IQ", frame, 1)
-                got[sub_id] = frame[13:]
+            if (data := message_data(frame)) is not None:
+                got[data[0]] = data[1]
         update = cls.FromString(got[1])
         robots = next(e for e in update.entities if e.id == "robots")
         assert len(robots.arrows) == 12
@@ -252,10 +249,7 @@ def test_recorder_serves_what_it_records_live(tmp_path: Path) -> None:
         url = rec.live_url
         assert url is not None
         with connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
-            channels = {}
-            while STATE_TOPIC not in channels:
-                for ch in recv_json(ws, "advertise")["channels"]:
-                    channels[ch["topic"]] = ch
+            channels = advertised(ws, {STATE_TOPIC})
             ws.send(json.dumps({"op": "subscribe", "subscriptions": [
                 {"id": 7, "channelId": channels[STATE_TOPIC]["id"]}]}))
             deadline = time.monotonic() + 20.0
@@ -268,9 +262,9 @@ def test_recorder_serves_what_it_records_live(tmp_path: Path) -> None:
                     frame = ws.recv(timeout=0.05)
                 except TimeoutError:
                     continue
-                if isinstance(frame, bytes) and frame[0] == 1:
-                    assert struct.unpack_from("<I", frame, 1)[0] == 7
-                    assert json.loads(frame[13:])["ids"] == states[0].ids.tolist()
+                if (data := message_data(frame)) is not None:
+                    assert data[0] == 7
+                    assert json.loads(data[1])["ids"] == states[0].ids.tolist()
                     break
     assert rec.live_url is None  # closed with the recorder
     assert len(list(iter_messages(tmp_path / "live.mcap"))) == stamp

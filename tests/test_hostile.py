@@ -48,9 +48,8 @@ from tests.hostile_payloads import (
     generate_tokens,
     token_reason,
 )
-from tests.procs import REPO, Proc, endpoint, free_port
-from tests.swarm_helpers import Watch
-from world.counters import decode_stats
+from tests.procs import REPO, Proc, endpoint, free_port, start_agents, start_world, stop_all
+from tests.swarm_helpers import Watch, world_stats
 from world.metrics import aggregations, edge_fraction_within, select_neighbours
 from world.scenario import load
 
@@ -63,13 +62,12 @@ TOKENS = 1_500                    # liveliness tokens under alive/
 COMMANDS = TOTAL - QUERIES - INFO_QUERIES - TOKENS  # command puts
 WARMUP = 0.2                      # share of each sent before the first RSS reading
 #: RSS growth allowed from the end of the warm-up (20% of the payloads, every kind, oversized
-#: ones included) to the end of the flood (the other 80 000). The world keeps nothing per
-#: message (fixed counters, one latest command per robot). The first 20 000 grow RSS by ~25 MB
-#: here (Zenoh buffer pools and allocator arenas, sized by the ~1 MiB oversized messages); the
-#: 80 000 after them added 2-8 MB in repeated runs of the commands and sense queries alone,
-#: and 1.2-7.5 MB in 8 runs of this mix (info/stats queries and tokens too); rounds of 33 000
-#: in a row added 0.1, 0.2, 2.3 MB (no trend). A leak of 150 bytes per message would add
-#: 12 MB over the 80 000.
+#: ones included) to the end of the flood (the other 80 000): a leak of 150 bytes per message
+#: would add 12 MB over the 80 000. The world keeps nothing per message (fixed counters, one
+#: latest command per robot), so only the warm-up grows RSS for good, by ~25 MB (Zenoh buffer
+#: pools and allocator arenas, sized by the ~1 MiB oversized messages), and is left out. After
+#: it, the 80 000 add 1.2-7.5 MB for this mix (8 runs; 2-8 MB for command puts and sense
+#: queries alone), with no trend: rounds of 33 000 in a row add 0.1, 0.2, 2.3 MB.
 RSS_BOUND_MB = 12.0
 
 
@@ -153,13 +151,6 @@ def rss_mb(pid: int) -> float:
     raise AssertionError(f"no VmRSS for pid {pid}")
 
 
-def world_stats(session: zenoh.Session, keys: Keys) -> dict:
-    for reply in session.get(keys.stats, timeout=5.0):
-        if reply.ok is not None:
-            return decode_stats(reply.ok.payload.to_bytes())
-    raise AssertionError("the world did not answer its stats query")
-
-
 def wait_rejected(session: zenoh.Session, keys: Keys, total: int, timeout: float = 60) -> dict:
     """Polls the stats queryable (each query is the pacing) until ``total`` were rejected."""
     deadline = time.monotonic() + timeout
@@ -171,11 +162,9 @@ def wait_rejected(session: zenoh.Session, keys: Keys, total: int, timeout: float
 
 @contextlib.contextmanager
 def world_proc() -> Iterator[tuple[Proc, str]]:
-    """A real ``tfa world`` of ``N`` fig5 robots on a fresh loopback endpoint."""
-    ep = endpoint(free_port())
-    with Proc(["world", "fig5", "--n", str(N), "--swarm", "hw", "--listen", ep,
-               "--set", "swarm.box_size=[8.0, 8.0]", "--status-every", "0"]) as proc:
-        proc.wait_for(r"^READY world")
+    """A real ``tfa world`` of ``N`` fig5 robots on a fresh loopback endpoint; exits 0."""
+    proc, ep = start_world("fig5", "hw", "--set", "swarm.box_size=[8.0, 8.0]", n=N)
+    with proc:
         yield proc, ep
         assert proc.stop() == 0, proc.output[-3000:]
 
@@ -190,16 +179,16 @@ def _flood_commands(session: zenoh.Session, keys: Keys, items: list[Hostile],
                     congestion: zenoh.CongestionControl = zenoh.CongestionControl.BLOCK) -> None:
     """Puts every item on its command key, unpaced, with congestion control BLOCK.
 
-    Measured here (``python -m tests.test_hostile``: 90 000 of these payloads put unpaced at a
-    real world, counted on its stats): with Zenoh's default for puts, DROP, 63 981-67 562 of
-    them were lost in each of 5 runs (a put returns at once, and a message is dropped when the
-    session's tx queue is full: all 90 000 went in ~0.15 s); with BLOCK none was lost in 15
-    runs, 6 of them with four other busy processes on the 2 cores (1.2-3.4 s for all). So the
-    puts an earlier version of this test lost (15-1033, before it paced them) were dropped by
-    the sender under DROP, not lost by the world. Agents keep DROP on purpose: a command is
-    latest-wins and held by the world's watchdog, so under congestion dropping a stale one is
-    right, while blocking would stall the control loop and delay the next, fresher command.
-    Waiting for each publisher to match the world's subscriber comes first.
+    BLOCK, so that every put reaches the world and its count of rejections can be checked
+    exactly: under Zenoh's default for puts, DROP, a put returns at once and the sender drops
+    the message when the session's tx queue is full. ``python -m tests.test_hostile`` puts
+    90 000 of these payloads unpaced at a real world and reads its count: under DROP all go
+    out in ~0.15 s and 63 981-67 562 of them never reach the world (5 runs); under BLOCK every
+    one is counted, in 1.2-3.4 s (15 runs, 6 of them with four other busy processes on the 2
+    cores). So the losses are the sender's, not the world's. Agents keep DROP on purpose: a
+    command is latest-wins and held by the world's watchdog, so under congestion dropping a
+    stale one is right, while blocking would stall the control loop and delay the next,
+    fresher command. Each publisher first waits to match the world's subscriber.
     """
     pubs = {i: session.declare_publisher(keys.cmd(i), congestion_control=congestion,
                                          reliability=zenoh.Reliability.RELIABLE)
@@ -340,8 +329,7 @@ def _swarm_converges(session: zenoh.Session, ep: str, keys: Keys,
     """Five agents on the flooded world reach one aggregation with every edge within ±5%,
     while an impostor declares their own tokens and drops them (no robot may count as gone)."""
     started = time.monotonic()
-    agents = [Proc(["agent", "--id", str(i), "--swarm", "hw", "--connect", ep])
-              for i in range(N)]
+    agents = start_agents("hw", range(N), ep)
     try:
         with Watch("client", ep) as watch:
             watch.follow(keys.prefix)
@@ -375,9 +363,7 @@ def _swarm_converges(session: zenoh.Session, ep: str, keys: Keys,
                   f"with an impostor holding every robot's token (dropped after: nothing "
                   f"counted, no robot gone)")
     finally:
-        for a in agents:
-            a.signal(signal.SIGINT)
-        codes = [a.wait(20) for a in agents]
+        codes = stop_all(agents)
     assert codes == [0] * N
 
 

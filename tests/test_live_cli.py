@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import json
-import struct
 import time
 from pathlib import Path
 
-from procs import Proc, free_port
 from websockets.sync.client import connect
-from ws_client import recv_json
 
 from deploy.recording.mcap_io import iter_messages
+from tests.procs import Proc, free_port
+from tests.ws_client import advertised, message_data, recv_json
 
 
 def live_states(port: int, count: int, timeout: float = 30.0) -> tuple[set[str], list[dict]]:
@@ -19,10 +18,7 @@ def live_states(port: int, count: int, timeout: float = 30.0) -> tuple[set[str],
     with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
                  open_timeout=20) as ws:
         recv_json(ws, "serverInfo")
-        channels: dict[str, dict] = {}
-        while not {"/scene", "/world_state"} <= set(channels):
-            for ch in recv_json(ws, "advertise")["channels"]:
-                channels[ch["topic"]] = ch
+        channels = advertised(ws, {"/scene", "/world_state"})
         ws.send(json.dumps({"op": "subscribe", "subscriptions": [
             {"id": 7, "channelId": channels["/world_state"]["id"]}]}))
         deadline = time.monotonic() + timeout
@@ -30,10 +26,9 @@ def live_states(port: int, count: int, timeout: float = 30.0) -> tuple[set[str],
         while len(states) < count:
             assert time.monotonic() < deadline, f"only {len(states)} live world states arrived"
             frame = ws.recv(timeout=timeout)
-            if isinstance(frame, bytes) and frame[0] == 1:  # opcode 1: message data
-                sub_id, _ = struct.unpack_from("<IQ", frame, 1)
-                assert sub_id == 7
-                states.append(json.loads(frame[13:]))
+            if (data := message_data(frame)) is not None:
+                assert data[0] == 7
+                states.append(json.loads(data[1]))
     return set(channels), states
 
 

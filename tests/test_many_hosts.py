@@ -43,8 +43,6 @@ import json
 import os
 import re
 import shlex
-import signal
-import subprocess
 import sys
 from dataclasses import dataclass
 from typing import Any
@@ -53,7 +51,7 @@ import numpy as np
 import pytest
 
 from tests.netns_lab import NetnsLab, netem_available, ns_command, unavailable
-from tests.procs import REPO, Proc, free_port
+from tests.procs import REPO, Proc, free_port, stop_all
 from tests.swarm_helpers import Watch, leftovers
 from world.metrics import DEFAULT_TOL, frame_metrics, time_to_converge
 
@@ -205,8 +203,8 @@ def _run(tag: str, degraded: bool, speed_model: str = SPEED_MODEL,
                     start = done.times[0]
                     converged = time_to_converge(done.times, done.ok, WINDOW)
                     errors = np.column_stack([np.array(done.times) - start, done.errors])
-            codes = (_stop(agents) + _stop(routers) + _stop([relay] if relay else [])
-                     + _stop([world]))
+            codes = (stop_all(agents) + stop_all(routers) + stop_all([relay] if relay else [])
+                     + stop_all([world]))
             assert codes == [0] * len(codes), [p.output[-2000:] for p in parts]
             timings = [_timing(a.output) for a in agents]
         finally:
@@ -243,19 +241,6 @@ def _fill(line: list[str], dial: str, port: int, robot: int | None = None) -> li
 def _repeat(flag: str, values: list[str]) -> list[str]:
     """``[flag, v0, flag, v1, ...]``."""
     return [a for v in values for a in (flag, v)]
-
-
-def _stop(procs: list[Proc]) -> list[int]:
-    """SIGINT to all at once, then each exit code (a hang is ended by ``stop`` and gives -9)."""
-    for p in procs:
-        p.signal(signal.SIGINT)
-    codes = []
-    for p in procs:
-        try:
-            codes.append(p.wait(20))
-        except subprocess.TimeoutExpired:
-            codes.append(p.stop())
-    return codes
 
 
 @pytest.mark.skipif(_WHY_NOT is not None, reason=str(_WHY_NOT))

@@ -26,7 +26,7 @@ from protocol import (
     WorldInfo,
     WorldState,
 )
-from tests.procs import Proc, endpoint, free_port
+from tests.procs import Proc, start_agents, start_world
 from tests.swarm_helpers import Watch
 from world.scenario import parse
 
@@ -61,17 +61,14 @@ GARBAGE = b"\xc1 not a message"
 @pytest.mark.integration
 def test_recorder_writes_the_swarm_as_on_the_wire_and_finalises_on_sigint(
         tmp_path: Path) -> None:
-    ep = endpoint(free_port())
     out = tmp_path / "run.mcap"
-    with Proc(["world", "fig5", "--n", "3", "--swarm", "rec", "--listen", ep,
-               "--status-every", "0"]) as world:
-        world.wait_for(r"READY world")
+    world, ep = start_world("fig5", "rec", n=3)
+    with world:
         recorder = Proc(["record", "--out", str(out), "--swarm", "rec", "--connect", ep])
         agents: list[Proc] = []
         try:
             recorder.wait_for(r"READY record out=")
-            agents = [Proc(["agent", "--id", str(i), "--swarm", "rec", "--connect", ep])
-                      for i in range(3)]
+            agents = start_agents("rec", range(3), ep)
             with Watch("client", ep) as watch:
                 watch.follow("tfa/rec")
                 for a in agents:
@@ -132,10 +129,8 @@ def test_recorder_writes_the_swarm_as_on_the_wire_and_finalises_on_sigint(
 def test_a_full_disk_is_reported_not_hidden() -> None:
     """``/dev/full`` fails every write with ENOSPC: the recorder must say so and exit non-zero,
     naming the problem once (not once per message) and how to save what the file holds."""
-    ep = endpoint(free_port())
-    with Proc(["world", "fig5", "--n", "2", "--swarm", "full", "--listen", ep,
-               "--status-every", "0"]) as world:
-        world.wait_for(r"READY world")
+    world, ep = start_world("fig5", "full", n=2)
+    with world:
         with Proc(["record", "--out", "/dev/full", "--swarm", "full", "--connect", ep]) as rec:
             rec.wait_for(r"READY record out=/dev/full")
             with Watch("client", ep) as watch:  # enough states to fill a chunk or more

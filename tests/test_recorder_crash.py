@@ -6,25 +6,22 @@ import signal
 from pathlib import Path
 
 import pytest
-from procs import Proc, endpoint, free_port
-from swarm_helpers import Watch
 
 from deploy.cli import main
 from deploy.recording.mcap_io import iter_messages, read_metadata
 from protocol.messages import WorldState
+from tests.procs import Proc, start_agents, start_world
+from tests.swarm_helpers import Watch
 
 
 @pytest.mark.integration
 def test_sigkilled_tfa_record_loses_at_most_one_second(tmp_path: Path) -> None:
-    ep = endpoint(free_port())
     crash, fixed = tmp_path / "crash.mcap", tmp_path / "fixed.mcap"
-    world = Proc(["world", "fig5", "--swarm", "rk", "--listen", ep, "--status-every", "0"])
+    world, ep = start_world("fig5", "rk")
     agents: list[Proc] = []
     recorder = None
     try:
-        world.wait_for(r"READY world")
-        agents = [Proc(["agent", "--id", str(i), "--swarm", "rk", "--connect", ep])
-                  for i in range(3)]
+        agents = start_agents("rk", range(3), ep)
         for i, agent in enumerate(agents):
             agent.wait_for(rf"READY agent id={i}")
         recorder = Proc(["record", "--out", str(crash), "--swarm", "rk", "--connect", ep])

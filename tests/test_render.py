@@ -101,7 +101,7 @@ def test_robots_are_drawn_where_they_are(tmp_path: Path) -> None:
         _overlay, rgba = r.frame(k)
         for j in range(9):  # alive robots: filled with the robot colour at their position
             assert near(rgba, track.pos[k, j]) < 30, (k, j)
-        assert near(rgba, np.asarray(scen.obstacles[0].center)) > 100  # no robot there
+        assert near(rgba, scen.geometry().obstacles[0, :2]) > 100  # no robot there
     w, h = r.size_px
     assert w % 2 == 0 and h % 2 == 0
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.procs import Proc, endpoint, free_port
+from tests.procs import Proc, endpoint, free_port, start_agents
 from tests.swarm_helpers import Watch
 
 N = 5
@@ -85,9 +85,8 @@ def test_flock_through_bridge_reaches_target_without_penetration(tmp_path: Path)
         sim.wait_for(r"^READY ros2_sim n=5")
         bridge.wait_for(r"^READY bridge swarm=flock n=5 domain=0")
         watch = stack.enter_context(Watch("client", ep)).follow("tfa/flock")
-        agents = [stack.enter_context(Proc(["agent", "--id", str(i), "--swarm", "flock",
-                                            "--seed", "3", "--connect", ep]))
-                  for i in range(N)]
+        agents = [stack.enter_context(a)
+                  for a in start_agents("flock", range(N), ep, "--seed", "3")]
         for i, agent in enumerate(agents):
             agent.wait_for(rf"^READY agent id={i}")
 

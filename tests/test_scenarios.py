@@ -74,18 +74,19 @@ def test_small_swarms_aggregate_into_one(name: str) -> None:
 def test_flocking_reaches_the_target_without_touching_obstacles(name: str, seed: int) -> None:
     scen = load(name)
     run = simulate(scen, seed)
-    target = np.array(scen.target.position)
+    geometry = scen.geometry()
+    target, reach = geometry.target, geometry.reach_radius
     centroid = run.positions.mean(axis=1)
     gap = np.hypot(*(centroid - target).T)
-    assert gap[-1] <= scen.target.reach_radius, f"centroid ends {gap[-1]:.1f} from the target"
-    assert gap[0] > 3 * scen.target.reach_radius  # it started far away: the trip is real
+    assert gap[-1] <= reach, f"centroid ends {gap[-1]:.1f} from the target"
+    assert gap[0] > 3 * reach  # it started far away: the trip is real
     lead = np.hypot(*(run.positions[-1] - target).T).min()
     assert lead < scen.swarm.d_u  # the first robot in arrives at the target itself
-    for ob in scen.obstacles:
-        dist = np.hypot(run.positions[..., 0] - ob.center[0], run.positions[..., 1] - ob.center[1])
-        assert dist.min() > ob.radius, f"a robot entered the disc at {ob.center}"
+    for cx, cy, radius in geometry.obstacles.tolist():
+        dist = np.hypot(run.positions[..., 0] - cx, run.positions[..., 1] - cy)
+        assert dist.min() > radius, f"a robot entered the disc at ({cx}, {cy})"
         # Nobody is left pinned against a disc: the settled swarm is clear of every margin.
-        assert dist[-1].min() > ob.radius + scen.control.margin
+        assert dist[-1].min() > radius + scen.control.margin
 
 
 @pytest.mark.parametrize(("edit", "needle"), [

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import time
 from pathlib import Path
 
 import pytest
@@ -22,9 +21,10 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 from deploy.security.acl import acl_config
 from deploy.security.certs import issue, make_ca
 from deploy.zenoh.config import session_config
-from protocol import Keys, SenseReply, SenseRequest
+from protocol import Keys, SenseReply
 from protocol.errors import ConfigError
 from tests.procs import Proc, free_port
+from tests.swarm_helpers import sense_replies
 
 SWARM = "tls"
 KEYS = Keys(SWARM)
@@ -77,12 +77,6 @@ def _client(ep: str, certs: Path | None, name: str = "robot-0") -> zenoh.Session
     return zenoh.open(session_config("client", connect=[ep]))  # no TLS settings at all
 
 
-def _sense(session: zenoh.Session, rid: int) -> list[bytes]:
-    request = SenseRequest(id=rid, seq=1, t=time.monotonic()).encode()
-    return [r.ok.payload.to_bytes() for r in session.get(KEYS.sense(rid), payload=request,
-                                                         timeout=3.0) if r.ok is not None]
-
-
 @pytest.mark.integration
 def test_mutual_tls_admits_only_the_swarms_certificates(tmp_path: Path) -> None:
     certs, foreign, elsewhere = tmp_path / "certs", tmp_path / "foreign", tmp_path / "elsewhere"
@@ -106,9 +100,10 @@ def test_mutual_tls_admits_only_the_swarms_certificates(tmp_path: Path) -> None:
                    "--user", "world", "--status-every", "0"]) as world:
             world.wait_for(r"^READY world", 60)
             with _client(ep, certs) as robot0:
-                replies = _sense(robot0, 0)
+                replies = sense_replies(robot0, KEYS, 0)
                 assert len(replies) == 1 and SenseReply.decode(replies[0]).id == 0
-                assert _sense(robot0, 1) == []  # its CN is robot-0: robot 1's key is denied
+                # Its CN is robot-0: robot 1's key is denied.
+                assert sense_replies(robot0, KEYS, 1) == []
             for certs_of in (foreign, None):  # a foreign CA's certificate, or none at all
                 with pytest.raises(zenoh.ZError):
                     _client(ep, certs_of)

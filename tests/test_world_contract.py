@@ -18,7 +18,7 @@ import pytest
 from deploy.zenoh.config import session_config
 from protocol import Command, ProtocolError, SenseReply, SenseRequest, WorldInfo, WorldState
 from tests import world_contract as contract
-from tests.procs import Proc, endpoint, free_port
+from tests.procs import start_world
 from world.batch import BatchSim
 from world.scenario import Scenario, parse
 
@@ -66,11 +66,11 @@ class BatchPort:
     def __init__(self, scenario: Scenario, seed: int) -> None:
         self.sim = BatchSim(scenario, seed)
         self.cmd = np.zeros((self.sim.n, 2))
-        obstacles = np.array([(*o.center, o.radius) for o in scenario.obstacles]).reshape(-1, 3)
-        target = None if scenario.target is None else tuple(scenario.target.position)
+        geometry = scenario.geometry()
+        target = None if geometry.target is None else tuple(geometry.target.tolist())
         self._info = WorldInfo(swarm="batch", scenario=scenario.to_toml(), sr=self.sim.sr,
                                tick=self.sim.dt, speed_limit=self.sim.v_max,
-                               ids=tuple(range(self.sim.n)), obstacles=obstacles,
+                               ids=tuple(range(self.sim.n)), obstacles=geometry.obstacles,
                                target=target)
 
     def info(self) -> WorldInfo:
@@ -100,10 +100,8 @@ def scenario_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def zenoh_port(scenario_file: Path) -> Iterator[contract.ZenohPort]:
-    ep = endpoint(free_port())
-    with Proc(["world", str(scenario_file), "--swarm", "contract", "--listen", ep,
-               "--status-every", "0"]) as world:
-        world.wait_for(r"^READY world swarm=contract n=8 ")
+    world, ep = start_world(scenario_file, "contract", ready=r"^READY world swarm=contract n=8 ")
+    with world:
         with contract.ZenohPort(session_config("client", connect=[ep]), "contract") as port:
             yield port
         code = world.stop()

@@ -21,7 +21,7 @@ import pytest
 
 from deploy.zenoh.config import session_config
 from protocol import Command, Keys, ProtocolError, SenseExchange, SenseRequest, WorldState
-from tests.procs import Proc, endpoint, free_port
+from tests.procs import Proc, endpoint, free_port, start_world
 from tests.world_contract import ZenohPort, row_of
 from world.batch import BatchSim
 from world.counters import decode_stats
@@ -69,15 +69,14 @@ with zenoh.open(session_config("client", connect=[ep])) as s:
 """
 
 
-def start_world(tmp: Path, dead_body: str = "stay", extra: tuple[str, ...] = ()) -> tuple[Proc,
-                                                                                          str]:
+def service_world(tmp: Path, dead_body: str = "stay", extra: tuple[str, ...] = ()
+                  ) -> tuple[Proc, str]:
+    """A ready ``tfa world`` of ``SCENARIO`` (written to ``tmp``) on a fresh endpoint."""
     path = tmp / f"service-{dead_body}.toml"
     path.write_text(SCENARIO.format(dead_body=dead_body), encoding="utf-8")
     ep = endpoint(free_port())
-    world = Proc(["world", str(path), "--swarm", SWARM, "--listen", ep, "--status-every", "0",
-                  *extra])
-    world.wait_for(r"^READY world swarm=svc n=\d+ listen=" + ep)
-    return world, ep
+    return start_world(path, SWARM, *extra, ep=ep,
+                       ready=r"^READY world swarm=svc n=\d+ listen=" + ep)
 
 
 def wait_state(port: ZenohPort, pred: Callable[[WorldState], bool], what: str,
@@ -103,7 +102,7 @@ def final_stats(world: Proc) -> dict:
 
 @pytest.fixture(scope="module")
 def world(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Proc, str]]:
-    proc, ep = start_world(tmp_path_factory.mktemp("world"))
+    proc, ep = service_world(tmp_path_factory.mktemp("world"))
     with proc:
         yield proc, ep
 
@@ -264,7 +263,7 @@ def test_real_agent_is_tracked_and_its_body_stops_when_killed(world: tuple[Proc,
 
 
 def test_remove_mode_seed_n_flags_and_sigterm(tmp_path: Path) -> None:
-    proc, ep = start_world(tmp_path, "remove", ("--n", "5", "--seed", "3"))
+    proc, ep = service_world(tmp_path, "remove", ("--n", "5", "--seed", "3"))
     with proc, ZenohPort(session_config("client", connect=[ep]), SWARM, timeout=5) as port:
         first = port.advance(0.0)
         scen = parse(SCENARIO.format(dead_body="remove"), overrides=["scenario.n=5"])
@@ -286,7 +285,7 @@ def test_remove_mode_seed_n_flags_and_sigterm(tmp_path: Path) -> None:
 def test_snapshot_resumes_bodies(tmp_path: Path) -> None:
     """A snapshot taken after a body moved restarts a world with every body where it was."""
     snap = tmp_path / "snap.toml"
-    proc, ep = start_world(tmp_path, "stay", ("--snapshot", str(snap), "--snapshot-every",
+    proc, ep = service_world(tmp_path, "stay", ("--snapshot", str(snap), "--snapshot-every",
                                               "0.1"))
     with proc, ZenohPort(session_config("client", connect=[ep]), SWARM, timeout=5) as port:
         port.command(Command(id=2, seq=1, t=0.0, vel=(0.0, -1.0)))
@@ -299,10 +298,8 @@ def test_snapshot_resumes_bodies(tmp_path: Path) -> None:
     resumed_from = parse(snap.read_text(encoding="utf-8"), str(snap))
     assert resumed_from.swarm.start == "positions"
     np.testing.assert_array_equal(np.array(resumed_from.swarm.positions), still.pos)
-    ep2 = endpoint(free_port())
-    with Proc(["world", str(snap), "--swarm", SWARM, "--listen", ep2, "--status-every",
-               "0"]) as again:
-        again.wait_for("^READY world")
+    again, ep2 = start_world(snap, SWARM)
+    with again:
         with ZenohPort(session_config("client", connect=[ep2]), SWARM) as port2:
             np.testing.assert_array_equal(port2.advance(0.0).pos, still.pos)
         assert again.stop() == 0

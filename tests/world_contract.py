@@ -109,11 +109,11 @@ def check_info_describes_world(port: WorldPort) -> None:
     assert info.ids == tuple(range(scen.n)), f"ids {info.ids[:5]}... for n={scen.n}"
     assert info.sr == scen.swarm.sr and info.tick == scen.scenario.dt
     assert info.speed_limit == scen.control.v_max
-    expect = np.array([(*o.center, o.radius) for o in scen.obstacles]).reshape(-1, 3)
-    np.testing.assert_array_equal(info.obstacles, expect)
-    assert (info.target is None) == (scen.target is None)
+    geometry = scen.geometry()
+    np.testing.assert_array_equal(info.obstacles, geometry.obstacles)
+    assert (info.target is None) == (geometry.target is None)
     if info.target is not None:
-        assert info.target == tuple(scen.target.position)
+        assert info.target == tuple(geometry.target.tolist())
 
 
 def check_state_lists_every_robot(port: WorldPort) -> None:

@@ -16,15 +16,13 @@ import numpy as np
 
 from deploy.zenoh.config import session_config
 from protocol import SenseRequest
-from tests.procs import Proc, endpoint, free_port
+from tests.procs import start_world
 from tests.world_contract import ZenohPort
 
 
 def probe(n: int, queries: int) -> dict[str, float]:
-    ep = endpoint(free_port())
-    with Proc(["world", "flock20", "--n", str(n), "--swarm", "probe", "--listen", ep,
-               "--status-every", "0"]) as world:
-        world.wait_for("^READY world")
+    world, ep = start_world("flock20", "probe", n=n)
+    with world:
         with ZenohPort(session_config("client", connect=[ep]), "probe") as port:
             port.advance(0.0)
             for i in range(50):  # warm-up
