@@ -67,11 +67,30 @@ def select_pairs(points: ArrayLike, valid: ArrayLike) -> tuple[NDArray[np.intp],
         ``(i1, i2)``, each of shape ``(...)``: indices along the K axis, -1 where a robot has
         fewer than one (i1) or two (i2) valid candidates.
     """
+    i1, i2, _, _ = pair_costs(points, valid)
+    return i1, i2
+
+
+def pair_costs(points: ArrayLike, valid: ArrayLike
+               ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64],
+                          NDArray[np.float64]]:
+    """``select_pairs`` with the costs it minimised, for callers that certify a selection.
+
+    Args:
+        points: Shape ``(..., K, 2)``, candidate positions in each robot's frame, units.
+        valid: Shape ``(..., K)``, bool.
+
+    Returns:
+        ``(i1, i2, dist, total)``: the selection as in ``select_pairs``; ``dist`` (..., K) each
+        candidate's distance (inf where not valid), the cost of s1; ``total`` (..., K) each
+        candidate's path |p_j| + |p_j − p_s1| (inf where not valid and at s1), the cost of s2.
+    """
     pts = np.asarray(points, dtype=np.float64)
     ok = np.asarray(valid, dtype=bool)
     if pts.shape[-2] == 0:
         none = np.full(pts.shape[:-2], -1, dtype=np.intp)
-        return none, none.copy()
+        empty = np.zeros(pts.shape[:-1])
+        return none, none.copy(), empty, empty.copy()
     dist = np.where(ok, norm(pts), np.inf)
     i1 = np.argmin(dist, axis=-1)
     s1 = np.take_along_axis(pts, i1[..., None, None], axis=-2)
@@ -83,7 +102,7 @@ def select_pairs(points: ArrayLike, valid: ArrayLike) -> tuple[NDArray[np.intp],
     count = ok.sum(axis=-1)
     i1 = np.where(count >= 1, i1, -1)
     i2 = np.where(count >= 2, i2, -1)
-    return i1, i2
+    return i1, i2, dist, total
 
 
 def pair_total(points: ArrayLike, i1: ArrayLike, i2: ArrayLike) -> NDArray[np.float64]:

@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from agents.controller import Decision, half_disc
+from agents.neighbours import pair_costs
 from world.sensing import candidates
 
 #: Relative slack for ties and certificates: far above rounding (1e-16), far below geometry.
@@ -223,19 +224,11 @@ class NeighbourCache:
         found = candidates(pos, rows, cand, self.sr)
         ok = found.valid if ahead is None else half_disc(found.rel, found.valid, ahead[rows])
         rx, ry = found.rel[..., 0], found.rel[..., 1]
-        d = np.where(ok, found.dist, np.inf)                         # inf where not a candidate
+        # The law's own pair rule and its costs (d: inf where not a candidate; tot: the path).
+        j1, j2, d, tot = pair_costs(found.rel, ok)
+        j1, j2 = np.maximum(j1, 0), np.maximum(j2, 0)                # -1 lanes are masked below
         line = np.arange(r)
-        j1 = np.argmin(d, axis=1)
         d1 = d[line, j1]
-        tot = rx - rx[line, j1][:, None]
-        tot *= tot
-        ey = ry - ry[line, j1][:, None]
-        ey *= ey
-        tot += ey
-        np.sqrt(tot, out=tot)
-        tot += d                                                     # |p_j| + |p_j - p_s1|
-        tot[line, j1] = np.inf
-        j2 = np.argmin(tot, axis=1)
         t2 = tot[line, j2]
         count = ok.sum(axis=1)
         tie = (count >= 1) & ((d <= d1[:, None] * (1.0 + EPS)).sum(axis=1) > 1)
