@@ -7,9 +7,13 @@ Rules:
 2. The law is ``agents.controller.decide_batch`` with ``scenario.params()`` (period = dt), the
    very code the agent processes run; candidates come from ``world.neighbour_search`` (exact,
    SR-limited), obstacles and target from ``world.sensing``, so a robot here senses what the
-   world service would tell it.
+   world service would tell it. With a ``[sensor]`` model, each robot senses through the
+   world's own path instead (``world.sensed``: ``sense_one``, ``SensorModel.apply``, ``decide``),
+   drawing from the world's sensor stream for the seed. ``batch.timing = "processes"`` runs
+   ``world.twin.TwinSim`` instead: each robot on its agent's clock.
 3. Every random draw (start box, which robots re-decide under ``batch.update_fraction``) comes
-   from ``np.random.default_rng(seed)``: same scenario and seed, same run, bit for bit. It reads
+   from ``np.random.default_rng(seed)`` (sensor noise from ``world.sensed.sensor_rng(seed)``):
+   same scenario and seed, same run, bit for bit. It reads
    no clock (except the benchmark timer the caller may hand in) and does no I/O but the optional
    progress bar of ``simulate``.
 4. It does not know Zenoh, MCAP or the command line.
@@ -17,6 +21,7 @@ Rules:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,7 +35,9 @@ from protocol.errors import ConfigError, SimulationError
 from protocol.messages import SenseReply, WorldState
 from world.neighbour_search import NeighbourCache, SearchStats
 from world.physics import advance, clamp_speed
+from world.sensed import sensed_velocities, sensor_rng
 from world.sensing import SpatialIndex, obstacle_points, sense_one
+from world.sensor_model import SensorModel
 
 if TYPE_CHECKING:
     from world.scenario import Scenario
@@ -105,6 +112,9 @@ class BatchSim:
         self.clock: Callable[[], float] | None = None
         self._cache: NeighbourCache | None = None
         self._index: tuple[NDArray[np.float64], SpatialIndex] | None = None
+        #: The ``[sensor]`` model and its generator: the Zenoh world's stream for this seed.
+        self.sensor = SensorModel(**dataclasses.asdict(scenario.sensor))
+        self.sensor_rng = sensor_rng(self.seed)
 
     @property
     def n(self) -> int:
@@ -158,6 +168,15 @@ class BatchSim:
         self.last_stats = stats
         return out
 
+    def _law(self, rows: NDArray[np.intp]) -> NDArray[np.float64]:
+        """Commands of ``rows``, shape ``(r, 2)``: with a ``[sensor]`` model, robot by robot
+        through the world's sense path (``world.sensed``), else vectorised and exact."""
+        if self.sensor.ideal:
+            return self._decide_rows(rows)[0].velocity
+        index = SpatialIndex(self.positions.copy())
+        return sensed_velocities(index, rows, self.sr, self.obstacles, self.target, self.sensor,
+                                 self.sensor_rng, [self.params] * len(rows))
+
     def decide_all(self) -> Decision:
         """The TFA law for every robot now, with exact SR-limited neighbour selection.
 
@@ -198,7 +217,7 @@ class BatchSim:
                 rows = np.arange(n)
             vel = self.velocities.copy()
             if rows.size:
-                vel[rows] = self._decide_rows(rows)[0].velocity
+                vel[rows] = self._law(rows)
         new = advance(self.positions, vel, self.dt)
         if not np.isfinite(new).all():
             bad = int(np.flatnonzero(~np.isfinite(new).all(axis=1))[0])
@@ -261,11 +280,19 @@ def simulate(scenario: Scenario, seed: int, *, n: int | None = None,
 
     Returns:
         The ``Run``.
+
+    Raises:
+        ConfigError: a bad argument, or a scenario key the batch simulator cannot apply
+            (``world.runners``).
     """
+    from world.runners import check_runner
+    from world.twin import make_sim
+
+    check_runner(scenario, "batch")
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
         raise ConfigError(f"record_every must be an integer >= 1, got {record_every!r}")
     ticks = tick_count(scenario, duration)
-    sim = BatchSim(scenario, seed, n)
+    sim = make_sim(scenario, seed, n)
     times: list[float] = []
     pos: list[NDArray[np.float64]] = []
     vel: list[NDArray[np.float64]] = []

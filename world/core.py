@@ -39,6 +39,7 @@ from protocol.messages import (
 )
 from world import physics
 from world.batch import BatchSim
+from world.runners import check_runner
 from world.scenario import Scenario
 from world.sensing import SpatialIndex, sense_one
 from world.sensor_model import SensorModel
@@ -81,9 +82,13 @@ class WorldCore:
         scenario: The validated scenario (its ``scenario.n`` is the number of robots).
         swarm: The swarm name.
         seed: Seed of the start positions and of the sensor model.
+
+    Raises:
+        ConfigError: a scenario key the world cannot apply (``world.runners``).
     """
 
     def __init__(self, scenario: Scenario, swarm: str, seed: int) -> None:
+        check_runner(scenario, "world")
         self.scenario = scenario
         self.keys = Keys(swarm)
         self.seed = seed

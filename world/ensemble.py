@@ -8,7 +8,8 @@ Rules:
    come from ``BatchSim``.
 2. It must equal ``world.batch.simulate`` for each seed, bit for bit. ``simulate_many`` checks
    that on its first seed every time and falls back to the loop of ``simulate`` on a mismatch
-   (and when ``batch.update_fraction`` < 1, whose per-robot draws it does not reproduce).
+   (and when ``batch.update_fraction`` < 1, a ``[sensor]`` model or ``batch.timing =
+   "processes"``, whose per-robot draws and clocks it does not reproduce).
 3. No I/O, no clock; all randomness is ``BatchSim``'s seeded generator.
 4. Candidates are all pairs, O(S·n²) memory and time per tick: meant for the paper's small
    swarms (n up to ~100) over many seeds, not for one huge swarm (use ``world.batch``).
@@ -16,6 +17,7 @@ Rules:
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -25,8 +27,10 @@ from numpy.typing import NDArray
 from agents.controller import decide_batch
 from protocol.errors import ConfigError, SimulationError
 from world.batch import BatchSim, simulate, tick_count
+from world.runners import check_runner
 from world.scenario import Scenario
 from world.sensing import candidates, obstacle_points
+from world.sensor_model import SensorModel
 
 
 def ensemble_runs(scenario: Scenario, seeds: Sequence[int], n: int | None,
@@ -102,11 +106,13 @@ def simulate_many(scenario: Scenario, seeds: Sequence[int], *, n: int | None = N
     """
     if not seeds:
         raise ConfigError("simulate_many needs at least one seed")
-    if scenario.batch.update_fraction >= 1.0:
+    check_runner(scenario, "batch")
+    vectorised = (scenario.batch.update_fraction >= 1.0 and scenario.batch.timing == "sync"
+                  and SensorModel(**dataclasses.asdict(scenario.sensor)).ideal)
+    if vectorised:
         times, pos = ensemble_runs(scenario, seeds, n, duration)
         ref = simulate(scenario, int(seeds[0]), n=n, duration=duration)
         if np.array_equal(ref.times, times) and np.array_equal(ref.positions, pos[0]):
             return Ensemble(times, pos, looped=False)
     runs = [simulate(scenario, int(s), n=n, duration=duration) for s in seeds]
-    return Ensemble(runs[0].times, np.stack([r.positions for r in runs]),
-                    looped=scenario.batch.update_fraction >= 1.0)
+    return Ensemble(runs[0].times, np.stack([r.positions for r in runs]), looped=vectorised)

@@ -19,6 +19,7 @@ import numpy as np
 from deploy.cli_args import add_overrides_argument
 from deploy.view.live import add_live_argument
 from protocol.errors import ConfigError
+from world.runners import check_runner
 from world.scenario import load
 
 HELP = "run a scenario in the vectorised batch simulator and record it to MCAP"
@@ -59,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     if args.record_every < 1:
         raise ConfigError(f"--record-every must be >= 1, got {args.record_every}")
     scen = load(args.scenario, _overrides(args))
+    check_runner(scen, "batch")  # before the file is created
     seed = int(scen.scenario.seed if args.seed is None else args.seed)
     if not 0 <= seed < 2**63:
         raise ConfigError(f"--seed must be a non-negative integer, got {seed}")

@@ -50,6 +50,7 @@ from deploy.security.credentials import Credentials
 from deploy.security.credentials import endpoint as profile_endpoint
 from protocol.errors import LaunchError, TfaError
 from protocol.keys import Keys
+from world.runners import check_runner
 from world.scenario import Scenario, load
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -132,6 +133,7 @@ class Launcher:
         if spec.seed is not None:
             overrides.append(f"scenario.seed={spec.seed}")
         self.scenario: Scenario = load(spec.scenario, overrides)
+        check_runner(self.scenario, "world")  # before anything starts
         self.n = self.scenario.n
         self.seed = int(self.scenario.scenario.seed)
         self.creds = Credentials(spec.profile, self.n, spec.secrets, spec.certs)

@@ -132,6 +132,10 @@ class BatchSection:
     """``[batch]``: the batch simulator's own settings."""
 
     update_fraction: float = key(_number(0.0, 1.0, open_lo=True), 1.0)
+    #: ``"sync"``: every robot decides every tick; ``"processes"``: each robot on its agent's
+    #: seeded clock ([runtime]), with zero-order hold and the watchdog (``world.twin``).
+    timing: str = key(_choice(("sync", "processes")), "sync")
+    delay: float = key(_number(0.0, 10.0), 0.0)  # s, sense-to-command (timing = "processes")
 
 
 @dataclass(frozen=True, kw_only=True)
