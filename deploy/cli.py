@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "sim": "run a scenario in the vectorised batch simulator and record it to MCAP",
     "report": "print the metrics of a recording and draw its trajectories",
     "reproduce": "run the paper's experiments: a PNG per figure and a table of checks",
+    "sweep": "run the batch simulator over a grid of scenario values times seeds, in parallel",
     "bench": "benchmarks: 'tfa bench sim' (batch simulator), 'tfa bench spawn' (processes)",
     "world": "run the world service (ground truth, sensing, physics) over Zenoh",
     "agent": "run one robot as its own process: sense, decide (TFA), command",
