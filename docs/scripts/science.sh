@@ -1,6 +1,7 @@
 #!/bin/bash
 # The sweeps behind docs/science.md: 100 seeds per setting, 40 s runs, metrics' curves every
 # 5 ticks (0.5 s). Resumable: rerun to finish a killed sweep. OUT defaults to sweeps/.
+# On the 2-core test machine, shared, it took about an hour.
 set -e
 OUT=${OUT:-sweeps}
 TFA=${TFA:-tfa}
@@ -13,10 +14,10 @@ for f in fig5 fig6; do
 done
 # 2. Swarm size n (fig6: SR = 20, d_u = 3, start box 15 x 15, so density grows with n).
 $TFA sweep fig6 $S --grid scenario.n=3,5,10,20,50,100 --grid "$SPEED" --out $OUT/n
-# 3. d_u / SR (n = 10, SR = 20).
-$TFA sweep fig6 $S --grid swarm.d_u=1,2,3,5,8,10 --grid "$SPEED" --out $OUT/du
-# 4. Density: n = 20 in start boxes of 8, 15, 30 and 45 units a side.
+# 3. d_u / SR (n = 10, SR = 20; d_u = 3 is in sweep 2).
+$TFA sweep fig6 $S --grid swarm.d_u=1.5,5,8 --grid "$SPEED" --out $OUT/du
+# 4. Density: n = 20 in start boxes of 8, 30 and 45 units a side (15 is in sweep 2).
 $TFA sweep fig6 $S --set scenario.n=20 \
-  --grid "swarm.box_size=[8.0, 8.0],[15.0, 15.0],[30.0, 30.0],[45.0, 45.0]" --out $OUT/density
-# 5. Sensor noise: sigma = 0, 1, 5 and 10% of d_u = 3 (n = 10).
-$TFA sweep fig6 $S --grid sensor.noise_std=0.0,0.03,0.15,0.3 --grid "$SPEED" --out $OUT/noise
+  --grid "swarm.box_size=[8.0, 8.0],[30.0, 30.0],[45.0, 45.0]" --out $OUT/density
+# 5. Sensor noise: sigma = 1, 5 and 10% of d_u = 3 (n = 10; sigma = 0 is in sweep 2).
+$TFA sweep fig6 $S --grid sensor.noise_std=0.03,0.15,0.3 --grid "$SPEED" --out $OUT/noise
