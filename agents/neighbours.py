@@ -15,7 +15,8 @@ Two forms:
   least |p_j|, a candidate farther than the best total so far cannot win.
 * ``select_pairs(points, valid)``: a batch over padded candidate sets, shape ``(..., K, 2)``,
   exact for the candidates it is given. Callers that cut candidates (e.g. the K nearest) must
-  check ``prune_certified`` to know that no robot outside the cut could have won.
+  check ``prune_certified`` on the best path (``pair_costs``) to know that no robot outside the
+  cut could have won.
 """
 
 from __future__ import annotations
@@ -105,24 +106,8 @@ def pair_costs(points: ArrayLike, valid: ArrayLike
     return i1, i2, dist, total
 
 
-def pair_total(points: ArrayLike, i1: ArrayLike, i2: ArrayLike) -> NDArray[np.float64]:
-    """Path length |p_s2| + |p_s2 − p_s1| of a selection, shape ``(...)``; inf where i2 < 0.
-
-    Args:
-        points: Shape ``(..., K, 2)``.
-        i1: Shape ``(...)``, index of s1 (-1 for none).
-        i2: Shape ``(...)``, index of s2 (-1 for none).
-    """
-    pts = np.asarray(points, dtype=np.float64)
-    i1 = np.asarray(i1)
-    i2 = np.asarray(i2)
-    s1 = np.take_along_axis(pts, np.maximum(i1, 0)[..., None, None], axis=-2)[..., 0, :]
-    s2 = np.take_along_axis(pts, np.maximum(i2, 0)[..., None, None], axis=-2)[..., 0, :]
-    total = norm(s2) + norm(s2 - s1)
-    return np.where(i2 >= 0, total, np.inf)
-
-
-def prune_certified(total: ArrayLike, cut_radius: ArrayLike) -> NDArray[np.bool_]:
+def prune_certified(total: ArrayLike, cut_radius: ArrayLike,
+                    slack: float = 0.0) -> NDArray[np.bool_]:
     """Whether a selection made among the candidates within ``cut_radius`` is exact.
 
     Any robot outside the cut is farther than ``cut_radius``, so its path length exceeds it;
@@ -132,11 +117,14 @@ def prune_certified(total: ArrayLike, cut_radius: ArrayLike) -> NDArray[np.bool_
     Args:
         total: Shape ``(...)``, best path length found among the candidates (inf if none).
         cut_radius: Shape ``(...)``, distance of the nearest robot left out of the candidates
-            (inf when none was left out).
+            (inf when none was left out), or a lower bound of it.
+        slack: Relative margin the total must stay below the cut by (for callers whose
+            distances carry rounding, e.g. a cut bounded from positions that have moved).
 
     Returns:
         Shape ``(...)``, bool.
     """
     total = np.asarray(total, dtype=np.float64)
     cut = np.asarray(cut_radius, dtype=np.float64)
-    return np.isinf(cut) | (total < cut)
+    certified: NDArray[np.bool_] = np.isinf(cut) | (total < cut * (1.0 - slack))
+    return certified

@@ -9,7 +9,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from agents.neighbours import pair_total, prune_certified, select_pair, select_pairs
+from agents.neighbours import pair_costs, prune_certified, select_pair, select_pairs
+
+
+def best_path(points: np.ndarray) -> float:
+    """The law's best path |p_s2| + |p_s2 - p_s1| over one candidate set (inf without s2)."""
+    _, i2, _, total = pair_costs(points[None], np.ones((1, len(points)), bool))
+    return float(total[0, i2[0]]) if i2[0] >= 0 else float("inf")
 
 # Integer-valued coordinates produce many exact ties, which is where tie-breaking can differ.
 grid_points = arrays(np.float64, st.tuples(st.integers(0, 12), st.just(2)),
@@ -79,8 +85,7 @@ def test_certified_cut_is_exact(points, k):
     cut = np.sort(order[:k])
     cut_radius = dist[order[k]] if len(points) > k else np.inf
     i1, i2 = select_pairs(points[cut][None], np.ones((1, len(cut)), bool))
-    total = pair_total(points[cut][None], i1, i2)[0]
-    if prune_certified(total, cut_radius):
+    if prune_certified(best_path(points[cut]), cut_radius):
         full = brute_force(points)
         assert (int(cut[i1[0]]), int(cut[i2[0]])) == full
 
@@ -98,9 +103,9 @@ def test_true_s2_beyond_the_nearest_few():
     dist = np.hypot(points[:, 0], points[:, 1])
     order = np.argsort(dist, kind="stable")
     cut = order[:4]
-    c1, c2 = select_pairs(points[cut][None], np.ones((1, 4), bool))
+    _, c2 = select_pairs(points[cut][None], np.ones((1, 4), bool))
     assert int(cut[c2[0]]) != 6
-    assert not prune_certified(pair_total(points[cut][None], c1, c2)[0], dist[order[4]])
+    assert not prune_certified(best_path(points[cut]), dist[order[4]])
 
 
 def test_fewer_than_two():

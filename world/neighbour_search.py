@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from agents.controller import Decision, half_disc
-from agents.neighbours import pair_costs
+from agents.neighbours import pair_costs, prune_certified
 from world.sensing import candidates
 
 #: Relative slack for ties and certificates: far above rounding (1e-16), far below geometry.
@@ -235,7 +235,7 @@ class NeighbourCache:
         tie |= (count >= 2) & ((tot <= t2[:, None] * (1.0 + EPS)).sum(axis=1) > 1)
         cut = self._cuts[level][rows] - disp[rows] - dmax
         best = np.where(count >= 2, t2, np.inf)
-        good = ((cut > self.sr * (1.0 + EPS)) | (best < cut * (1.0 - EPS))) & ~tie
+        good = ((cut > self.sr * (1.0 + EPS)) | prune_certified(best, cut, EPS)) & ~tie
         fast = np.flatnonzero(good)
         a, b = j1[fast], j2[fast]
         pair = np.empty((fast.size, 2, 2))
