@@ -42,7 +42,7 @@ class WorldService:
         scenario: The validated scenario.
         swarm: The swarm name (second chunk of every key).
         seed: Seed of start positions and sensor model.
-        conf: The zenoh session config (``deploy.zenoh_config``).
+        conf: The zenoh session config, built by the command that starts the world.
         status_every: Seconds between status log lines; 0 disables them.
         log: Where log lines go (stderr by default).
         snapshot: A file to write snapshots to (``world.snapshot``), or None.
