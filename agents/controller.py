@@ -24,76 +24,72 @@ The law, per robot (paper sections III–V):
   oscillation; ``proportional``: min(v_max, gain·|p_g|). Both are capped at |p_g|/period so a
   command held for one control period never overshoots p_g.
 * Obstacles: v = v_tfa + v_max · repulsion (Eq. 1–2), then clipped to v_max.
+* Arrival (``arrival``; the paper is silent on coming to rest). ``"paper"``: as above, so a
+  robot whose pair flips between two near-tied neighbours (or whose SA_d flips next to the
+  target, or two robots each flip the other's) steps and steps back the next period, a
+  two-tick back-and-forth at up to full speed that never ends. ``"settle"`` holds a robot
+  still (goal 0; the obstacle term stays) when (a) its p_g lies within ``rest_tolerance``·d_u
+  of it: it has arrived (on the target, or its triangle within that tolerance of E_i); or
+  (b) one period's step would be undone: the law evaluated from where the step would take
+  it, on the same sensed positions, points back (``nominal_batch``). A robot moves again as
+  soon as a neighbour's motion makes its step stick. Memoryless: it reads only what it
+  senses now. The cost: a robot may rest up to one step (v_max·period) or the tolerance off
+  its goal, and the look-ahead assumes the others hold still.
+* Safety (``safety``): ``"off"`` is the paper (points, no robot-robot avoidance);
+  ``"barrier"`` passes the velocity through ``agents.safety.barrier_velocity``, which keeps
+  bodies of ``radius`` apart using the sensed positions only (see ``agents.safety``).
+  ``nominal_batch`` is the law before safety; ``decide_batch`` is the whole law.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.avoidance import repulsion
 from agents.neighbours import select_pairs
-from agents.tfa import IRREGULAR_RULES, IrregularRule, goal_position
+from agents.params import (
+    ARRIVALS,
+    MODES,
+    SPEED_MODELS,
+    VIRTUAL_FACTOR,
+    Arrival,
+    Mode,
+    Params,
+    SpeedModel,
+)
+from agents.safety import barrier_velocity, neighbour_range
+from agents.tfa import goal_position
 from agents.vec import norm, unit
 
-Mode = Literal["aggregate", "flock"]
-SpeedModel = Literal["constant", "proportional"]
-MODES: tuple[str, ...] = ("aggregate", "flock")
-#: Default distance of the flocking virtual point, in units of d_u (module docstring).
-VIRTUAL_FACTOR = 1.9
-SPEED_MODELS: tuple[str, ...] = ("constant", "proportional")
-
-
-@dataclass(frozen=True)
-class Params:
-    """Control parameters of one robot.
-
-    Attributes:
-        d_u: Desired side length of the triangles, units (> 0).
-        mode: ``"aggregate"`` or ``"flock"``.
-        speed_model: ``"constant"`` or ``"proportional"``.
-        v_max: Top (and, for ``constant``, cruise) speed, units/s.
-        gain: Proportional gain k of ``proportional``, 1/s.
-        period: The control period in s: how long a command is held. Caps speed at |p_g|/period.
-        margin: Obstacle safety margin d of Eq. (1), units.
-        virtual_distance: Distance of the virtual s1 in flocking, units; None means
-            ``VIRTUAL_FACTOR`` · d_u (see the module docstring).
-        irregular_rule: Which sides trigger the centroid; see ``agents.tfa``.
-    """
-
-    d_u: float
-    mode: Mode = "aggregate"
-    speed_model: SpeedModel = "constant"
-    v_max: float = 1.0
-    gain: float = 1.0
-    period: float = 0.1
-    margin: float = 3.0
-    virtual_distance: float | None = None
-    irregular_rule: IrregularRule = "any_side"
-
-    def __post_init__(self) -> None:
-        for name in ("d_u", "v_max", "gain", "period", "margin"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        vd = self.virtual_distance
-        if vd is not None and not (np.isfinite(vd) and vd > 0):
-            raise ValueError(f"virtual_distance must be > 0 or None, got {vd!r}")
-        if self.mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
-        if self.speed_model not in SPEED_MODELS:
-            raise ValueError(f"speed_model must be one of {SPEED_MODELS}, got {self.speed_model!r}")
-        if self.irregular_rule not in IRREGULAR_RULES:
-            raise ValueError(f"irregular_rule must be one of {IRREGULAR_RULES}")
-
-    @property
-    def flock_distance(self) -> float:
-        if self.virtual_distance is None:
-            return VIRTUAL_FACTOR * self.d_u
-        return float(self.virtual_distance)
+__all__ = [
+    "ARRIVALS",
+    "MODES",
+    "SPEED_MODELS",
+    "VIRTUAL_FACTOR",
+    "Arrival",
+    "Decision",
+    "Mode",
+    "Observation",
+    "Params",
+    "SpeedModel",
+    "clip_speed",
+    "cruise_speed",
+    "decide",
+    "decide_batch",
+    "flock_direction",
+    "half_disc",
+    "needs_all_neighbours",
+    "nominal_batch",
+    "obstacle_velocity",
+    "safe_velocity",
+    "safety_range",
+]
+#: ``settle`` holds a robot whose look-ahead velocity points back more than this fraction of
+#: its velocity (v'·v < −BACK·|v|²): a step it would undo.
+BACK = 0.5
 
 
 @dataclass(frozen=True)
@@ -208,10 +204,26 @@ def _take(points: NDArray[np.float64], index: NDArray[np.intp]) -> NDArray[np.fl
     return np.take_along_axis(points, np.maximum(index, 0)[:, None, None], axis=1)[:, 0, :]
 
 
-def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
-                 obstacle_valid: ArrayLike, target: ArrayLike | None,
-                 params: Params) -> Decision:
-    """Runs the TFA law for n robots at once.
+def needs_all_neighbours(params: Params) -> bool:
+    """Whether ``nominal_batch`` needs every sensed robot, not just the selected pair.
+
+    With ``arrival = "paper"`` it depends on the neighbours only through the pair, so the
+    batch simulator may hand it just that pair (``world.neighbour_search``); ``settle``'s
+    look-ahead selects again from a shifted position, among everyone sensed.
+    """
+    return params.arrival == "settle"
+
+
+def nominal_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
+                  obstacle_valid: ArrayLike, target: ArrayLike | None,
+                  params: Params) -> Decision:
+    """The law before safety (TFA, arrival, obstacle term, speed clip) for n robots at once.
+
+    ``arrival = "settle"`` (module docstring): the deadband is applied, then the law is
+    evaluated again as if the robot had moved by velocity·period (every sensed point and the
+    target shifted by minus that step, the same robots sensed); a robot whose look-ahead
+    velocity v' points back (v'·v < −``BACK``·|v|²) holds: its goal becomes 0, the obstacle
+    term stays.
 
     Args:
         neighbours: Shape ``(n, K, 2)``, padded sensed robots per robot, each in its own frame.
@@ -224,6 +236,26 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     Returns:
         The ``Decision`` for every robot.
     """
+    dec = _nominal(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params)
+    if params.arrival != "settle":
+        return dec
+    step = dec.velocity * params.period
+    pts = np.asarray(neighbours, dtype=np.float64)
+    obs = np.asarray(obstacles, dtype=np.float64)
+    moved = None if target is None else np.asarray(target, dtype=np.float64) - step
+    then = _nominal(pts - step[:, None, :], neighbour_valid,
+                    obs - step[:, None, :] if obs.size else obs, obstacle_valid, moved, params)
+    back = (then.velocity * dec.velocity).sum(axis=-1) < -BACK * (
+        dec.velocity * dec.velocity).sum(axis=-1)
+    if not back.any():
+        return dec
+    return _nominal(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params, back)
+
+
+def _nominal(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
+             obstacle_valid: ArrayLike, target: ArrayLike | None, params: Params,
+             hold: NDArray[np.bool_] | None = None) -> Decision:
+    """``nominal_batch`` without the look-ahead; robots ``hold`` (shape ``(n,)``) get goal 0."""
     pts = np.asarray(neighbours, dtype=np.float64)
     ok = np.asarray(neighbour_valid, dtype=bool)
     n = pts.shape[0]
@@ -257,6 +289,9 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
         goal = np.where(has_pair[:, None], goal, 0.0)
     i1 = np.where(count >= (1 if flock else 2), i1, -1)
     i2 = np.where(has_pair, i2, -1)
+    if params.arrival == "settle":
+        rest = norm(goal) <= params.rest_tolerance * params.d_u
+        goal = np.where((rest if hold is None else rest | hold)[:, None], 0.0, goal)
 
     gdist = norm(goal)
     speed = np.minimum(cruise_speed(gdist, params), gdist / params.period)
@@ -266,6 +301,63 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
         vel = vel + obstacle_velocity(obs, obstacle_valid, params)
     vel = clip_speed(vel, params.v_max)
     return Decision(velocity=vel, goal=goal, i1=i1.astype(np.intp), i2=i2.astype(np.intp))
+
+
+def safe_velocity(nominal: ArrayLike, neighbours: ArrayLike, neighbour_valid: ArrayLike,
+                  obstacles: ArrayLike, obstacle_valid: ArrayLike,
+                  params: Params) -> NDArray[np.float64]:
+    """The law's safety step: ``nominal`` unchanged when ``safety = "off"``, else certified.
+
+    Args:
+        nominal: Shape ``(n, 2)``, velocity from ``nominal_batch``, units/s.
+        neighbours: Shape ``(n, K, 2)``, sensed robots, robot frame (all within SR, or at
+            least those within ``safety_range(params)``), units.
+        neighbour_valid: Shape ``(n, K)``, bool.
+        obstacles: Shape ``(n, M, 2)``, nearest obstacle points, units.
+        obstacle_valid: Shape ``(n, M)``, bool.
+        params: Gives radius, safety, safety_gain, safety_margin and v_max.
+
+    Returns:
+        Shape ``(n, 2)``, units/s.
+    """
+    vel = np.asarray(nominal, dtype=np.float64)
+    if params.safety == "off":
+        return vel
+    return barrier_velocity(vel, neighbours, neighbour_valid, obstacles, obstacle_valid,
+                            params.radius, params.safety_margin, params.safety_gain,
+                            params.v_max)
+
+
+def safety_range(params: Params) -> float:
+    """Robots farther than this (units) never change ``safe_velocity``; 0 when safety is off."""
+    if params.safety == "off":
+        return 0.0
+    return neighbour_range(params.radius, params.safety_margin, params.safety_gain,
+                           params.v_max)
+
+
+def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
+                 obstacle_valid: ArrayLike, target: ArrayLike | None,
+                 params: Params) -> Decision:
+    """Runs the whole law for n robots at once: ``nominal_batch`` then ``safe_velocity``.
+
+    Args:
+        neighbours: Shape ``(n, K, 2)``, padded sensed robots per robot, each in its own frame.
+        neighbour_valid: Shape ``(n, K)``, bool, False for padding.
+        obstacles: Shape ``(n, M, 2)``, padded nearest obstacle points.
+        obstacle_valid: Shape ``(n, M)``, bool.
+        target: Shape ``(n, 2)`` relative target per robot, or None (no target).
+        params: Shared control parameters.
+
+    Returns:
+        The ``Decision`` for every robot (``goal`` is the TFA/arrival goal before safety).
+    """
+    dec = nominal_batch(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params)
+    if params.safety == "off":
+        return dec
+    vel = safe_velocity(dec.velocity, neighbours, neighbour_valid, obstacles, obstacle_valid,
+                        params)
+    return Decision(velocity=vel, goal=dec.goal, i1=dec.i1, i2=dec.i2)
 
 
 def decide(observation: Observation, params: Params) -> NDArray[np.float64]:

@@ -138,3 +138,55 @@ def test_decide_equals_decide_batch_row():
 def test_params_reject_bad_values(field, value):
     with pytest.raises(ValueError, match=field):
         Params(**{"d_u": 1.0, field: value})
+
+
+def test_settle_holds_a_robot_whose_goal_is_within_the_rest_tolerance():
+    """Two neighbours 1 apart, the apex 0.015 d_u away: the paper's law steps onto it, settle
+    (tolerance 0.02 d_u) holds; a goal 0.03 d_u away is still taken."""
+    apex = np.array([0.0, math.sqrt(3) / 2])
+    for off, moves in ((0.015, False), (0.03, True)):
+        nb = np.array([[-0.5, 0.0], [0.5, 0.0]]) - apex + [0.0, off]
+        paper = decide(Observation(neighbours=nb), Params(d_u=1.0))
+        settle = decide(Observation(neighbours=nb), Params(d_u=1.0, arrival="settle"))
+        assert np.hypot(*paper) > 0
+        assert bool(np.hypot(*settle) > 0) is moves
+        if moves:
+            np.testing.assert_array_equal(settle, paper)
+
+
+def test_settle_holds_a_step_that_the_next_period_would_undo():
+    """From here the pair is (s1 = the robot 0.94 away, ...); one step on, another robot is
+    nearest and the law drives back: the paper's law makes that two-tick back-and-forth,
+    settle holds still."""
+    nb = np.array([[-0.16, 1.29], [0.93, 0.31], [-0.8, 0.49]])
+    paper, settle = Params(d_u=1.0), Params(d_u=1.0, arrival="settle", rest_tolerance=0.0)
+    v = decide(Observation(neighbours=nb), paper)
+    back = decide(Observation(neighbours=nb - v * paper.period), paper)
+    assert back @ v < -0.5 * (v @ v)
+    np.testing.assert_array_equal(decide(Observation(neighbours=nb), settle), [0.0, 0.0])
+
+
+@given(pts, st.sampled_from(["aggregate", "flock"]))
+def test_settle_either_takes_the_papers_step_or_holds(neighbours, mode):
+    """Without obstacles settle changes nothing but whether the robot moves at all."""
+    target = np.array([7.0, -3.0])
+    obs = Observation(neighbours=neighbours, target=target)
+    paper = decide(obs, Params(d_u=4.0, mode=mode))
+    settle = decide(obs, Params(d_u=4.0, mode=mode, arrival="settle"))
+    assert np.array_equal(settle, paper) or not settle.any()
+
+
+def test_settle_keeps_the_obstacle_term_while_holding():
+    params = Params(d_u=1.0, margin=2.0, arrival="settle")
+    apex = np.array([0.0, math.sqrt(3) / 2])
+    nb = np.array([[-0.5, 0.0], [0.5, 0.0]]) - apex
+    held = decide(Observation(neighbours=nb, obstacles=np.array([[1.0, 0.0]])), params)
+    np.testing.assert_allclose(held, [-0.5, 0.0])
+
+
+@pytest.mark.parametrize(("field", "value"), [("radius", -0.1), ("safety", "cbf"),
+                                              ("arrival", "park"), ("safety_gain", 0.0),
+                                              ("rest_tolerance", -1.0)])
+def test_params_reject_bad_safety_and_arrival_values(field, value):
+    with pytest.raises(ValueError, match=field):
+        Params(**{"d_u": 1.0, field: value})
