@@ -24,6 +24,7 @@ from websockets.sync.client import connect
 from agents.neighbours import select_pair
 from deploy.recording.mcap_io import McapRecorder, iter_messages
 from deploy.view import scene as fs
+from deploy.view import ws_compat
 from deploy.view.live import STATE_TOPIC, LiveScene
 from protocol.errors import LaunchError
 from protocol.messages import WorldState
@@ -91,6 +92,7 @@ def test_scene_channel_decodes_with_its_declared_schema(tmp_path: Path) -> None:
 
     scenes: list[tuple[int, bytes]] = []
     raw: list[bytes] = []
+    typed: list[dict] = []
     with open(path, "rb") as stream:
         reader = make_reader(stream)
         for schema, channel, message in reader.iter_messages(log_time_order=True):
@@ -100,12 +102,25 @@ def test_scene_channel_decodes_with_its_declared_schema(tmp_path: Path) -> None:
                 assert schema.encoding == "protobuf"
                 cls = _message_class(schema.name, schema.data)
                 scenes.append((message.log_time, message.data))
+            elif channel.topic == STATE_TOPIC:  # the JSON world state (json_channels)
+                assert channel.message_encoding == "json"
+                assert schema is not None and schema.encoding == "jsonschema"
+                assert json.loads(schema.data)["title"] == "tfa.WorldState"
+                typed.append(json.loads(message.data))
             else:
                 assert channel.message_encoding == "msgpack"
                 assert channel.metadata["tfa_type"] == "world_state"
                 raw.append(message.data)
     # The msgpack channel is exactly what was written.
     assert raw == [st.encode() for st in states]
+    # And every state, decoded, as JSON: robot i's position and velocity by id.
+    assert len(typed) == len(states)
+    for got, st in zip(typed, states, strict=True):
+        assert (got["t"], got["tick"], got["n"]) == (st.t, st.tick, len(st.ids))
+        assert [r["id"] for r in got["robots"]] == st.ids.tolist()
+        np.testing.assert_array_equal([[r["x"], r["y"]] for r in got["robots"]], st.pos)
+        np.testing.assert_array_equal([[r["vx"], r["vy"]] for r in got["robots"]], st.vel)
+        assert [r["alive"] for r in got["robots"]] == st.alive.tolist()
     # Rate limit: 1 s of log time at 25 Hz: one scene per 0.1 s slot, the first state of each.
     times = [t for t, _ in scenes]
     slots = [t // 100_000_000 for t in times]
@@ -216,9 +231,10 @@ def test_live_server_advertises_and_sends_scene_and_state() -> None:
         robots = next(e for e in update.entities if e.id == "robots")
         assert len(robots.arrows) == 12
         state = json.loads(got[2])
-        assert state["ids"] == states[0].ids.tolist()
-        np.testing.assert_array_equal(np.array(state["pos"]), states[0].pos)
-        assert state["alive"] == states[0].alive.tolist()
+        assert [r["id"] for r in state["robots"]] == states[0].ids.tolist()
+        np.testing.assert_array_equal([[r["x"], r["y"]] for r in state["robots"]],
+                                      states[0].pos)
+        assert [r["alive"] for r in state["robots"]] == states[0].alive.tolist()
         assert live.sent >= 1
 
 
@@ -264,7 +280,8 @@ def test_recorder_serves_what_it_records_live(tmp_path: Path) -> None:
                     continue
                 if (data := message_data(frame)) is not None:
                     assert data[0] == 7
-                    assert json.loads(data[1])["ids"] == states[0].ids.tolist()
+                    got = json.loads(data[1])["robots"]
+                    assert [r["id"] for r in got] == states[0].ids.tolist()
                     break
     assert rec.live_url is None  # closed with the recorder
     assert len(list(iter_messages(tmp_path / "live.mcap"))) == stamp
@@ -301,3 +318,43 @@ def test_scene_gate_properties(times: list[int], robots: int) -> None:
     assert len(set(slots)) == len(slots)  # never two scenes in one slot
     assert set(slots) == {t // period for t in ordered}  # every slot with a state gets one
     assert picked == [min(t for t in ordered if t // period == s) for s in slots]  # its first
+
+
+@pytest.mark.parametrize("offered", [["foxglove.websocket.v1"], ["foxglove.sdk.v1"],
+                                     ["foxglove.sdk.v1", "foxglove.websocket.v1"]])
+def test_live_view_speaks_both_subprotocol_names(offered: list[str]) -> None:
+    """The SDK server alone answers HTTP 400 to a client offering only foxglove.websocket.v1;
+    the front door (deploy.view.ws_compat) accepts it, and answers with the name asked for."""
+    states = _states(5, 1, 0.1, seed=8)
+    with LiveScene(port=0) as live, connect(live.url, subprotocols=offered,
+                                            open_timeout=10) as ws:
+        assert ws.subprotocol == offered[0]
+        assert recv_json(ws, "serverInfo")["name"] == "tfa-swarm"
+        channels = advertised(ws, {STATE_TOPIC})
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": 3, "channelId": channels[STATE_TOPIC]["id"]}]}))
+        assert live.wait_for_viewer(timeout=20)
+        live.publish(states[0], log_time=5)
+        while (data := message_data(ws.recv(timeout=20))) is None:
+            pass
+        assert data[0] == 3 and json.loads(data[1])["n"] == 5
+
+
+def test_wait_for_viewer_times_out_without_one() -> None:
+    with LiveScene(port=0) as live:
+        assert live.wait_for_viewer(timeout=0.3) is False
+
+
+def test_handshake_rewrite_touches_only_the_subprotocol_header() -> None:
+    request = (b"GET / HTTP/1.1\r\nHost: x\r\nSec-WebSocket-Protocol: foxglove.websocket.v1"
+               b"\r\nSec-WebSocket-Key: abc\r\n\r\n")
+    head, legacy = ws_compat.rewrite_request(request)
+    assert legacy and head == request.replace(b"foxglove.websocket.v1", b"foxglove.sdk.v1")
+    both = request.replace(b"foxglove.websocket.v1", b"foxglove.sdk.v1, foxglove.websocket.v1")
+    assert ws_compat.rewrite_request(both) == (both, False)
+    plain = b"GET / HTTP/1.1\r\nHost: x\r\n\r\n"
+    assert ws_compat.rewrite_request(plain) == (plain, False)
+    answer = (b"HTTP/1.1 101 Switching Protocols\r\nsec-websocket-protocol: foxglove.sdk.v1\r\n"
+              b"\r\n\x81\x05hello")
+    assert ws_compat.rewrite_response(answer) == answer.replace(b"foxglove.sdk.v1",
+                                                                b"foxglove.websocket.v1")

@@ -9,6 +9,7 @@ import pytest
 
 from deploy.cli import main
 from deploy.recording.mcap_io import iter_messages, read_metadata
+from deploy.recording.output import partial_path
 from protocol.messages import WorldState
 from tests.procs import Proc, start_agents, start_world
 from tests.swarm_helpers import Watch
@@ -41,7 +42,8 @@ def test_sigkilled_tfa_record_loses_at_most_one_second(tmp_path: Path) -> None:
         codes = [a.stop() for a in agents]
         world_code = world.stop()
     assert codes == [0, 0, 0] and world_code == 0
-    assert main(["recover", str(crash), str(fixed)]) == 0
+    assert not crash.exists()  # never a half-written file under the output's name
+    assert main(["recover", str(partial_path(crash)), str(fixed)]) == 0  # what the kill left
     states = [WorldState.decode(m.data) for m in iter_messages(fixed, types=["world_state"])]
     assert len(states) >= 20, f"only {len(states)} states recovered"
     ticks = [s.tick for s in states]

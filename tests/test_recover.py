@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 
 from deploy.cli import main
 from deploy.recording.mcap_io import McapRecorder, iter_messages, read_metadata
+from deploy.recording.output import partial_path
 from deploy.recording.recover import recover
 from protocol.messages import Command, WorldState
 from tests.procs import Proc
@@ -63,7 +64,7 @@ def test_cut_at_any_byte_recovers_a_prefix(tmp_path: Path) -> None:
         broken = tmp_path / "cut.mcap"
         broken.write_bytes(data[:cut])
         fixed = tmp_path / "fixed.mcap"
-        result = recover(broken, fixed, overwrite=True)
+        result = recover(broken, fixed)  # replaces the previous cut's output
         got = _all_messages(fixed)
         assert got == want[:len(got)], f"cut at {cut}: not a prefix"
         assert result.messages == len(got)
@@ -86,19 +87,26 @@ def test_user_errors_exit_2_without_traceback(tmp_path: Path,
     empty = tmp_path / "empty.mcap"
     empty.write_bytes(b"")
     (tmp_path / "taken.mcap").write_bytes(b"x")
+    (tmp_path / "killed.part.mcap").write_bytes(b"what a killed run left")
     cases = [
         ([str(tmp_path / "nope.mcap"), str(tmp_path / "o.mcap")], "does not exist"),
         ([str(text), str(tmp_path / "o.mcap")], "not an MCAP file"),
         ([str(empty), str(tmp_path / "o.mcap")], "is empty"),
         ([str(good), str(good)], "is the input itself"),
-        ([str(good), str(tmp_path / "taken.mcap")], "--force"),
+        ([str(good), str(tmp_path / "killed.mcap")], "unfinished output of an earlier run"),
     ]
     for argv, needle in cases:
         assert main(["recover", *argv]) == 2, argv
         err = capsys.readouterr().err
         assert needle in err and "Traceback" not in err, err
-    assert main(["recover", str(good), str(tmp_path / "taken.mcap"), "--force"]) == 0
+    assert (tmp_path / "killed.part.mcap").read_bytes() == b"what a killed run left"
+    assert not (tmp_path / "o.mcap").exists() and not (tmp_path / "o.part.mcap").exists()
+    # An existing output is replaced (atomically: the rebuilt file is renamed over it).
+    assert main(["recover", str(good), str(tmp_path / "taken.mcap")]) == 0
     assert "was complete" in capsys.readouterr().out
+    assert _all_messages(tmp_path / "taken.mcap") == _all_messages(good)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "empty.mcap", "good.mcap", "killed.part.mcap", "notes.txt", "taken.mcap"]
 
 
 WRITER = r"""
@@ -134,6 +142,7 @@ with McapRecorder(sys.argv[1]) as rec:
 @pytest.mark.integration
 def test_sigkilled_writer_loses_at_most_one_second(tmp_path: Path) -> None:
     path = tmp_path / "crash.mcap"
+    path.write_bytes(b"an earlier run's file")  # a killed writer must leave it as it was
     proc = Proc([sys.executable, "-c", WRITER, str(path)], raw=True)
     try:
         proc.wait_for(r"READY writer", timeout=60)
@@ -143,8 +152,9 @@ def test_sigkilled_writer_loses_at_most_one_second(tmp_path: Path) -> None:
     finally:
         proc.stop()
     reported = max(int(m.group(1)) for m in re.finditer(r"WROTE (\d+)", proc.output))
+    assert path.read_bytes() == b"an earlier run's file"
     fixed = tmp_path / "fixed.mcap"
-    assert main(["recover", str(path), str(fixed)]) == 0
+    assert main(["recover", str(partial_path(path)), str(fixed)]) == 0  # what the kill left
     states = list(iter_messages(fixed, types=["world_state"]))
     assert states, "nothing recovered"
     ticks = [WorldState.decode(m.data).tick for m in states]

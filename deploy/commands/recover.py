@@ -1,8 +1,14 @@
-"""``tfa recover broken.mcap fixed.mcap``: rebuild a recording cut off by a crash."""
+"""``tfa recover broken.mcap fixed.mcap``: rebuild a recording cut off by a crash.
+
+FIXED is written as its partial file and replaces an existing FIXED atomically once finished.
+Progress goes to stderr: a bar on a terminal, else a line every ``PROGRESS_EVERY`` seconds.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
+import time
 from pathlib import Path
 
 from rich.console import Console
@@ -10,14 +16,21 @@ from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn
 
 from deploy.recording.recover import recover
 
+#: Wall seconds between progress lines when stderr is not a terminal.
+PROGRESS_EVERY = 5.0
+
 HELP = "rebuild an MCAP recording cut off by a crash (keeps every complete record)"
-EXAMPLE = "  tfa recover run.mcap run-fixed.mcap\n  tfa report run-fixed.mcap"
+EXAMPLE = ("  tfa recover run.mcap run-fixed.mcap\n"
+           "  tfa recover run.part.mcap run.mcap     # what a killed 'tfa record --out run.mcap' "
+           "left\n"
+           "  tfa report run-fixed.mcap")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("broken", type=Path, help="the recording to rebuild (left untouched)")
-    parser.add_argument("fixed", type=Path, help="the new, complete recording to write")
-    parser.add_argument("--force", action="store_true", help="replace FIXED if it exists")
+    parser.add_argument("fixed", type=Path,
+                        help="the new, complete recording to write (replaced atomically if it "
+                             "exists)")
 
 
 def _ms(ns: int | None) -> str:
@@ -29,11 +42,18 @@ def run(args: argparse.Namespace) -> int:
     with Progress(TextColumn("recovering"), BarColumn(), DownloadColumn(), console=err,
                   transient=True, disable=not err.is_terminal) as bar:
         task = bar.add_task("recover", total=None)
+        started = time.monotonic()
+        next_line = started + PROGRESS_EVERY
 
         def tick(done: int, total: int) -> None:
+            nonlocal next_line
             bar.update(task, completed=done, total=total)
+            if not err.is_terminal and time.monotonic() >= next_line:
+                print(f"tfa recover: {done}/{total} bytes read ({100 * done / max(total, 1):.0f}"
+                      f"%)", file=sys.stderr, flush=True)
+                next_line = time.monotonic() + PROGRESS_EVERY
 
-        result = recover(args.broken, args.fixed, overwrite=args.force, progress=tick)
+        result = recover(args.broken, args.fixed, progress=tick)
     state = "was complete" if result.complete else "was cut off"
     print(f"{args.broken} {state}: kept {result.messages} messages on {result.channels} "
           f"channels ({result.schemas} schemas, {result.metadata} metadata, "

@@ -1,14 +1,24 @@
-"""``tfa render run.mcap --out run.gif``: an animation of a recording, in the paper's style."""
+"""``tfa render run.mcap --out run.gif``: an animation of a recording, in the paper's style.
+
+Progress goes to stderr: a bar on a terminal, else a line every ``PROGRESS_EVERY`` seconds.
+Outputs replace existing files atomically once finished (``deploy.recording.output``).
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from protocol.errors import ConfigError
+
+#: Wall seconds between progress lines when stderr is not a terminal.
+PROGRESS_EVERY = 5.0
 
 HELP = "draw an animation (GIF, or MP4 with ffmpeg) of a recording in the paper's style"
 EXAMPLE = ("  tfa render run.mcap --out run.gif\n"
@@ -20,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recording", type=Path, help="an MCAP file with world states "
                                                      "(tfa sim, tfa spawn --record)")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
-                        help="the animation to write: .gif (Pillow) or .mp4 (needs ffmpeg)")
+                        help="the animation to write: .gif (Pillow) or .mp4 (needs ffmpeg); "
+                             "an existing file is replaced once the new one is finished")
     parser.add_argument("--fps", type=float, default=10.0, help="frames per second (default 10)")
     parser.add_argument("--speed", type=float, default=1.0,
                         help="recorded seconds per animation second (default 1)")
@@ -47,6 +58,22 @@ def _check(args: argparse.Namespace) -> None:
     for path in (args.out, args.frame_png):
         if path is not None and not path.resolve().parent.is_dir():
             raise ConfigError(f"{path}: folder {path.parent} does not exist")
+
+
+def _progress_lines(total: int) -> Callable[[int], None]:
+    """A frames-done callback printing one line per ``PROGRESS_EVERY`` wall seconds."""
+    started = time.monotonic()
+    next_line = started + PROGRESS_EVERY
+
+    def tick(done: int) -> None:
+        nonlocal next_line
+        now = time.monotonic()
+        if now >= next_line:
+            print(f"tfa render: frame {done}/{total} ({100 * done / total:.0f}%), "
+                  f"wall {now - started:.0f} s", file=sys.stderr, flush=True)
+            next_line = now + PROGRESS_EVERY
+
+    return tick
 
 
 def run(args: argparse.Namespace) -> int:
@@ -76,11 +103,17 @@ def run(args: argparse.Namespace) -> int:
         print(f"tfa render: {track.times[-1] - track.times[0]:.1f} s of run at --speed "
               f"{args.speed:g} would need more than {args.max_frames} frames: speed {speed:.3g}")
     err = Console(stderr=True)
+    lines = None if err.is_terminal else _progress_lines(len(frames))
     with Progress(TextColumn("render"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                   console=err, transient=True, disable=not err.is_terminal) as bar:
         task = bar.add_task("render", total=len(frames))
-        last = render(renderer, frames, args.out, args.fps,
-                      progress=lambda done: bar.update(task, completed=done))
+
+        def progress(done: int) -> None:
+            bar.update(task, completed=done)
+            if lines is not None:
+                lines(done)
+
+        last = render(renderer, frames, args.out, args.fps, progress=progress)
     print(f"wrote {args.out}: {len(frames)} frames at {args.fps:g} fps, speed {speed:.3g}; "
           f"last: {overlay_text(last)}")
     return 0

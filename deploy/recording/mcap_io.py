@@ -6,21 +6,25 @@ Rules:
    the message's type tag (``world_state``, ``command``, ...).
 2. The scenario goes in as MCAP metadata ``scenario`` (``toml``, ``name``, ``seed``); the run
    as metadata ``run`` (``source``: ``sim`` or ``spawn``, ``swarm``, ``protocol_version``).
-3. Writers are context managers and always ``finish()`` the file; chunks are small (64 KiB by
-   default), and the open chunk is closed and flushed to disk on the first write after
-   ``flush_every`` seconds, so a crash (SIGKILL) loses at most that much; ``tfa recover``
-   rebuilds the summary of such a file.
+3. Writers are context managers and always ``finish()`` the file, written as its partial file
+   and renamed into place when finished (``deploy.recording.output``; an exception other than
+   Ctrl-C discards it). Summary: every index and statistic, no summary offsets (``new_writer``).
+   Chunks are small (64 KiB by default) and also closed every ``flush_every`` seconds: of the
+   wall clock for live traffic, so a crash (SIGKILL) loses at most that much (``tfa recover``
+   rebuilds the summary of the partial file); of log time for ``tfa sim``, so the bytes of a
+   file depend only on what is written.
 4. Readers raise ``RecordingError`` for a missing, empty or foreign file, never a traceback.
-5. Foxglove scene. Once the scenario is known (``scenario(...)``), every ``world_state`` written
-   also yields a ``foxglove.SceneUpdate`` (protobuf, schema from foxglove-sdk) on topic
-   ``/scene`` (``deploy.view.scene``), at most one per ``1/scene_rate_hz`` (0.1 s) slot
-   of log time (longer slots above 200 robots: ``deploy.view.scene.SceneGate``), and none for a
-   state of more than ``MAX_SCENE_ROBOTS`` (5000) robots. The msgpack channels are untouched;
-   ``iter_messages`` yields only msgpack (protocol) channels. A scene that cannot be drawn
-   (unparsable scenario, undecodable state) is skipped, never an error: the raw recording
-   comes first. ``scene=False`` turns it off.
-6. Live view. ``serve_live(port)`` also sends every ``world_state`` written (scene + state) to
-   a Foxglove WebSocket server on localhost (``deploy.view.live``).
+5. Derived channels (``deploy.recording.derived``): every ``world_state`` also yields a JSON
+   ``/world_state`` and every ``command`` a JSON ``/commands`` (``deploy.view.json_channels``),
+   which Foxglove decodes; once the scenario is known (``scenario(...)``), world states also
+   yield a ``foxglove.SceneUpdate`` on ``/scene`` (``deploy.view.scene``), rate-limited. The
+   msgpack channels are untouched; ``iter_messages`` yields only msgpack (protocol) channels.
+   What cannot be derived (unparsable scenario, undecodable state) is skipped, never an error:
+   the raw recording comes first. ``scene=False`` turns the scene off.
+6. Live view. ``live=port`` (or ``serve_live(port)``) also sends every ``world_state`` written
+   (scene + state) to a Foxglove WebSocket server on localhost (``deploy.view.live``).
+7. Log times are nanoseconds since the Unix epoch. Sequence numbers count each channel's
+   messages from 0, so a gap on a channel is a lost message.
 """
 
 from __future__ import annotations
@@ -37,6 +41,8 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
+from deploy.recording.derived import DerivedChannels
+from deploy.recording.output import commit, discard, open_partial, staging_path
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import PROTOCOL_VERSION, WorldState
 from world.scenario import Scenario, parse
@@ -64,74 +70,127 @@ class RecordedMessage:
     data: bytes
 
 
+def new_writer(stream: IO[bytes], chunk_size: int = 64 * 1024,
+               compression: CompressionType = CompressionType.ZSTD) -> Writer:
+    """The one MCAP ``Writer`` configuration (rule 3): every index and statistic, no summary
+    offsets.
+
+    The mcap package writes a summary offset for every index group, even an empty one (a file
+    without attachments gets an offset to an empty AttachmentIndex group), which MCAP validators
+    such as ``pymcap-cli doctor`` refuse. Summary offsets are optional; readers find the same
+    records by reading the summary section.
+    """
+    return Writer(stream, chunk_size=chunk_size, compression=compression,
+                  use_summary_offsets=False)
+
+
 class McapRecorder:
     """Writes protocol messages to an MCAP file.
 
     Args:
-        path: Output file; its folder must exist.
+        path: Output file; its folder must exist. It is written as ``path``'s partial file and
+            renamed into place when finished (``deploy.recording.output``).
         chunk_size: Chunk size in bytes; small chunks lose less on a crash.
-        flush_every: Seconds between forced flushes of the open chunk to disk.
+        flush_every: Seconds between forced closes of the open chunk (None: on size only).
+        flush_clock: ``"wall"``: seconds of the wall clock, a bound on what a crash loses;
+            ``"log"``: seconds of log time, so the file's bytes depend only on what is written.
         compression: ``"zstd"``, ``"lz4"`` or ``"none"``.
         scene: Also write the Foxglove ``/scene`` channel (rule 5).
         scene_rate_hz: Largest rate of scene updates, per second of log time.
+        live: Serve the live view on this port of 127.0.0.1 (rule 6), bound before the file is
+            opened; None: no live view (``serve_live`` can start one later).
     """
 
-    def __init__(self, path: str | Path, chunk_size: int = 64 * 1024, flush_every: float = 0.5,
+    def __init__(self, path: str | Path, chunk_size: int = 64 * 1024,
+                 flush_every: float | None = 0.5, flush_clock: str = "wall",
                  compression: str = "zstd", scene: bool = True,
-                 scene_rate_hz: float = 10.0) -> None:
+                 scene_rate_hz: float = 10.0, live: int | None = None) -> None:
         self.path = Path(path)
         self._chunk_size = chunk_size
-        self._flush_every = flush_every
+        self._flush_ns = None if flush_every is None else round(flush_every * 1e9)
+        if flush_clock not in ("wall", "log"):
+            raise ValueError(f"flush_clock must be 'wall' or 'log', got {flush_clock!r}")
+        self._wall_flush = flush_clock == "wall"
         self._compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                              "none": CompressionType.NONE}[compression]
         self._stream: IO[bytes] | None = None
         self._writer: Writer | None = None
         self._channels: dict[tuple[str, str], int] = {}
-        self._last_flush = time.monotonic()
+        self._sequence: dict[int, int] = {}
+        self._last_flush: int | None = None
         self.count = 0
         self._scene_on = scene
         self._scene_rate_hz = scene_rate_hz
-        self._scene_gate: Any = None
-        self._scene_scenario: Any = None
-        self._scene_channel: int | None = None
+        self._derived: DerivedChannels | None = None
+        self._live_port = live
         self._live: Any = None
-        #: Scene updates written, and why scenes are off (None while they are on).
-        self.scene_count = 0
+        #: Why scenes are off (None while they are on).
         self.scene_off: str | None = None if scene else "disabled"
 
+    @property
+    def partial(self) -> Path:
+        """Where the file is written until it is finished."""
+        return staging_path(self.path)
+
+    @property
+    def scene_count(self) -> int:
+        """Scene updates written."""
+        return 0 if self._derived is None else self._derived.scene_count
+
     def __enter__(self) -> McapRecorder:
+        self.serve_live(self._live_port)  # the port first: a busy one leaves no file behind
         try:
-            self._stream = open(self.path, "wb")
-        except OSError as exc:
-            raise RecordingError(f"cannot write {self.path}: {exc.strerror}") from None
-        self._writer = Writer(self._stream, chunk_size=self._chunk_size,
-                              compression=self._compression)
+            self._stream = open_partial(self.path)
+        except BaseException:
+            self._close_live()
+            raise
+        self._writer = new_writer(self._stream, self._chunk_size, self._compression)
         self._writer.start(profile="", library="tfa-swarm")
+        self._derived = DerivedChannels(self._writer, self._add, self._scene_on,
+                                        self._scene_rate_hz)
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        self.close()
+        if exc_type is None or issubclass(exc_type, KeyboardInterrupt):
+            self.close()  # stopped by the user: the file holds the run up to the stop
+        else:
+            self.abort()
 
-    def close(self) -> None:
-        """Finishes the file (summary, footer) and closes it; safe to call twice."""
+    def _close_live(self) -> None:
         if self._live is not None:
             live, self._live = self._live, None
             live.close()
+
+    def close(self) -> None:
+        """Finishes the file (summary, footer), closes it and renames it into place; safe to
+        call twice."""
+        self._close_live()
         writer, self._writer = self._writer, None
         stream, self._stream = self._stream, None
+        if stream is None:
+            return
         try:
             if writer is not None:
                 writer.finish()
+            stream.close()
         except OSError as exc:  # e.g. the disk is full: say so, and how to save what is there
             with contextlib.suppress(OSError):
-                if stream is not None:
-                    stream.close()
-            raise RecordingError(f"cannot finish {self.path}: {exc.strerror or exc}; the file "
-                                 f"is incomplete, and `tfa recover {self.path}` saves what it "
-                                 "holds") from None
+                stream.close()
+            raise RecordingError(f"cannot finish {self.path}: {exc.strerror or exc}; "
+                                 f"{self.partial} is incomplete, and `tfa recover "
+                                 f"{self.partial} {self.path}` saves what it holds") from None
+        commit(self.path)
+
+    def abort(self) -> None:
+        """Closes without finishing and removes the partial file: ``path`` is left as it was."""
+        self._close_live()
+        self._writer = None
+        stream, self._stream = self._stream, None
         if stream is not None:
-            stream.close()
+            with contextlib.suppress(OSError):
+                stream.close()
+            discard(self.path)
 
     def _require(self) -> Writer:
         if self._writer is None:
@@ -147,13 +206,15 @@ class McapRecorder:
         self.metadata("scenario", {"toml": toml_text, "name": name,
                                    "seed": "" if seed is None else str(seed)})
         try:
-            self._scene_scenario = parse(toml_text, f"scenario of {self.path}")
+            parsed: Scenario | None = parse(toml_text, f"scenario of {self.path}")
         except ConfigError as exc:
-            self._scene_scenario = None
+            parsed = None
             self.scene_off = f"scenario does not parse: {exc}"
-        if self._live is not None and self._scene_scenario is not None:
-            self._live.set_scenario(self._scene_scenario)
-        if self._scene_on and self._scene_scenario is not None:
+        if self._derived is not None and self.scene_off is None:
+            self._derived.scenario = parsed
+        if self._live is not None and parsed is not None:
+            self._live.set_scenario(parsed)
+        if self._scene_on and parsed is not None:
             # Import the scene code (foxglove-sdk, scipy) now, before messages flow: a first
             # import inside write() would stall the stream (seconds on a loaded machine).
             from deploy.view import scene  # noqa: F401
@@ -169,7 +230,13 @@ class McapRecorder:
         if port is None or self._live is not None:
             return
         from deploy.view.live import LiveScene
-        self._live = LiveScene(port=port, host=host, scenario=self._scene_scenario).open()
+        scen = None if self._derived is None else self._derived.scenario
+        self._live = LiveScene(port=port, host=host, scenario=scen).open()
+
+    @property
+    def live(self) -> Any:
+        """The ``deploy.view.live.LiveScene`` being served, or None."""
+        return self._live
 
     @property
     def live_url(self) -> str | None:
@@ -193,29 +260,47 @@ class McapRecorder:
             self._channels[key] = cid
         return cid
 
+    def _add(self, cid: int, log_time: int, data: bytes,
+             publish_time: int | None = None) -> None:
+        """Writes one message with its channel's next sequence number (rule 7)."""
+        seq = self._sequence.get(cid, 0)
+        self._sequence[cid] = seq + 1
+        self._require().add_message(cid, log_time, data,
+                                    log_time if publish_time is None else publish_time,
+                                    sequence=seq & 0xFFFFFFFF)
+
     def write(self, topic: str, tfa_type: str, data: bytes, log_time: int,
               publish_time: int | None = None) -> None:
-        """Writes one message.
+        """Writes one message, and the derived channels of it (rule 5).
 
         Args:
             topic: The key expression.
             tfa_type: The protocol type tag.
             data: Bytes as on the wire.
-            log_time: Nanoseconds.
+            log_time: Nanoseconds since the Unix epoch.
             publish_time: Nanoseconds; defaults to ``log_time``.
         """
-        cid = self.channel(topic, tfa_type)
-        self._require().add_message(cid, log_time, data,
-                                    log_time if publish_time is None else publish_time,
-                                    sequence=self.count & 0xFFFFFFFF)
+        self._add(self.channel(topic, tfa_type), log_time, data, publish_time)
         self.count += 1
-        if tfa_type == "world_state" and (self._live is not None or (
-                self._scene_on and self._scene_scenario is not None)):
-            self._derived(data, log_time)
-        now = time.monotonic()
-        if now - self._last_flush >= self._flush_every and self._stream is not None:
-            self.flush()
-            self._last_flush = now
+        if tfa_type == "world_state":
+            try:
+                state = WorldState.decode(data)
+            except ProtocolError:
+                state = None
+            if state is not None:
+                if self._live is not None:
+                    self._live.publish(state, log_time)
+                if self._derived is not None:
+                    self._derived.world_state(state, log_time)
+        elif tfa_type == "command" and self._derived is not None:
+            self._derived.command(data, log_time)
+        if self._flush_ns is not None and self._stream is not None:
+            now = time.monotonic_ns() if self._wall_flush else int(log_time)
+            if self._last_flush is None:
+                self._last_flush = now
+            elif now - self._last_flush >= self._flush_ns:
+                self.flush()
+                self._last_flush = now
 
     def flush(self) -> None:
         """Closes the open chunk and flushes the file, so a crash now loses nothing written."""
@@ -224,37 +309,6 @@ class McapRecorder:
             writer.flush()
         if self._stream is not None:
             self._stream.flush()
-
-    def _derived(self, data: bytes, log_time: int) -> None:
-        """The scene (rule 5) and the live view (rule 6) of one world_state."""
-        try:
-            state = WorldState.decode(data)
-        except ProtocolError:
-            return
-        if self._live is not None:
-            self._live.publish(state, log_time)
-        if not (self._scene_on and self.scene_off is None and self._scene_scenario is not None):
-            return
-        from deploy.view.scene import SceneGate, encode_scene
-        if self._scene_gate is None:
-            self._scene_gate = SceneGate(self._scene_rate_hz)
-        if not self._scene_gate.due(log_time, len(state.ids)):
-            return
-        payload = encode_scene(state, self._scene_scenario, log_time)
-        if payload is None:
-            return
-        if self._scene_channel is None:
-            self._scene_channel = self._scene_channel_id()
-        self._require().add_message(self._scene_channel, log_time, payload, log_time,
-                                    sequence=self.scene_count & 0xFFFFFFFF)
-        self.scene_count += 1
-
-    def _scene_channel_id(self) -> int:
-        from deploy.view import scene as fs
-        writer = self._require()
-        sid = writer.register_schema(fs.SCHEMA_NAME, fs.SCHEMA_ENCODING, fs.schema_data())
-        return writer.register_channel(fs.SCENE_TOPIC, fs.SCHEMA_ENCODING, sid,
-                                       metadata={"derived_from": "world_state"})
 
 
 def _open(path: str | Path) -> IO[bytes]:

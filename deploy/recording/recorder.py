@@ -7,7 +7,9 @@ Rules:
 2. Zenoh callbacks only enqueue; one writer thread owns the ``McapRecorder`` (the file is never
    written concurrently). Nothing is dropped: the queue is unbounded.
 3. Times: log time is the recorder's wall clock (ns since the Unix epoch); publish time is the
-   Zenoh sample timestamp (same epoch) when the sample has one, else the log time.
+   Zenoh sample timestamp (same epoch) when the sample has one, else the log time. Chunks
+   close every 0.5 s of the wall clock, so a crash loses at most about 1 s; the file is
+   ``out``'s partial file until it is finished (``deploy.recording.output``).
 4. Liveliness tokens (appear/vanish) become ``LivelinessEvent`` messages on the token's own key,
    ``tfa_type`` ``"liveliness"``. The world's ``WorldInfo`` is written once, on ``Keys.info``,
    and as the ``scenario`` and ``run`` metadata that ``tfa report`` reads.
@@ -28,6 +30,7 @@ import msgpack
 import zenoh
 
 from deploy.recording.mcap_io import McapRecorder
+from deploy.recording.output import staging_path
 from protocol.errors import ConfigError, LaunchError, ProtocolError
 from protocol.keys import Keys
 from protocol.messages import MESSAGE_TYPES, LivelinessEvent, WorldInfo
@@ -95,18 +98,20 @@ class Recorder:
 
     Raises:
         RecordingError: when ``out`` cannot be written; LaunchError when no session opens or
-            the live port is taken.
+            the live port is taken. Either way an existing ``out`` is left as it was.
     """
 
     def __init__(self, out: str | Path, swarm: str, config: zenoh.Config,
                  live: int | None = None) -> None:
         self.out = Path(out)
+        #: Where the file is written until it is finished (what a crash leaves).
+        self.partial = staging_path(self.out)
         self._live_port = live
         self.keys = Keys(swarm)
         self._config = config
         self._queue: queue.SimpleQueue[_Item | tuple[str, dict[str, Any]] | None] = (
             queue.SimpleQueue())
-        self._mcap = McapRecorder(self.out)
+        self._mcap = McapRecorder(self.out, live=live)
         self._writer = threading.Thread(target=self._write_loop, name="mcap-writer", daemon=True)
         self._session: zenoh.Session | None = None
         self._held: list[Any] = []
@@ -121,20 +126,20 @@ class Recorder:
         self.errors: list[str] = []
 
     def __enter__(self) -> Recorder:
-        self._mcap.__enter__()
-        try:
-            self._mcap.serve_live(self._live_port)  # None: no live view
-        except BaseException:
-            self._mcap.close()
-            raise
-        self._writer.start()
+        # Every resource before the output: the session, then the live port, then the file
+        # (written as its partial file until it is finished: an existing output is untouched
+        # if any of them fails).
         try:
             self._session = zenoh.open(self._config)
         except Exception as exc:
-            self._queue.put(None)
-            self._writer.join()
-            self._mcap.close()
             raise LaunchError(f"recorder: cannot open a zenoh session: {exc}") from None
+        try:
+            self._mcap.__enter__()
+        except BaseException:
+            self._session.close()
+            self._session = None
+            raise
+        self._writer.start()
         s = self._session
         self._held.append(s.declare_subscriber(self.keys.everything, self._on_sample))
         self._held.append(s.liveliness().declare_subscriber(

@@ -11,13 +11,14 @@ Rules:
 3. The output is a new, complete file (header, schemas, channels, messages, metadata,
    attachments, then a summary with statistics and indexes) written by mcap's ``Writer``.
    Messages keep their log time, publish time, sequence and bytes.
-4. User errors (missing, foreign or empty input, output equal to the input, an existing output
-   without ``overwrite``) raise ``RecordingError``.
+4. User errors (missing, foreign or empty input, output equal to the input, a partial output
+   left by a killed run) raise ``RecordingError``.
+5. The output is written as its partial file and renamed into place once finished
+   (``deploy.recording.output``): an existing output is replaced atomically, never half-written.
 """
 
 from __future__ import annotations
 
-import os
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,8 +29,10 @@ from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
+from deploy.recording.mcap_io import new_writer
+from deploy.recording.output import commit, discard, open_partial, partial_path, staging_path
 from protocol.errors import RecordingError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -122,15 +125,13 @@ def complete_prefix(stream: IO[bytes], size: int) -> tuple[int, bool, str]:
     return offset, complete, reason
 
 
-def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False,
-            chunk_size: int = 256 * 1024,
+def recover(src: str | Path, dst: str | Path, *, chunk_size: int = 256 * 1024,
             progress: Callable[[int, int], None] | None = None) -> RecoverResult:
     """Copies every complete record of ``src`` into a new, complete MCAP file ``dst``.
 
     Args:
         src: The broken (or intact) recording.
         dst: The file to write.
-        overwrite: Replace ``dst`` if it exists.
         chunk_size: Chunk size of the output, bytes.
         progress: Called with ``(bytes_read, bytes_to_read)`` as records are copied.
 
@@ -143,24 +144,23 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False,
         raise RecordingError(f"recording {str(src)!r} does not exist")
     if dst.exists() and src.resolve() == dst.resolve():
         raise RecordingError(f"{dst} is the input itself: write the rebuilt file elsewhere")
-    if dst.exists() and not overwrite:
-        raise RecordingError(f"{dst} exists (pass --force to replace it)")
     size = src.stat().st_size
     with open(src, "rb") as stream:
         if stream.read(len(MAGIC)) != MAGIC:
             raise RecordingError(f"{src} is not an MCAP file (it does not start with the "
                                  f"MCAP magic)" if size else f"{src} is empty")
         end, complete, reason = complete_prefix(stream, size)
-        tmp = dst.with_name(dst.name + ".part")
-        try:
-            out = open(tmp, "wb")  # noqa: SIM115 (closed below, renamed into place)
-        except OSError as exc:
-            raise RecordingError(f"cannot write {dst}: {exc.strerror}") from None
+        # `tfa recover run.part.mcap run.mcap` reads dst's own partial file: write beside it.
+        via = partial_path(dst) if partial_path(dst).resolve() == src.resolve() else dst
+        out = open_partial(via)
         try:
             counts, times, used, stop = _copy(stream, end, out, chunk_size, progress)
-        finally:
+        except BaseException:
             out.close()
-        os.replace(tmp, dst)
+            discard(via)
+            raise
+        out.close()
+        commit(dst, staging_path(via))
     return RecoverResult(
         messages=counts["message"], channels=counts["channel"], schemas=counts["schema"],
         metadata=counts["metadata"], attachments=counts["attachment"],
@@ -172,7 +172,7 @@ def _copy(stream: IO[bytes], end: int, out: IO[bytes], chunk_size: int,
           progress: Callable[[int, int], None] | None
           ) -> tuple[dict[str, int], tuple[int | None, int | None], int, str]:
     reader = StreamReader(_Prefix(stream, end), validate_crcs=True)  # type: ignore[arg-type]
-    writer = Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+    writer = new_writer(out, chunk_size, CompressionType.ZSTD)
     schema_ids: dict[int, int] = {0: 0}
     channel_ids: dict[int, int] = {}
     counts = dict.fromkeys(("message", "channel", "schema", "metadata", "attachment"), 0)

@@ -24,7 +24,8 @@ from matplotlib.patches import Circle
 from numpy.typing import ArrayLike, NDArray
 
 from agents.controller import Params
-from protocol.errors import ConfigError
+from deploy.recording.output import atomic_output
+from protocol.errors import ConfigError, RecordingError
 from world import metrics
 from world.scenario import Scenario
 
@@ -335,15 +336,18 @@ def fig3_figure(rows: Sequence[tuple[str, Sequence[tuple[str, NDArray[np.float64
 
 
 def save(fig: Figure, path: str | Path, dpi: int = 150) -> Path:
-    """Writes ``fig`` as PNG.
+    """Writes ``fig`` as PNG, as its partial file renamed into place once written
+    (``deploy.recording.output``): an existing ``path`` is replaced atomically.
 
     Raises:
         ConfigError: when the file cannot be written (missing folder, no permission).
     """
     out = Path(path)
     try:
-        fig.savefig(out, dpi=dpi)
-    except OSError as exc:
-        raise ConfigError(f"cannot write {out}: {exc.strerror or exc}") from None
+        with atomic_output(out) as part:
+            fig.savefig(part, dpi=dpi, format="png")
+    except (OSError, RecordingError) as exc:
+        detail = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        raise ConfigError(f"cannot write {out}: {detail}") from None
     return out
 

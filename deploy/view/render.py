@@ -18,6 +18,8 @@ Rules:
    command says so.
 4. It needs the ``scenario`` metadata (SR, d_u, obstacles, target); a recording without
    WorldStates or without it is a ``RecordingError``.
+5. Outputs are written as their partial file and renamed into place once finished
+   (``deploy.recording.output``): an existing output is replaced atomically.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from PIL import Image
 
 from agents.controller import Params
 from deploy.recording.mcap_io import RecordedMessage, iter_messages, read_metadata, read_scenario
+from deploy.recording.output import atomic_output
 from deploy.view.plots import Geometry, Trace, draw_scene, extent
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import WorldState
@@ -289,7 +292,8 @@ class Renderer:
     def save_png(self, k: int, path: Path) -> Overlay:
         """Saves state ``k`` as a PNG exactly as it appears in the animation."""
         overlay, rgba = self.frame(k)
-        Image.fromarray(rgba).save(path)
+        with atomic_output(path) as part:
+            Image.fromarray(rgba).save(part, format="PNG")
         return overlay
 
 
@@ -352,18 +356,19 @@ def render(renderer: Renderer, frames: NDArray[np.intp], out: Path, fps: float,
                 progress(done)
             yield Image.fromarray(rgba).convert("RGB")
 
-    if kind == "gif":
-        stream = pictures()
-        first = next(stream)
-        first.save(out, save_all=True, append_images=stream, duration=round(1000 / fps),
-                   loop=0, optimize=False)
-    else:
-        writer = _CanvasFFMpegWriter(fps=fps, codec="libx264",
-                                     extra_args=["-pix_fmt", "yuv420p"])
-        with writer.saving(renderer.fig, str(out), renderer.dpi):
-            for done, k in enumerate(frames, start=1):
-                last[:] = [renderer.frame(int(k))[0]]
-                writer.grab_frame()
-                if progress is not None:
-                    progress(done)
+    with atomic_output(out) as part:  # an existing `out` stays until the new one is done
+        if kind == "gif":
+            stream = pictures()
+            first = next(stream)
+            first.save(part, format="GIF", save_all=True, append_images=stream,
+                       duration=round(1000 / fps), loop=0, optimize=False)
+        else:
+            writer = _CanvasFFMpegWriter(fps=fps, codec="libx264",
+                                         extra_args=["-pix_fmt", "yuv420p"])
+            with writer.saving(renderer.fig, str(part), renderer.dpi):
+                for done, k in enumerate(frames, start=1):
+                    last[:] = [renderer.frame(int(k))[0]]
+                    writer.grab_frame()
+                    if progress is not None:
+                        progress(done)
     return last[0]

@@ -1,0 +1,136 @@
+"""The one rule for outputs (``deploy.recording.output``), on every writer: a partial file in the
+same folder renamed into place once finished; what a failure or a killed run leaves."""
+
+from __future__ import annotations
+
+import os
+import stat
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deploy.cli import main
+from deploy.recording.mcap_io import McapRecorder, iter_messages
+from deploy.recording.output import atomic_output, partial_path, staging_path
+from deploy.view import plots
+from protocol.errors import RecordingError
+from protocol.messages import WorldState
+from world.scenario import load
+
+KEY = "tfa/o/world/state"
+
+
+def _state(k: int) -> WorldState:
+    rng = np.random.default_rng(k)
+    return WorldState(t=k * 0.1, tick=k, ids=np.arange(4), pos=rng.uniform(-5, 5, (4, 2)),
+                      vel=np.zeros((4, 2)), alive=np.ones(4, bool))
+
+
+def test_partial_names_keep_the_suffix() -> None:
+    assert partial_path(Path("/x/run.mcap")) == Path("/x/run.part.mcap")
+    assert partial_path(Path("a.gif")) == Path("a.part.gif")
+
+
+def test_the_existing_file_stays_until_the_new_one_is_finished(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    out.write_bytes(b"old run")
+    with McapRecorder(out) as rec:
+        rec.write(KEY, "world_state", _state(0).encode(), 1)
+        assert out.read_bytes() == b"old run"  # untouched while the new one is written
+        assert rec.partial == partial_path(out) and rec.partial.exists()
+    assert [m.log_time for m in iter_messages(out)] == [1]
+    assert not partial_path(out).exists()
+
+
+def test_an_error_discards_the_partial_file_and_keeps_the_old(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    out.write_bytes(b"old run")
+    with pytest.raises(ValueError, match="boom"), McapRecorder(out) as rec:
+        rec.write(KEY, "world_state", _state(0).encode(), 1)
+        raise ValueError("boom")
+    assert out.read_bytes() == b"old run" and not partial_path(out).exists()
+
+
+def test_ctrl_c_finishes_the_file(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    with pytest.raises(KeyboardInterrupt), McapRecorder(out) as rec:
+        rec.write(KEY, "world_state", _state(0).encode(), 1)
+        raise KeyboardInterrupt
+    assert len(list(iter_messages(out))) == 1  # the run up to the stop
+
+
+def test_a_killed_runs_partial_file_is_never_overwritten(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    partial_path(out).write_bytes(b"all that is left of a killed run")
+    with pytest.raises(RecordingError, match=r"tfa recover .*run\.part\.mcap"):
+        McapRecorder(out).__enter__()
+    assert partial_path(out).read_bytes() == b"all that is left of a killed run"
+    assert not out.exists()
+
+
+def test_a_pipe_is_written_in_place(tmp_path: Path) -> None:
+    """Not a regular file (a FIFO here, as /dev/full or /dev/null): written in place, never
+    renamed over."""
+    fifo = tmp_path / "pipe.mcap"
+    os.mkfifo(fifo)
+    assert staging_path(fifo) == fifo
+    got: list[bytes] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader.start()
+    with atomic_output(fifo) as part:
+        assert part == fifo
+        part.write_bytes(b"through the pipe")
+    reader.join(10)
+    assert got == [b"through the pipe"]
+    assert stat.S_ISFIFO(fifo.stat().st_mode) and not partial_path(fifo).exists()
+
+
+def test_a_symlink_is_followed(tmp_path: Path) -> None:
+    real = tmp_path / "real.mcap"
+    real.write_bytes(b"old")
+    link = tmp_path / "link.mcap"
+    link.symlink_to(real)
+    with McapRecorder(link) as rec:
+        rec.write(KEY, "world_state", _state(0).encode(), 1)
+    assert link.is_symlink() and len(list(iter_messages(real))) == 1
+
+
+def test_atomic_output_by_path(tmp_path: Path) -> None:
+    out = tmp_path / "fig.png"
+    out.write_bytes(b"old")
+    with pytest.raises(OSError), atomic_output(out) as part:
+        part.write_bytes(b"half")
+        raise OSError("disk full")
+    assert out.read_bytes() == b"old" and not partial_path(out).exists()
+    with atomic_output(out) as part:
+        part.write_bytes(b"new")
+    assert out.read_bytes() == b"new" and not partial_path(out).exists()
+
+
+def test_png_writer_replaces_atomically(tmp_path: Path) -> None:
+    """``plots.save``: what ``tfa report --png`` and ``tfa reproduce`` write."""
+    from matplotlib.figure import Figure
+
+    out = tmp_path / "r.png"
+    out.write_bytes(b"old")
+    plots.save(Figure(), out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.png"]
+
+
+def test_render_replaces_its_outputs_atomically(tmp_path: Path) -> None:
+    scen = load("fig4")
+    rec_path = tmp_path / "run.mcap"
+    with McapRecorder(rec_path, scene=False) as rec:
+        rec.scenario(scen.to_toml(), scen.name, 1)
+        for k in range(5):
+            rec.write(KEY, "world_state", _state(k).encode(), k * 100_000_000)
+    gif, png = tmp_path / "a.gif", tmp_path / "a.png"
+    gif.write_bytes(b"old")
+    png.write_bytes(b"old")
+    assert main(["render", str(rec_path), "--out", str(gif), "--frame-png", str(png),
+                 "--dpi", "20"]) == 0
+    assert gif.read_bytes()[:6] == b"GIF89a" and png.read_bytes()[:4] == b"\x89PNG"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif", "a.png", "run.mcap"]
