@@ -6,6 +6,7 @@ Rules:
 2. Only the chosen command's module is imported, so ``tfa agent`` starts fast and small.
 3. A ``TfaError`` is a user-facing failure: its message is printed, with no traceback, and the
    exit status is 2. Ctrl-C exits with 130.
+4. ``tfa --version`` prints ``tfa <version>`` (the installed package's version).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
 from protocol.errors import TfaError
 
@@ -39,7 +41,7 @@ COMMANDS: dict[str, str] = {
 
 def _top_help() -> str:
     width = max(map(len, COMMANDS))
-    lines = ["usage: tfa COMMAND [options]   (tfa COMMAND --help for each)", "",
+    lines = ["usage: tfa COMMAND [options]   (tfa COMMAND --help for each; tfa --version)", "",
              "Triangular Formation Algorithm swarms: batch simulation and robots as processes.",
              "", "commands:"]
     lines += [f"  {name:<{width}}  {text}" for name, text in COMMANDS.items()]
@@ -48,9 +50,33 @@ def _top_help() -> str:
     return "\n".join(lines)
 
 
+def version() -> str:
+    """The installed ``tfa-swarm`` version (``unknown`` when run from a tree not installed)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    try:
+        return installed("tfa-swarm")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def build_parser(name: str) -> tuple[ModuleType, argparse.ArgumentParser]:
+    """The module of command ``name`` and its parser (description, examples, flags)."""
+    module = importlib.import_module(f"deploy.commands.{name}")
+    parser = argparse.ArgumentParser(
+        prog=f"tfa {name}", description=COMMANDS[name],
+        epilog=f"example:\n{module.EXAMPLE}", formatter_class=argparse.RawDescriptionHelpFormatter)
+    module.add_arguments(parser)
+    return module, parser
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``tfa`` console script; returns the exit status."""
     args = list(sys.argv[1:] if argv is None else argv)
+    if args and args[0] in ("-V", "--version"):
+        print(f"tfa {version()}")
+        return 0
     if not args or args[0] in ("-h", "--help"):
         print(_top_help())
         return 0 if args else 2
@@ -58,11 +84,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"tfa: unknown command {name!r}\n\n{_top_help()}", file=sys.stderr)
         return 2
-    module = importlib.import_module(f"deploy.commands.{name}")
-    parser = argparse.ArgumentParser(
-        prog=f"tfa {name}", description=COMMANDS[name],
-        epilog=f"example:\n{module.EXAMPLE}", formatter_class=argparse.RawDescriptionHelpFormatter)
-    module.add_arguments(parser)
+    module, parser = build_parser(name)
     parsed = parser.parse_args(rest)
     try:
         return int(module.run(parsed) or 0)

@@ -28,6 +28,7 @@ HELP = "start a world, N agents and a recorder from a scenario (the main job)"
 EXAMPLE = ("  tfa spawn                                  # flock20: 20 robots, obstacles\n"
            "  tfa spawn flock20 --duration 30 --record run.mcap\n"
            "  tfa spawn fig5 --n 10 --seed 3 --port 7500\n"
+           "  tfa spawn fig5 --n 5 --live 8765             # watch in Foxglove\n"
            "  tfa spawn fig5 --n 3 --profile secure       # router, ACL, a password each\n"
            "  tfa spawn fig5 --n 3 --profile tls          # router, ACL, mutual TLS")
 
@@ -39,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="SECONDS",
                         help="stop after this long (default: the scenario's duration)")
     parser.add_argument("--record", type=Path, default=None, metavar="FILE",
-                        help="record everything to this MCAP file")
+                        help="record everything to this MCAP file (written as "
+                             "NAME.part.mcap, which replaces FILE atomically once finished)")
     parser.add_argument("--seed", type=int, default=None, help="run seed")
     parser.add_argument("--port", type=int, default=7447,
                         help="router port on 127.0.0.1 (localhost under tls)")
@@ -131,6 +133,9 @@ def run(args: argparse.Namespace) -> int:
         if creds.folder is not None:
             print(f"spawn: credentials in {creds.folder} ("
                   + ("removed after a clean stop)" if creds.temporary else "kept)"), flush=True)
+        if args.live is not None:
+            print(f"spawn: live view on ws://127.0.0.1:{args.live} (Foxglove: Open "
+                  f"connection, Foxglove WebSocket)", flush=True)
         print(f"READY spawn n={launcher.n} port={spec.port}", flush=True)
         monitor = SwarmMonitor(launcher.session, launcher.keys, launcher.scenario,
                                lambda: len(launcher.alive))

@@ -6,8 +6,8 @@ Rules:
    computed in ``snapshot()``, on the caller's thread.
 2. The formation figure is ``world.metrics``' fraction of TFA neighbour edges within ±5% of d_u,
    over the alive robots of the latest ``WorldState``.
-3. Rendering is a rich table on a terminal and one plain line otherwise; nothing here starts or
-   stops processes.
+3. Rendering is a rich table on a terminal and one plain line otherwise; a figure not known yet
+   (no state, no rate) reads ``-``, never ``nan``. Nothing here starts or stops processes.
 """
 
 from __future__ import annotations
@@ -55,15 +55,20 @@ class Snapshot:
     formation: float
 
     def line(self) -> str:
-        """One plain status line."""
+        """One plain status line; a figure not known yet is ``-``, never ``nan``."""
         return (f"t={self.wall:6.1f}s alive={self.robots_alive}/{self.n} "
-                f"world_t={self.world_t:.1f}s ticks/s={self.tick_rate:.1f} "
-                f"states/s={self.state_rate:.1f} cmd_hz mean={self.cmd_rate_mean:.1f} "
-                f"min={self.cmd_rate_min:.1f} formation={_pct(self.formation)}")
+                f"world_t={_num(self.world_t, 's')} ticks/s={_num(self.tick_rate)} "
+                f"states/s={_num(self.state_rate)} cmd_hz mean={_num(self.cmd_rate_mean)} "
+                f"min={_num(self.cmd_rate_min)} formation={_pct(self.formation)}")
+
+
+def _num(x: float, unit: str = "") -> str:
+    """``x`` with one decimal, or ``-`` while it is not known (NaN or infinite)."""
+    return f"{x:.1f}{unit}" if math.isfinite(x) else "-"
 
 
 def _pct(x: float) -> str:
-    return "-" if math.isnan(x) else f"{100 * x:.0f}%"
+    return f"{100 * x:.0f}%" if math.isfinite(x) else "-"
 
 
 class SwarmMonitor:
@@ -156,11 +161,11 @@ def table(snap: Snapshot, title: str) -> Any:
     tab.add_column("value", justify="right")
     rows = [("elapsed", f"{snap.wall:.1f} s"),
             ("robots alive", f"{snap.robots_alive}/{snap.n}"),
-            ("world time", f"{snap.world_t:.1f} s"),
-            ("world ticks/s", f"{snap.tick_rate:.1f}"),
-            ("world states/s", f"{snap.state_rate:.1f}"),
-            ("agent commands/s (mean)", f"{snap.cmd_rate_mean:.1f}"),
-            ("agent commands/s (min)", f"{snap.cmd_rate_min:.1f}"),
+            ("world time", _num(snap.world_t, " s")),
+            ("world ticks/s", _num(snap.tick_rate)),
+            ("world states/s", _num(snap.state_rate)),
+            ("agent commands/s (mean)", _num(snap.cmd_rate_mean)),
+            ("agent commands/s (min)", _num(snap.cmd_rate_min)),
             ("edges within ±5% of d_u", _pct(snap.formation))]
     for name, value in rows:
         tab.add_row(name, value)
