@@ -5,9 +5,12 @@ Rules:
    world service's (``world.physics``): p += v·dt, v held for the tick (zero-order hold),
    clamped to control.v_max.
 2. The law is ``agents.controller.decide_batch`` with ``scenario.params()`` (period = dt), the
-   very code the agent processes run; candidates come from ``world.neighbour_search`` (exact,
-   SR-limited), obstacles and target from ``world.sensing``, so a robot here senses what the
-   world service would tell it.
+   very code the agent processes run, in its two steps: ``nominal_batch`` on the pair that
+   ``world.neighbour_search`` selects (exact, SR-limited), then ``safe_velocity`` on the robots
+   within the law's ``safety_range`` (``world.sensing.nearby``). A law that
+   ``needs_all_neighbours`` (``arrival = "settle"``) gets every robot within SR instead, as a
+   world reply lists them. Obstacles and target come from ``world.sensing``, so a robot here
+   senses what the world service would tell it.
 3. Every random draw (start box, which robots re-decide under ``batch.update_fraction``) comes
    from ``np.random.default_rng(seed)``: same scenario and seed, same run, bit for bit. It reads
    no clock (except the benchmark timer the caller may hand in) and does no I/O but the optional
@@ -25,12 +28,22 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.controller import Decision, Params, decide_batch, flock_direction
+from agents.controller import (
+    Decision,
+    Params,
+    decide_batch,
+    flock_direction,
+    needs_all_neighbours,
+    nominal_batch,
+    safe_velocity,
+    safety_range,
+)
 from protocol.errors import ConfigError, SimulationError
 from protocol.messages import SenseReply, WorldState
 from world.neighbour_search import NeighbourCache, SearchStats
 from world.physics import advance, clamp_speed
-from world.sensing import SpatialIndex, obstacle_points, sense_one
+from world.placement import box_positions, check_positions
+from world.sensing import SpatialIndex, nearby, obstacle_points, sense_one
 
 if TYPE_CHECKING:
     from world.scenario import Scenario
@@ -39,11 +52,13 @@ if TYPE_CHECKING:
 def start_positions(scenario: Scenario, rng: np.random.Generator, n: int) -> NDArray[np.float64]:
     """The start positions of ``n`` robots, shape ``(n, 2)``, world frame.
 
-    ``swarm.start = "box"``: uniform in ``box_center ± box_size/2`` from ``rng``;
-    ``"positions"``: as given in the file (``n`` must equal their number).
+    ``swarm.start = "box"``: uniform in ``box_center ± box_size/2`` from ``rng``, bodies kept
+    apart (``world.placement``); ``"positions"``: as given in the file (``n`` must equal their
+    number), checked for overlapping bodies.
 
     Raises:
-        ConfigError: when ``n`` does not match the file's positions.
+        ConfigError: when ``n`` does not match the file's positions, or the bodies cannot be
+            placed apart.
     """
     sw = scenario.swarm
     if sw.start == "positions":
@@ -51,10 +66,9 @@ def start_positions(scenario: Scenario, rng: np.random.Generator, n: int) -> NDA
         if len(pos) != n:
             raise ConfigError(f"{scenario.source}: swarm.start = 'positions' lists {len(pos)} "
                               f"robots, so n cannot be {n}")
+        check_positions(scenario, pos)
         return pos
-    center = np.asarray(sw.box_center, dtype=np.float64)
-    half = 0.5 * np.asarray(sw.box_size, dtype=np.float64)
-    return rng.uniform(center - half, center + half, size=(n, 2))
+    return box_positions(scenario, rng, n)
 
 
 class BatchSim:
@@ -139,8 +153,14 @@ class BatchSim:
         def decide(sub: NDArray[np.intp], rel: NDArray[np.float64],
                    valid: NDArray[np.bool_]) -> Decision:
             tgt = None if rel_target is None else rel_target[sub]
-            return decide_batch(rel, valid, obs_pts[sub], obs_ok[sub], tgt, self.params)
+            return nominal_batch(rel, valid, obs_pts[sub], obs_ok[sub], tgt, self.params)
 
+        if needs_all_neighbours(self.params):
+            index, found = nearby(pos, rows, self.sr, self.sr)
+            dec = decide_batch(found.rel, found.valid, obs_pts[rows], obs_ok[rows],
+                               None if rel_target is None else rel_target[rows], self.params)
+            self.last_stats = SearchStats(full=len(rows))
+            return dec, _robot_at(index, dec.i1), _robot_at(index, dec.i2)
         ahead = None
         if self.params.mode == "flock" and rel_target is not None:
             ahead = flock_direction(rel_target)  # the law's own SA_d direction
@@ -156,7 +176,13 @@ class BatchSim:
         stats = SearchStats()
         out = self._cache.decide(pos, rows, decide, ahead, clock=self.clock, stats=stats)
         self.last_stats = stats
-        return out
+        if self.params.safety == "off":
+            return out
+        _, near = nearby(pos, rows, safety_range(self.params), self.sr)
+        vel = safe_velocity(out[0].velocity, near.rel, near.valid, obs_pts[rows], obs_ok[rows],
+                            self.params)
+        dec = Decision(velocity=vel, goal=out[0].goal, i1=out[0].i1, i2=out[0].i2)
+        return dec, out[1], out[2]
 
     def decide_all(self) -> Decision:
         """The TFA law for every robot now, with exact SR-limited neighbour selection.
@@ -213,6 +239,13 @@ class BatchSim:
         return WorldState(t=self.t, tick=self.tick, ids=self.ids.astype(np.uint32),
                           pos=self.positions.copy(), vel=self.velocities.copy(),
                           alive=np.ones(self.n, dtype=bool))
+
+
+def _robot_at(index: NDArray[np.intp], col: NDArray[np.intp]) -> NDArray[np.intp]:
+    """Body index at column ``col`` of each row of ``index``; -1 where ``col`` < 0."""
+    picked = np.take_along_axis(index, np.maximum(col, 0)[:, None], axis=1)[:, 0]
+    out: NDArray[np.intp] = np.where(col >= 0, picked, -1).astype(np.intp)
+    return out
 
 
 @dataclass(frozen=True)

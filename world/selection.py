@@ -2,7 +2,8 @@
 
 Rules:
 1. Pure: numpy and scipy only, no clock, no RNG, no I/O.
-2. The selection is the law's own: ``agents.controller.decide_batch`` with the scenario's
+2. The selection is the law's own: ``agents.controller.nominal_batch`` (the law before its
+   safety step, which never changes who is selected) with the scenario's
    ``Params`` (aggregation: nearest, then least path; flocking: among SA_d toward the target,
    with a virtual s1 when one robot is ahead), on candidates from ``world.sensing.candidates``
    through ``world.neighbour_search.NeighbourCache`` (exact, SR-limited). Nothing here
@@ -16,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.controller import Decision, Params, decide_batch, flock_direction
+from agents.controller import Decision, Params, flock_direction, nominal_batch
 from world.neighbour_search import NeighbourCache
 
 #: The aggregation law, for callers that give no parameters (d_u does not change a selection).
@@ -54,7 +55,7 @@ def selected_pairs(positions: ArrayLike, sr: float, params: Params | None = None
     def decide(rows: NDArray[np.intp], rel: NDArray[np.float64],
                valid: NDArray[np.bool_]) -> Decision:
         tgt = None if rel_target is None else rel_target[rows]
-        return decide_batch(rel, valid, empty[rows], no_obstacle[rows], tgt, law)
+        return nominal_batch(rel, valid, empty[rows], no_obstacle[rows], tgt, law)
 
     ahead = None if rel_target is None else flock_direction(rel_target)
     cache = NeighbourCache(sr, k=(max(1, int(k)), 4 * max(1, int(k))))

@@ -120,6 +120,35 @@ class SpatialIndex:
         return within
 
 
+def nearby(positions: ArrayLike, rows: ArrayLike, radius: float,
+           sr: float) -> tuple[NDArray[np.intp], Candidates]:
+    """The candidates of robots ``rows`` among the robots within ``radius`` (and SR) of them.
+
+    What the law's safety step needs (``agents.controller.safety_range``): the bodies are
+    proposed by a KD-tree within a hair more than ``min(radius, sr)`` and listed in increasing
+    index, as a world reply lists them; ``candidates`` applies the SR rule.
+
+    Args:
+        positions: Shape ``(n, 2)``, world frame, units.
+        rows: Shape ``(r,)``, the sensing robots.
+        radius: Proposal radius, units.
+        sr: Sensing range, units.
+
+    Returns:
+        ``(index, candidates)``: shape ``(r, K)`` body indices (-1 for padding), and their
+        ``Candidates``, padded to the most bodies any row has.
+    """
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    me = np.asarray(rows, dtype=np.intp).reshape(-1)
+    reach = min(float(radius), float(sr)) * (1.0 + BALL_SLACK)
+    lists = cKDTree(pos).query_ball_point(pos[me], reach) if len(me) else []
+    width = max([len(hits) for hits in lists] + [1])
+    index = np.full((len(me), width), -1, dtype=np.intp)
+    for k, hits in enumerate(lists):
+        index[k, :len(hits)] = np.sort(np.asarray(hits, dtype=np.intp))
+    return index, candidates(pos, me, index, sr)
+
+
 def sense_one(index: SpatialIndex, i: int, sr: float, obstacles: ArrayLike,
               target: ArrayLike | None) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                                  NDArray[np.float64] | None]:

@@ -17,7 +17,12 @@ Rules:
    ``s`` the law can give with such a period, where ``u`` (direction to p_g), the speed model
    and the repulsion do not depend on the period. The deviation of a pair is the distance
    (units/s) from the command to that set (found by a refined 1-D search on ``s``); the exact
-   law at the estimated period is also computed and can only lower it.
+   law at the estimated period is also computed and can only lower it. With
+   ``control.safety`` on, every candidate then goes through the law's own safety step
+   (``agents.controller.safe_velocity``, which does not depend on the period) on the same
+   reply. ``control.arrival = "settle"`` decides whether to hold from a one-period look-ahead,
+   so its hold/move choice is the one at the estimated period (a robot whose agent ran at a
+   period far enough from the estimate to flip that choice would be named).
 4. Verdict. A robot deviates when any of its pairs deviates by more than ``tol`` units/s
    (default 1e-4: honest agents reproduce to ~1e-12, the search resolves ~1e-9). Pure apart
    from ``audit_recording``, which reads the file.
@@ -40,6 +45,7 @@ from agents.controller import (
     cruise_speed,
     decide_batch,
     obstacle_velocity,
+    safe_velocity,
 )
 from agents.vec import norm, unit
 from deploy.recording.mcap_io import RecordedMessage, iter_messages, read_scenario
@@ -224,6 +230,11 @@ def _deviations(pairs: list[Pair], params: Params, slack: float) -> NDArray[np.f
     for _round in range(_ROUNDS):
         s = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, _GRID)[None, :]
         cand = clip_speed(u[:, None, :] * s[..., None] + rep[:, None, :], params.v_max)
+        if params.safety != "off":
+            flat = safe_velocity(cand.reshape(-1, 2), np.repeat(nb, _GRID, axis=0),
+                                 np.repeat(nb_ok, _GRID, axis=0), np.repeat(ob, _GRID, axis=0),
+                                 np.repeat(ob_ok, _GRID, axis=0), params)
+            cand = flat.reshape(cand.shape)
         dev = np.hypot(*np.moveaxis(cand - vel[:, None, :], -1, 0))
         best = np.argmin(dev, axis=1)
         step = (hi - lo) / (_GRID - 1)

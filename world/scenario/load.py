@@ -27,6 +27,7 @@ from world.scenario.schema import (
     REQUIRED,
     SECTIONS,
     BatchSection,
+    BodySection,
     ControlSection,
     Obstacle,
     RuntimeSection,
@@ -96,6 +97,7 @@ def parse(text: str, source: str = "<string>", overrides: Iterable[str] = ()) ->
     scenario, swarm = table("scenario", ScenarioSection), table("swarm", SwarmSection)
     control, batch = table("control", ControlSection), table("batch", BatchSection)
     runtime, sensor = table("runtime", RuntimeSection), table("sensor", SensorSection)
+    body = table("body", BodySection)
     target = table("target", TargetSection) if "target" in raw else None
     obstacles_raw = raw.get("obstacles", [])
     if not isinstance(obstacles_raw, list):
@@ -105,7 +107,7 @@ def parse(text: str, source: str = "<string>", overrides: Iterable[str] = ()) ->
         obstacles.append(_section(item, f"obstacles[{i}]", Obstacle, source))
     scen = Scenario(source=source, raw=raw, scenario=scenario, swarm=swarm, control=control,
                     batch=batch, runtime=runtime, sensor=sensor, target=target,
-                    obstacles=tuple(obstacles))
+                    obstacles=tuple(obstacles), body=body)
     _cross_check(scen)
     return scen
 
@@ -115,6 +117,12 @@ def _cross_check(s: Scenario) -> None:
     if s.swarm.d_u >= s.swarm.sr:
         raise ConfigError(f"{where}: swarm.d_u ({s.swarm.d_u}) must be less than swarm.sr "
                           f"({s.swarm.sr}), as the paper requires SR > d_u")
+    if s.body.radius >= s.swarm.d_u / 2:
+        raise ConfigError(f"{where}: body.radius must be < swarm.d_u / 2 ({s.swarm.d_u / 2}), "
+                          f"got {s.body.radius}: bodies would touch in the lattice")
+    if s.control.safety != "off" and s.control.safety_gain * s.scenario.dt > 1.0:
+        raise ConfigError(f"{where}: control.safety_gain times scenario.dt must be <= 1 for the "
+                          f"barrier guarantee, got {s.control.safety_gain} * {s.scenario.dt}")
     if s.scenario.mode == "flock" and s.target is None:
         raise ConfigError(f"{where}: scenario.mode = 'flock' needs a [target] table")
     if s.swarm.start == "positions":

@@ -9,7 +9,7 @@ Rules:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -20,6 +20,7 @@ from agents.robot import RobotConfig
 from protocol.errors import ConfigError
 from world.scenario.schema import (
     BatchSection,
+    BodySection,
     ControlSection,
     Obstacle,
     RuntimeSection,
@@ -52,7 +53,7 @@ class Scenario:
     Attributes:
         source: Where it came from (a path), for error messages.
         raw: The table after overrides, as TOML would hold it (``to_toml`` writes it back).
-        scenario, swarm, control, batch, runtime, sensor: Validated sections.
+        scenario, swarm, control, batch, runtime, sensor, body: Validated sections.
         target: The ``[target]`` section, or None when the file has none.
         obstacles: Disc obstacles.
     """
@@ -67,6 +68,7 @@ class Scenario:
     sensor: SensorSection
     target: TargetSection | None
     obstacles: tuple[Obstacle, ...]
+    body: BodySection = field(default_factory=BodySection)
 
     @property
     def name(self) -> str:
@@ -82,7 +84,10 @@ class Scenario:
         return Params(d_u=self.swarm.d_u, mode=self.scenario.mode, speed_model=c.speed_model,
                       v_max=c.v_max, gain=c.gain, period=period or self.scenario.dt,
                       margin=c.margin, virtual_distance=c.virtual_distance,
-                      irregular_rule=c.irregular_rule)
+                      irregular_rule=c.irregular_rule, radius=self.body.radius,
+                      safety=c.safety, safety_gain=c.safety_gain,
+                      safety_margin=c.safety_margin, arrival=c.arrival,
+                      rest_tolerance=c.rest_tolerance)
 
     def robot_config(self) -> RobotConfig:
         """What one robot process takes from this scenario (``agents.process.RobotConfig``)."""

@@ -16,7 +16,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
-from agents.controller import MODES, SPEED_MODELS, Mode, SpeedModel
+from agents.controller import ARRIVALS, MODES, SPEED_MODELS, Arrival, Mode, SpeedModel
+from agents.safety import SAFETY_METHODS, Safety
 from agents.tfa import IRREGULAR_RULES, IrregularRule
 
 Check = Callable[[Any], Any]
@@ -117,6 +118,18 @@ class ControlSection:
     margin: float = key(POSITIVE, 3.0)       # units
     virtual_distance: float | None = key(_optional(POSITIVE), None)  # units
     irregular_rule: IrregularRule = key(_choice(IRREGULAR_RULES), "any_side")
+    safety: Safety = key(_choice(SAFETY_METHODS), "off")   # "off" = the paper
+    safety_gain: float = key(POSITIVE, 5.0)  # 1/s, γ of agents.safety; γ·dt <= 1
+    safety_margin: float = key(_number(0.0), 0.0)  # units kept beyond touching
+    arrival: Arrival = key(_choice(ARRIVALS), "paper")  # "paper" or "settle"
+    rest_tolerance: float = key(_number(0.0, 0.5), 0.02)  # settle: hold if |p_g| <= this·d_u
+
+
+@dataclass(frozen=True, kw_only=True)
+class BodySection:
+    """``[body]``: the robots' bodies, discs of ``radius`` units (0 = the paper's points)."""
+
+    radius: float = key(_number(0.0), 0.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -168,13 +181,14 @@ SECTIONS: dict[str, type] = {
     "scenario": ScenarioSection,
     "swarm": SwarmSection,
     "control": ControlSection,
+    "body": BodySection,
     "target": TargetSection,
     "batch": BatchSection,
     "runtime": RuntimeSection,
     "sensor": SensorSection,
 }
 #: Tables a file may leave out (their defaults apply; ``[target]`` is then absent).
-OPTIONAL_SECTIONS = ("target", "batch", "runtime", "sensor", "control")
+OPTIONAL_SECTIONS = ("target", "batch", "runtime", "sensor", "control", "body")
 
 
 def schema(cls: type) -> dict[str, tuple[Check, Any]]:
