@@ -3,6 +3,7 @@ same folder renamed into place once finished; what a failure or a killed run lea
 
 from __future__ import annotations
 
+import json
 import os
 import stat
 import threading
@@ -13,7 +14,7 @@ import pytest
 
 from deploy.cli import main
 from deploy.recording.mcap_io import McapRecorder, iter_messages
-from deploy.recording.output import atomic_output, partial_path, staging_path
+from deploy.recording.output import atomic_output, partial_path, staging_path, write_text
 from deploy.view import plots
 from protocol.errors import RecordingError
 from protocol.messages import WorldState
@@ -134,3 +135,32 @@ def test_render_replaces_its_outputs_atomically(tmp_path: Path) -> None:
                  "--dpi", "20"]) == 0
     assert gif.read_bytes()[:6] == b"GIF89a" and png.read_bytes()[:4] == b"\x89PNG"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif", "a.png", "run.mcap"]
+
+
+def test_small_text_outputs_follow_the_rule(tmp_path: Path) -> None:
+    """``write_text``: ``tfa audit --json``, ``tfa agent --timing``, ``tfa reproduce``'s
+    checks.md."""
+    out = tmp_path / "a.json"
+    out.write_text("old")
+    write_text(out, "{}")
+    assert out.read_text() == "{}" and not partial_path(out).exists()
+    partial_path(out).write_text("killed")
+    with pytest.raises(RecordingError, match="unfinished output"):
+        write_text(out, "[]")
+    assert out.read_text() == "{}"
+
+
+def test_audit_json_through_the_real_command(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    from tests.test_audit import make_recording
+
+    rec = tmp_path / "run.mcap"
+    make_recording(rec, seconds=1.0)
+    out = tmp_path / "audit.json"
+    out.write_text("old")
+    assert main(["audit", str(rec), "--json", str(out)]) == 0
+    assert isinstance(json.loads(out.read_text()), list)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["audit.json", "run.mcap"]
+    partial_path(out).write_text("killed")
+    assert main(["audit", str(rec), "--json", str(out)]) == 2
+    assert "unfinished output" in capsys.readouterr().err

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deploy.analysis.report import summarise, trace
+from deploy.recording.output import write_text
 from deploy.view import plots
 from protocol.errors import ConfigError
 from world import metrics
@@ -223,7 +224,7 @@ def write_checks(out: Path, checks: Sequence[Check], argv: str) -> Path:
               "target.reach_radius at some tick; clearance: distance to the nearest disc surface "
               "over every tick and robot (> 0: no penetration).", ""]
     path = out / "checks.md"
-    path.write_text("\n".join(lines), encoding="utf-8")
+    write_text(path, "\n".join(lines))  # partial file, then renamed into place
     return path
 
 

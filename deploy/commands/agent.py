@@ -52,7 +52,7 @@ def stop_on_signals(stop: threading.Event) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from agents.process import Agent, AgentOptions
-    from protocol.errors import ConfigError
+    from protocol.errors import ConfigError, RecordingError
     from world.scenario import load, parse
 
     local = load(args.scenario).robot_config() if args.scenario else None
@@ -73,10 +73,12 @@ def run(args: argparse.Namespace) -> int:
         if args.timing is not None:
             report = {"id": args.robot_id, "rate_hz": 1.0 / log.period,
                       **log.summary(raw=True), "rejected": dict(agent.rejected)}
+            from deploy.recording.output import write_text
+
             try:
-                args.timing.write_text(json.dumps(report), encoding="utf-8")
-            except OSError as exc:
-                raise ConfigError(f"cannot write --timing {args.timing}: {exc.strerror}") from None
+                write_text(args.timing, json.dumps(report))
+            except RecordingError as exc:
+                raise ConfigError(f"--timing: {exc}") from None
         if args.report_timing:
             print(json.dumps({"id": args.robot_id, **log.summary(),
                               "rejected": dict(agent.rejected)}), file=sys.stderr)

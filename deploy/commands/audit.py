@@ -13,6 +13,7 @@ from rich.console import Console
 from rich.table import Table
 
 from deploy.analysis.audit import DEFAULT_SLACK, DEFAULT_TOL, AuditResult, audit_recording
+from deploy.recording.output import write_text
 
 HELP = "recompute every recorded command with the TFA law and flag robots that deviate"
 EXAMPLE = ("  tfa spawn flock20 --duration 20 --record run.mcap\n"
@@ -61,6 +62,6 @@ def run(args: argparse.Namespace) -> int:
     console.print(f"audit: {len(result.robots)} robots, {pairs} pairs; {verdict}",
                   highlight=False)
     if args.json is not None:
-        args.json.write_text(json.dumps([{**r.__dict__, "ok": r.ok} for r in result.robots],
-                                        indent=1), encoding="utf-8")
+        write_text(args.json, json.dumps([{**r.__dict__, "ok": r.ok} for r in result.robots],
+                                         indent=1))
     return 0 if result.ok else 1

@@ -126,3 +126,13 @@ def atomic_output(dst: str | Path) -> Iterator[Path]:
         discard(dst)
         raise
     commit(dst)
+
+
+def write_text(dst: str | Path, text: str) -> None:
+    """Writes a small text output (JSON, Markdown) by the same rule: partial file, then rename.
+
+    Raises:
+        RecordingError: as ``open_partial``.
+    """
+    with atomic_output(dst) as part:
+        part.write_text(text, encoding="utf-8")
