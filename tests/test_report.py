@@ -191,3 +191,21 @@ def test_bad_png_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
 
 def test_scenario_text_parses() -> None:
     assert parse(SCENARIO).target is not None
+
+
+def test_swarm_metrics_of_a_hand_built_crash(tmp_path: Path) -> None:
+    """Bodies of radius 4: the squashed triangle (sides 5.0 and 5.2 for two pairs, t < 1) has
+    two colliding pairs of three in frames 0 and 1; from t = 1 the sides are 10 (none)."""
+    text = SCENARIO + "\n[body]\nradius = 4.0\n"
+    rec = load_recording(write_run(tmp_path / "crash.mcap", translating_run(), text))
+    summary, _ = summarise(rec.times, rec.positions, rec.scenario, window=3.0,
+                           velocities=rec.velocities)
+    squashed = TRIANGLE * [1.0, 0.1]
+    sides = [np.hypot(*(squashed[a] - squashed[b])) for a, b in ((0, 1), (0, 2), (1, 2))]
+    assert sorted(s < 8.0 for s in sides) == [False, True, True]
+    assert summary["body_radius"] == 4.0
+    assert summary["collisions"] == 2 and summary["collision_time_s"] == 0.5
+    assert summary["safety_min"] == pytest.approx(1 / 3)
+    assert summary["min_pair_distance"] == pytest.approx(min(sides))
+    assert summary["union_final"] == 1.0 and summary["deviation_energy_final"] == 0.0
+    assert summary["order_mean"] is None  # every velocity recorded is zero: no angle

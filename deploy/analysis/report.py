@@ -2,8 +2,10 @@
 
 Rules:
 1. Reads the ``world_state`` channel and the ``scenario`` metadata of a recording
-   (``deploy.recording.mcap_io``) and computes ``world.metrics`` on the positions; it prints
-   nothing (``deploy.commands.report`` draws the table and the JSON).
+   (``deploy.recording.mcap_io``) and computes ``world.metrics`` (the formation) and
+   ``world.swarm_metrics`` (collisions, SwarmLab's safety, order, union and connectivity,
+   Olfati-Saber's deviation energy: one module for every law) on the positions and
+   velocities; it prints nothing (``deploy.commands.report`` draws the table and the JSON).
 2. Works on any recording (``tfa sim`` or ``tfa spawn``): nothing but positions, times and the
    scenario is used. Robots are matched across frames by id; a robot absent from a frame is NaN.
 3. User mistakes (missing file, not MCAP, no world_state, no scenario) raise ``RecordingError``
@@ -25,7 +27,7 @@ from deploy.recording.mcap_io import iter_messages, read_metadata, read_scenario
 from deploy.view import plots
 from protocol.errors import ProtocolError, RecordingError
 from protocol.messages import WorldState
-from world import metrics
+from world import metrics, swarm_metrics
 from world.scenario import Scenario
 
 #: Curves are evaluated on at most this many frames (evenly strided) unless a stride is given.
@@ -44,6 +46,8 @@ class Recording:
         ids: Shape ``(n,)``, robot ids (the union over frames, sorted).
         times: Shape ``(T,)``, world time, s.
         positions: Shape ``(T, n, 2)``, units; NaN where a robot is absent from a frame.
+        velocities: Shape ``(T, n, 2)``, units/s, the world's applied velocities; NaN where
+            absent.
     """
 
     path: Path
@@ -53,6 +57,7 @@ class Recording:
     ids: NDArray[np.int64]
     times: NDArray[np.float64]
     positions: NDArray[np.float64]
+    velocities: NDArray[np.float64] | None = None
 
     @property
     def label(self) -> str:
@@ -88,12 +93,14 @@ def load_recording(path: str | Path) -> Recording:
     seed_text = meta["scenario"].get("seed", "")
     ids = np.unique(np.concatenate([f.ids for f in frames])).astype(np.int64)
     pos = np.full((len(frames), len(ids), 2), np.nan)
+    vel = np.full((len(frames), len(ids), 2), np.nan)
     for k, f in enumerate(frames):
         pos[k, np.searchsorted(ids, f.ids)] = f.pos
+        vel[k, np.searchsorted(ids, f.ids)] = f.vel
     return Recording(path=p, scenario=scenario,
                      seed=int(seed_text) if seed_text.isdigit() else None,
                      source=meta.get("run", {}).get("source", ""), ids=ids,
-                     times=np.array([f.t for f in frames]), positions=pos)
+                     times=np.array([f.t for f in frames]), positions=pos, velocities=vel)
 
 
 def curve_step(n_frames: int, stride: int | None = None) -> int:
@@ -110,6 +117,7 @@ def curve_frames(n_frames: int, stride: int | None = None) -> NDArray[np.int64]:
 def summarise(times: NDArray[np.float64], positions: NDArray[np.float64], scenario: Scenario,
               tol: float = metrics.DEFAULT_TOL, window: float = metrics.DEFAULT_WINDOW,
               stride: int | None = None, on_frame: Callable[[int], None] | None = None,
+              velocities: NDArray[np.float64] | None = None,
               ) -> tuple[dict[str, Any], metrics.Curves]:
     """The metrics of a run and its curves.
 
@@ -121,6 +129,7 @@ def summarise(times: NDArray[np.float64], positions: NDArray[np.float64], scenar
         window: Seconds in tolerance needed to count as converged.
         stride: Evaluate curves every ``stride`` frames (the last frame always); None: auto.
         on_frame: Called after each of the ``curve_frames`` (a progress bar), or None.
+        velocities: Shape ``(T, n, 2)``, units/s, for SwarmLab's order; None leaves it out.
 
     Returns:
         ``(summary, curves)``: a JSON-ready dict and the ``world.metrics.Curves``.
@@ -134,6 +143,12 @@ def summarise(times: NDArray[np.float64], positions: NDArray[np.float64], scenar
     final = metrics.frame_metrics(positions[-1], geo.sr, geo.d_u, geo.obstacles, geo.target, tol,
                                   params=geo.params)
     clearance = metrics.min_obstacle_clearance(positions, geo.obstacles)
+    radius = float(scenario.body.radius)
+    # Collisions on every frame (a stride could step over one); the curves on curve frames.
+    count, seconds = swarm_metrics.collisions(times, positions, radius)
+    swarm = swarm_metrics.swarm_curves(
+        times[frames], positions[frames], None if velocities is None else velocities[frames],
+        radius, geo.sr, geo.d_u)
     out: dict[str, Any] = {
         "scenario": scenario.name, "mode": scenario.scenario.mode, "robots": final.n,
         "frames": T, "duration_s": float(times[-1] - times[0]), "d_u": geo.d_u, "sr": geo.sr,
@@ -143,11 +158,13 @@ def summarise(times: NDArray[np.float64], positions: NDArray[np.float64], scenar
         "final_neighbour_error": final.neighbour_error,
         "final_aggregations": final.aggregations,
         "time_to_converge_s": metrics.converged_at(c, tol, window), "window_s": window,
-        "min_pair_distance": float(np.nanmin(c.min_distance)),
         "min_obstacle_clearance": None if not len(geo.obstacles) else clearance,
         "penetration": bool(len(geo.obstacles) and clearance <= 0.0),  # on or inside a disc
         "curve_stride": curve_step(T, stride),
+        "body_radius": radius, **swarm_metrics.summary(swarm, count, seconds),
     }
+    # The closest two robots ever came, over every frame (beside safety, whose mean hides it).
+    out["min_pair_distance"] = min(swarm_metrics.min_pair_distance(p) for p in positions)
     if geo.target is not None:
         out["final_target_distance"] = final.target_distance
         out["reached_target"] = bool(final.target_distance <= geo.reach_radius)

@@ -24,7 +24,18 @@ from world import metrics
 
 HELP = "print the metrics of a recording and draw its trajectories"
 EXAMPLE = ("  tfa report run.mcap\n  tfa report run.mcap --png run.png\n"
-           "  tfa report a.mcap b.mcap --json")
+           "  tfa report a.mcap b.mcap --json\n"
+           "\nswarm metrics (world.swarm_metrics; bodies of the scenario's body.radius r):\n"
+           "  collisions      pairs closer than 2r: onsets counted, and the seconds during\n"
+           "                  which at least one pair collides (points, r = 0, never collide)\n"
+           "  safety          SwarmLab: 1 - colliding pairs / all pairs, per frame (mean, min)\n"
+           "  min pair dist.  the closest two robots came, over every frame\n"
+           "  order           SwarmLab: mean cos of the angle between the velocities of robots\n"
+           "                  within SR (a robot alone counts 1; pairs at rest left out)\n"
+           "  union           SwarmLab: (n - components) / (n - 1) of the within-SR graph\n"
+           "  connectivity    SwarmLab: algebraic connectivity (lambda_2 of the Laplacian) / n\n"
+           "  deviation       Olfati-Saber (2006): sum over i, j within 1.2 d_u of\n"
+           "                  (|p_i - p_j| - d_u)^2 / (edges + 1), divided by d_u^2")
 
 #: A progress bar is shown (on a terminal) from this many robot-frames of curves.
 PROGRESS_FROM = 200_000
@@ -60,7 +71,15 @@ ROWS: tuple[tuple[str, str, str], ...] = (
     ("final max neighbour error", "final_neighbour_error", "{:.2%}"),
     ("final aggregations", "final_aggregations", "{}"),
     ("time to converge (s)", "time_to_converge_s", "{:.2f}"),
+    ("body radius", "body_radius", "{:g}"),
+    ("collisions (< 2·radius)", "collisions", "{}"),
+    ("collision time (s)", "collision_time_s", "{:.2f}"),
+    ("safety (SwarmLab) mean / min", "_safety", "{}"),
     ("min pair distance", "min_pair_distance", "{:.3f}"),
+    ("order (SwarmLab) mean", "order_mean", "{:.3f}"),
+    ("union (SwarmLab) final / min", "_union", "{}"),
+    ("alg. connectivity / n final", "connectivity_final", "{:.4f}"),
+    ("deviation energy / d_u² final", "deviation_energy_final", "{:.4f}"),
     ("min obstacle clearance", "min_obstacle_clearance", "{:.3f}"),
     ("penetration", "penetration", "{}"),
     ("final centroid→target", "final_target_distance", "{:.2f}"),
@@ -71,6 +90,10 @@ ROWS: tuple[tuple[str, str, str], ...] = (
 def _cell(summary: dict[str, Any], key: str, fmt: str) -> str:
     if key == "_du_sr":
         return f"{summary['d_u']:g} / {summary['sr']:g}"
+    if key in ("_safety", "_union"):
+        name = key[1:]
+        a, b = summary.get(f"{name}_mean", summary.get(f"{name}_final")), summary[f"{name}_min"]
+        return "—" if a is None or b is None else f"{a:.4f} / {b:.4f}"
     if key not in summary:
         return "—"
     value = summary[key]
@@ -98,7 +121,8 @@ def print_table(summaries: list[dict[str, Any]], names: list[str]) -> None:
     Console().print(f"tol ±{tol:.0%} of d_u; converged = every robot's two neighbour distances "
                     f"within tol for the rest of the run (≥ {win:g} s); aggregations: "
                     f"components of TFA neighbour pairs and contacts ≤ "
-                    f"{metrics.DEFAULT_LINK:g}·d_u.", style="dim")
+                    f"{metrics.DEFAULT_LINK:g}·d_u. Swarm metrics: see tfa report --help.",
+                    style="dim")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -129,7 +153,8 @@ def run(args: argparse.Namespace) -> int:
         frames = len(report.curve_frames(len(rec.times), args.stride))
         with _progress(rec.scenario.name, frames, rec.positions.shape[1]) as tick:
             summary, c = report.summarise(rec.times, rec.positions, rec.scenario, args.tol,
-                                          args.window, args.stride, on_frame=tick)
+                                          args.window, args.stride, on_frame=tick,
+                                          velocities=rec.velocities)
         summary = {"file": str(rec.path), "source": rec.source, "seed": rec.seed, **summary}
         summaries.append(summary)
         traces.append(report.trace(rec.label, rec.times, rec.positions, rec.scenario, summary, c))
