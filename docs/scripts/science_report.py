@@ -13,8 +13,8 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 Z = 1.959963984540054
 
@@ -74,15 +74,25 @@ def table(title: str, rs: list[dict[str, str]], keys: list[str]) -> None:
 
 def _key(v: str) -> tuple[float, str]:
     try:
-        return (float(v), "")
+        return (float(v.strip("[]").split(",")[0]), "")
     except ValueError:
         return (math.inf, v)
+
+
+def shared(sweeps: Path, n: int, speed: str | None = None) -> list[dict[str, str]]:
+    """The rows of sweep ``n`` (fig6 settings) with ``n`` robots: the setting other sweeps
+    share (d_u = 3, box 15, no noise); ``speed`` keeps one speed model."""
+    if not (sweeps / "n" / "runs.csv").exists():
+        return []
+    return [{"sensor.noise_std": "0.0", **r} for r in rows(sweeps / "n")
+            if int(r["scenario.n"]) == n
+            and (speed is None or r["control.speed_model"].strip("'") == speed)]
 
 
 def curves(ax_conv: plt.Axes, ax_agg: plt.Axes, ax_rest: plt.Axes, rs: list[dict[str, str]],
            key: str, label: str, x_of=float) -> None:
     for speed, g in sorted(group(rs, ["control.speed_model"]).items()):
-        pts = sorted(group(g, [key]).items(), key=lambda kv: _key(kv[0][0]))
+        pts = sorted(group(g, [key]).items(), key=lambda kv: x_of(kv[0][0]))
         x = [x_of(k[0]) for k, _ in pts]
         conv = [np.mean([r["time_to_converge_s"] != "" for r in v]) for _, v in pts]
         agg = [np.mean(floats(v, "final_aggregations")) for _, v in pts]
@@ -144,18 +154,20 @@ def main() -> None:
              for k, v in sorted(group(rs, ["scenario.n", *speed]).items(),
                                 key=lambda kv: (_key(kv[0][0]), kv[0][1]))},
             img / "science-convergence-n.png", "fig6 settings, 100 seeds each")
+    if "n-long" in have:
+        table("n = 50 and 100 for 120 s", rows(sweeps / "n-long"), ["scenario.n", *speed])
     if "du" in have:
-        rs = rows(sweeps / "du")
+        rs = rows(sweeps / "du") + shared(sweeps, 10)
         table("d_u / SR (n = 10, SR = 20)", rs, ["swarm.d_u", *speed])
         figure(rs, "swarm.d_u", "d_u / SR", img / "science-du.png", x_of=lambda v: float(v) / 20)
     if "density" in have:
-        rs = rows(sweeps / "density")
+        rs = rows(sweeps / "density") + shared(sweeps, 20, "constant")
         table("density (n = 20)", rs, ["swarm.box_size", *speed])
         figure(rs, "swarm.box_size", "robots per unit² of the start box",
                img / "science-density.png",
                x_of=lambda v: 20 / float(v.strip("[]").split(",")[0]) ** 2, logx=True)
     if "noise" in have:
-        rs = rows(sweeps / "noise")
+        rs = rows(sweeps / "noise") + shared(sweeps, 10)
         table("sensor noise (n = 10, d_u = 3)", rs, ["sensor.noise_std", *speed])
         figure(rs, "sensor.noise_std", "noise σ / d_u", img / "science-noise.png",
                x_of=lambda v: float(v) / 3)
