@@ -21,3 +21,13 @@ $TFA sweep fig6 $S --set scenario.n=20 \
   --grid "swarm.box_size=[8.0, 8.0],[30.0, 30.0],[45.0, 45.0]" --out $OUT/density
 # 5. Sensor noise: sigma = 1, 5 and 10% of d_u = 3 (n = 10; sigma = 0 is in sweep 2).
 $TFA sweep fig6 $S --grid sensor.noise_std=0.03,0.15,0.3 --grid "$SPEED" --out $OUT/noise
+# 6. n = 50 and 100 for 120 s (40 s is too short for them).
+$TFA sweep fig6 $S --duration 120 --grid scenario.n=50,100 --grid "$SPEED" --out $OUT/n-long
+# 7. Stride 1 (metrics as tfa report computes them), fig6, constant speed: sync and twin; and
+#    the synchronous runs the twin comparison of README uses.
+$TFA sweep fig6 --seeds 100 --chunk 20 --no-plots --out $OUT/s1/sync-fig6
+$TFA sweep fig6 --seeds 100 --chunk 20 --no-plots --set "batch.timing='processes'" \
+  --set batch.delay=0.002 --out $OUT/s1/twin-fig6
+for f in fig5 fig6; do
+  $TFA sweep $f $S --grid "$SPEED" --no-plots --out $OUT/sync-$f
+done
