@@ -27,7 +27,7 @@ import numpy as np
 from scipy import stats
 
 from deploy.sweep.execute import write_atomic
-from deploy.sweep.plan import Plan
+from deploy.sweep.plan import Plan, run_id
 from protocol.errors import ConfigError
 
 #: Columns that are not metrics (identity and scenario values).
@@ -37,8 +37,6 @@ NOT_METRICS = ("run_id", "seed", "scenario", "mode", "wall_s", "tol", "window_s"
 
 def ordered(plan: Plan, rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     """The plan's finished rows in plan order (rule 1)."""
-    from deploy.sweep.plan import run_id
-
     out = []
     for p in plan.points:
         toml = p.scenario.to_toml()
