@@ -62,6 +62,16 @@ def test_ctrl_c_finishes_the_file(tmp_path: Path) -> None:
     assert len(list(iter_messages(out))) == 1  # the run up to the stop
 
 
+def test_ctrl_c_before_any_message_keeps_the_old_file(tmp_path: Path) -> None:
+    """E.g. ``tfa sim --live-wait`` stopped while no viewer came: nothing was recorded."""
+    out = tmp_path / "run.mcap"
+    out.write_bytes(b"old run")
+    with pytest.raises(KeyboardInterrupt), McapRecorder(out) as rec:
+        rec.run_info("sim", "sim")
+        raise KeyboardInterrupt
+    assert out.read_bytes() == b"old run" and not partial_path(out).exists()
+
+
 def test_a_killed_runs_partial_file_is_never_overwritten(tmp_path: Path) -> None:
     out = tmp_path / "run.mcap"
     partial_path(out).write_bytes(b"all that is left of a killed run")

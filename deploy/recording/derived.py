@@ -49,12 +49,12 @@ class DerivedChannels:
         #: Scene updates written.
         self.scene_count = 0
 
-    def _json_channel(self, topic: str, name: str, schema: dict[str, Any]) -> int:
+    def _json_channel(self, topic: str, name: str, schema: dict[str, Any], source: str) -> int:
         cid = self._channels.get(topic)
         if cid is None:
             sid = self._writer.register_schema(name, jc.SCHEMA_ENCODING, jc.schema_bytes(schema))
             cid = self._writer.register_channel(topic, jc.MESSAGE_ENCODING, sid,
-                                                metadata={"derived_from": name.split(".")[1]})
+                                                metadata={"derived_from": source})
             self._channels[topic] = cid
         return cid
 
@@ -76,12 +76,14 @@ class DerivedChannels:
             cmd = Command.decode(data)
         except ProtocolError:
             return
-        cid = self._json_channel(jc.COMMANDS_TOPIC, jc.COMMAND_SCHEMA_NAME, jc.COMMAND_SCHEMA)
+        cid = self._json_channel(jc.COMMANDS_TOPIC, jc.COMMAND_SCHEMA_NAME, jc.COMMAND_SCHEMA,
+                                 "command")
         self._add(cid, log_time, jc.encode(jc.command_json(cmd)))
 
     def world_state(self, state: WorldState, log_time: int) -> None:
         """``/world_state`` and, when due, ``/scene`` of one decoded state (rules 2-3)."""
-        cid = self._json_channel(jc.STATE_TOPIC, jc.STATE_SCHEMA_NAME, jc.STATE_SCHEMA)
+        cid = self._json_channel(jc.STATE_TOPIC, jc.STATE_SCHEMA_NAME, jc.STATE_SCHEMA,
+                                 "world_state")
         self._add(cid, log_time, jc.encode(jc.state_json(state)))
         if not self._scene_on or self.scenario is None:
             return

@@ -58,7 +58,8 @@ class RecordedMessage:
     Attributes:
         topic: The Zenoh key expression it travelled on.
         tfa_type: The protocol type tag of its channel.
-        log_time: Nanoseconds (recorder clock, or simulated time for ``tfa sim``).
+        log_time: Nanoseconds since the Unix epoch (the recorder's wall clock; for ``tfa sim``,
+            its start plus world time).
         publish_time: Nanoseconds (sender's timestamp when known, else ``log_time``).
         data: The bytes as on the wire.
     """
@@ -152,10 +153,10 @@ class McapRecorder:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        if exc_type is None or issubclass(exc_type, KeyboardInterrupt):
+        if exc_type is None or (issubclass(exc_type, KeyboardInterrupt) and self.count):
             self.close()  # stopped by the user: the file holds the run up to the stop
         else:
-            self.abort()
+            self.abort()  # an error, or Ctrl-C before any message: the old file stays
 
     def _close_live(self) -> None:
         if self._live is not None:
