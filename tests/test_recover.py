@@ -166,3 +166,18 @@ def test_sigkilled_writer_loses_at_most_one_second(tmp_path: Path) -> None:
     with open(fixed, "rb") as stream:
         topics = {c.topic for c in make_reader(stream).get_summary().channels.values()}
     assert "/scene" in topics
+
+
+def test_progress_lines_when_not_on_a_terminal(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str],
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """stderr is not a terminal under pytest: a line per PROGRESS_EVERY s (0: every record)."""
+    import deploy.commands.recover as command
+
+    monkeypatch.setattr(command, "PROGRESS_EVERY", 0.0)
+    src = tmp_path / "a.mcap"
+    _make(src)
+    assert main(["recover", str(src), str(tmp_path / "b.mcap")]) == 0
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) > 3 and all(x.startswith("tfa recover: ") for x in lines)
+    assert lines[-1].endswith("bytes read (100%)")

@@ -127,6 +127,24 @@ def test_cli_writes_gif_and_png(tmp_path: Path, capsys: pytest.CaptureFixture[st
         assert im.n_frames <= 6
 
 
+def test_progress_lines_when_not_on_a_terminal(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str],
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """stderr is not a terminal under pytest: a line per PROGRESS_EVERY s (0: every frame)."""
+    import deploy.commands.render as command
+
+    monkeypatch.setattr(command, "PROGRESS_EVERY", 0.0)
+    path = tmp_path / "run.mcap"
+    _recording(path)
+    assert main(["render", str(path), "--out", str(tmp_path / "p.gif"), "--fps", "5",
+                 "--dpi", "40"]) == 0
+    lines = capsys.readouterr().err.splitlines()
+    assert lines == [f"tfa render: frame {k}/11 ({100 * k / 11:.0f}%), wall {w}"
+                     for k, w in ((k, line.rsplit("wall ", 1)[1])
+                                  for k, line in enumerate(lines, start=1))]
+    assert len(lines) == 11
+
+
 def test_mp4_needs_ffmpeg_or_is_written(tmp_path: Path,
                                         capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "run.mcap"
