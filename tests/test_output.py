@@ -18,6 +18,7 @@ from deploy.recording.output import atomic_output, partial_path, staging_path, w
 from deploy.view import plots
 from protocol.errors import RecordingError
 from protocol.messages import WorldState
+from tests.procs import start_agents, start_world
 from world.scenario import load
 
 KEY = "tfa/o/world/state"
@@ -174,3 +175,21 @@ def test_audit_json_through_the_real_command(tmp_path: Path,
     partial_path(out).write_text("killed")
     assert main(["audit", str(rec), "--json", str(out)]) == 2
     assert "unfinished output" in capsys.readouterr().err
+
+
+@pytest.mark.integration
+def test_agent_timing_replaces_its_file(tmp_path: Path) -> None:
+    """``tfa agent --timing FILE``, a real agent against a real world."""
+    timing = tmp_path / "agent-0.json"
+    timing.write_text("old")
+    world, ep = start_world("fig5", "ot", n=1)
+    with world:
+        (agent,) = start_agents("ot", [0], ep, "--timing", str(timing))
+        with agent:
+            agent.wait_for(r"READY agent id=0")
+            assert timing.read_text() == "old"  # untouched while it runs
+            assert agent.stop() == 0, agent.output
+        assert world.stop() == 0
+    report = json.loads(timing.read_text())
+    assert report["id"] == 0 and report["ticks"] > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["agent-0.json"]
