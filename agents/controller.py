@@ -30,11 +30,14 @@ The law, per robot (paper sections III–V):
   two-tick back-and-forth at up to full speed that never ends. ``"settle"`` holds a robot
   still (goal 0; the obstacle term stays) when (a) its p_g lies within ``rest_tolerance``·d_u
   of it: it has arrived (on the target, or its triangle within that tolerance of E_i); or
-  (b) one period's step would be undone: the law evaluated from where the step would take
-  it, on the same sensed positions, points back (``nominal_batch``). A robot moves again as
-  soon as a neighbour's motion makes its step stick. Memoryless: it reads only what it
-  senses now. The cost: a robot may rest up to one step (v_max·period) or the tolerance off
-  its goal, and the look-ahead assumes the others hold still.
+  (b) one period's step would be undone: the whole law (with safety) evaluated from where
+  the step would take it, on the same sensed positions, points back (``decide_batch``). A
+  robot moves again as soon as a neighbour's motion makes its step stick. Memoryless: it
+  reads only what it senses now. The cost: a robot may rest up to one step (v_max·period) or
+  the tolerance off its goal, and the look-ahead assumes the others hold still. The default
+  tolerance, 0.04, is inside the ±5% band the formation is measured with; it also stops the
+  lattice's synchronous "breathing" (every robot stepping fully onto a goal 0.1–0.2 d_u off
+  that its neighbours' steps move again) that a look-ahead with the others still cannot see.
 * Safety (``safety``): ``"off"`` is the paper (points, no robot-robot avoidance);
   ``"barrier"`` passes the velocity through ``agents.safety.barrier_velocity``, which keeps
   bodies of ``radius`` apart using the sensed positions only (see ``agents.safety``).
@@ -64,29 +67,10 @@ from agents.safety import barrier_velocity, neighbour_range
 from agents.tfa import goal_position
 from agents.vec import norm, unit
 
-__all__ = [
-    "ARRIVALS",
-    "MODES",
-    "SPEED_MODELS",
-    "VIRTUAL_FACTOR",
-    "Arrival",
-    "Decision",
-    "Mode",
-    "Observation",
-    "Params",
-    "SpeedModel",
-    "clip_speed",
-    "cruise_speed",
-    "decide",
-    "decide_batch",
-    "flock_direction",
-    "half_disc",
-    "needs_all_neighbours",
-    "nominal_batch",
-    "obstacle_velocity",
-    "safe_velocity",
-    "safety_range",
-]
+__all__ = ["ARRIVALS", "MODES", "SPEED_MODELS", "VIRTUAL_FACTOR", "Arrival", "Decision", "Mode",
+           "Observation", "Params", "SpeedModel", "clip_speed", "cruise_speed", "decide",
+           "decide_batch", "flock_direction", "half_disc", "needs_all_neighbours", "nominal_batch",
+           "obstacle_velocity", "safe_velocity", "safety_range"]
 #: ``settle`` holds a robot whose look-ahead velocity points back more than this fraction of
 #: its velocity (v'·v < −BACK·|v|²): a step it would undo.
 BACK = 0.5
@@ -205,11 +189,12 @@ def _take(points: NDArray[np.float64], index: NDArray[np.intp]) -> NDArray[np.fl
 
 
 def needs_all_neighbours(params: Params) -> bool:
-    """Whether ``nominal_batch`` needs every sensed robot, not just the selected pair.
+    """Whether ``decide_batch`` needs every sensed robot, not the pair and the nearby ones.
 
-    With ``arrival = "paper"`` it depends on the neighbours only through the pair, so the
-    batch simulator may hand it just that pair (``world.neighbour_search``); ``settle``'s
-    look-ahead selects again from a shifted position, among everyone sensed.
+    With ``arrival = "paper"`` it is ``nominal_batch`` (which reads only the selected pair, so
+    the batch simulator may hand it just that pair, ``world.neighbour_search``) then
+    ``safe_velocity`` (the robots within ``safety_range``); ``settle``'s look-ahead selects
+    again from a shifted position, among everyone sensed.
     """
     return params.arrival == "settle"
 
@@ -217,13 +202,10 @@ def needs_all_neighbours(params: Params) -> bool:
 def nominal_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
                   obstacle_valid: ArrayLike, target: ArrayLike | None,
                   params: Params) -> Decision:
-    """The law before safety (TFA, arrival, obstacle term, speed clip) for n robots at once.
+    """The law before safety (TFA, arrival's deadband, obstacle term, speed clip), n robots.
 
-    ``arrival = "settle"`` (module docstring): the deadband is applied, then the law is
-    evaluated again as if the robot had moved by velocity·period (every sensed point and the
-    target shifted by minus that step, the same robots sensed); a robot whose look-ahead
-    velocity v' points back (v'·v < −``BACK``·|v|²) holds: its goal becomes 0, the obstacle
-    term stays.
+    It depends on the neighbours only through the selected pair. ``settle``'s look-ahead is
+    not here: it judges the certified velocity, so it is part of ``decide_batch``.
 
     Args:
         neighbours: Shape ``(n, K, 2)``, padded sensed robots per robot, each in its own frame.
@@ -236,26 +218,13 @@ def nominal_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: 
     Returns:
         The ``Decision`` for every robot.
     """
-    dec = _nominal(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params)
-    if params.arrival != "settle":
-        return dec
-    step = dec.velocity * params.period
-    pts = np.asarray(neighbours, dtype=np.float64)
-    obs = np.asarray(obstacles, dtype=np.float64)
-    moved = None if target is None else np.asarray(target, dtype=np.float64) - step
-    then = _nominal(pts - step[:, None, :], neighbour_valid,
-                    obs - step[:, None, :] if obs.size else obs, obstacle_valid, moved, params)
-    back = (then.velocity * dec.velocity).sum(axis=-1) < -BACK * (
-        dec.velocity * dec.velocity).sum(axis=-1)
-    if not back.any():
-        return dec
-    return _nominal(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params, back)
+    return _nominal(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params)
 
 
 def _nominal(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
              obstacle_valid: ArrayLike, target: ArrayLike | None, params: Params,
              hold: NDArray[np.bool_] | None = None) -> Decision:
-    """``nominal_batch`` without the look-ahead; robots ``hold`` (shape ``(n,)``) get goal 0."""
+    """``nominal_batch``; robots ``hold`` (shape ``(n,)``) get goal 0 (``settle``)."""
     pts = np.asarray(neighbours, dtype=np.float64)
     ok = np.asarray(neighbour_valid, dtype=bool)
     n = pts.shape[0]
@@ -339,7 +308,9 @@ def safety_range(params: Params) -> float:
 def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
                  obstacle_valid: ArrayLike, target: ArrayLike | None,
                  params: Params) -> Decision:
-    """Runs the whole law for n robots at once: ``nominal_batch`` then ``safe_velocity``.
+    """Runs the whole law for n robots at once: ``nominal_batch``, ``safe_velocity``, and,
+    with ``arrival = "settle"``, the look-ahead that holds a step the law would undo
+    (``_undone``; a held robot's goal is 0, and its velocity is certified again).
 
     Args:
         neighbours: Shape ``(n, K, 2)``, padded sensed robots per robot, each in its own frame.
@@ -353,11 +324,44 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
         The ``Decision`` for every robot (``goal`` is the TFA/arrival goal before safety).
     """
     dec = nominal_batch(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params)
-    if params.safety == "off":
+    if params.safety == "off" and params.arrival != "settle":
         return dec
     vel = safe_velocity(dec.velocity, neighbours, neighbour_valid, obstacles, obstacle_valid,
                         params)
+    if params.arrival == "settle":
+        back = _undone(vel, neighbours, neighbour_valid, obstacles, obstacle_valid, target,
+                       params)
+        if back.any():
+            dec = _nominal(neighbours, neighbour_valid, obstacles, obstacle_valid, target,
+                           params, back)
+            vel = safe_velocity(dec.velocity, neighbours, neighbour_valid, obstacles,
+                                obstacle_valid, params)
     return Decision(velocity=vel, goal=dec.goal, i1=dec.i1, i2=dec.i2)
+
+
+def _undone(velocity: NDArray[np.float64], neighbours: ArrayLike, neighbour_valid: ArrayLike,
+            obstacles: ArrayLike, obstacle_valid: ArrayLike, target: ArrayLike | None,
+            params: Params) -> NDArray[np.bool_]:
+    """``settle``'s look-ahead: which robots' step of velocity·period the law would undo.
+
+    The whole law (nominal, then safety) is evaluated from where the step would take each
+    robot: every sensed point and the target shifted by minus the step, the same robots
+    sensed, the others assumed still. A step is undone when the look-ahead velocity v' points
+    back: v'·v < −``BACK``·|v|².
+
+    Returns:
+        Shape ``(n,)``, bool.
+    """
+    step = velocity * params.period
+    pts = np.asarray(neighbours, dtype=np.float64) - step[:, None, :]
+    obs = np.asarray(obstacles, dtype=np.float64)
+    obs = obs - step[:, None, :] if obs.size else obs
+    moved = None if target is None else np.asarray(target, dtype=np.float64) - step
+    then = _nominal(pts, neighbour_valid, obs, obstacle_valid, moved, params)
+    then_vel = safe_velocity(then.velocity, pts, neighbour_valid, obs, obstacle_valid, params)
+    back: NDArray[np.bool_] = (then_vel * velocity).sum(axis=-1) < -BACK * (
+        velocity * velocity).sum(axis=-1)
+    return back
 
 
 def decide(observation: Observation, params: Params) -> NDArray[np.float64]:

@@ -65,7 +65,7 @@ class Params:
     safety_gain: float = 5.0
     safety_margin: float = 0.0
     arrival: Arrival = "paper"
-    rest_tolerance: float = 0.02
+    rest_tolerance: float = 0.04
 
     def __post_init__(self) -> None:
         for name in ("d_u", "v_max", "gain", "period", "margin", "safety_gain"):

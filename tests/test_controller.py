@@ -141,10 +141,10 @@ def test_params_reject_bad_values(field, value):
 
 
 def test_settle_holds_a_robot_whose_goal_is_within_the_rest_tolerance():
-    """Two neighbours 1 apart, the apex 0.015 d_u away: the paper's law steps onto it, settle
-    (tolerance 0.02 d_u) holds; a goal 0.03 d_u away is still taken."""
+    """Two neighbours 1 apart, the apex 0.03 d_u away: the paper's law steps onto it, settle
+    (default tolerance 0.04 d_u) holds; a goal 0.05 d_u away is still taken."""
     apex = np.array([0.0, math.sqrt(3) / 2])
-    for off, moves in ((0.015, False), (0.03, True)):
+    for off, moves in ((0.03, False), (0.05, True)):
         nb = np.array([[-0.5, 0.0], [0.5, 0.0]]) - apex + [0.0, off]
         paper = decide(Observation(neighbours=nb), Params(d_u=1.0))
         settle = decide(Observation(neighbours=nb), Params(d_u=1.0, arrival="settle"))
@@ -190,3 +190,19 @@ def test_settle_keeps_the_obstacle_term_while_holding():
 def test_params_reject_bad_safety_and_arrival_values(field, value):
     with pytest.raises(ValueError, match=field):
         Params(**{"d_u": 1.0, field: value})
+
+
+def test_settle_judges_the_certified_step():
+    """With safety on, the look-ahead moves the robot by its certified velocity: a robot held
+    back by a body ahead is judged on the step it really takes (decide equals decide_batch)."""
+    params = Params(d_u=4.0, mode="flock", v_max=2.0, period=0.05, radius=0.4,
+                    safety="barrier", safety_margin=0.1, arrival="settle")
+    nb = np.array([[0.95, 0.0], [4.0, 3.0], [-3.0, 2.0]])
+    obs = Observation(neighbours=nb, target=np.array([30.0, 0.0]))
+    one = decide(obs, params)
+    batch = decide_batch(nb[None], np.ones((1, 3), bool), np.zeros((1, 0, 2)),
+                         np.zeros((1, 0), bool), np.array([[30.0, 0.0]]), params)
+    np.testing.assert_array_equal(one, batch.velocity[0])
+    assert np.hypot(*one) <= 2.0 + 1e-12
+    q = nb[0]
+    assert q @ one <= params.safety_gain * (q @ q - 0.9**2) / 4 + 1e-9  # robot 0's constraint

@@ -122,7 +122,7 @@ class ControlSection:
     safety_gain: float = key(POSITIVE, 5.0)  # 1/s, γ of agents.safety; γ·dt <= 1
     safety_margin: float = key(_number(0.0), 0.0)  # units kept beyond touching
     arrival: Arrival = key(_choice(ARRIVALS), "paper")  # "paper" or "settle"
-    rest_tolerance: float = key(_number(0.0, 0.5), 0.02)  # settle: hold if |p_g| <= this·d_u
+    rest_tolerance: float = key(_number(0.0, 0.5), 0.04)  # settle: hold if |p_g| <= this·d_u
 
 
 @dataclass(frozen=True, kw_only=True)
