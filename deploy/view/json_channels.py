@@ -13,6 +13,8 @@ Rules:
 3. Message encoding ``json``, schema encoding ``jsonschema``; bytes are ``json.dumps`` with fixed
    separators, so the same state always gives the same bytes. The raw msgpack channels stay
    as they were on the wire; these channels are derived from them and never read back.
+4. Cost: about 16 µs and 150 bytes (before compression) per robot and state, so a recorded
+   state of 1e5 robots takes about 1.6 s more to write; ``--record-every`` thins big runs.
 """
 
 from __future__ import annotations
