@@ -21,8 +21,9 @@ Rules:
    ``control.safety`` on, every candidate then goes through the law's own safety step
    (``agents.controller.safe_velocity``, which does not depend on the period) on the same
    reply. ``control.arrival = "settle"`` decides whether to hold from a one-period look-ahead,
-   so its hold/move choice is the one at the estimated period (a robot whose agent ran at a
-   period far enough from the estimate to flip that choice would be named).
+   which depends on the period: the law is run at ``_SETTLE_PERIODS`` periods spread over the
+   same range, and the command may be the moving one (searched as above) if the law moves at
+   one of them, or the held one (goal 0: the obstacle term, then safety) if it holds at one.
 4. Verdict. A robot deviates when any of its pairs deviates by more than ``tol`` units/s
    (default 1e-4: honest agents reproduce to ~1e-12, the search resolves ~1e-9). Pure apart
    from ``audit_recording``, which reads the file.
@@ -44,6 +45,7 @@ from agents.controller import (
     clip_speed,
     cruise_speed,
     decide_batch,
+    nominal_batch,
     obstacle_velocity,
     safe_velocity,
 )
@@ -57,6 +59,7 @@ DEFAULT_TOL = 1e-4
 DEFAULT_SLACK = 1.25
 _GRID = 33
 _ROUNDS = 8
+_SETTLE_PERIODS = 9
 
 
 @dataclass(frozen=True)
@@ -219,12 +222,38 @@ def _deviations(pairs: list[Pair], params: Params, slack: float) -> NDArray[np.f
     vel = np.stack([p.vel for p in pairs])
     dec = decide_batch(nb, nb_ok, ob, ob_ok, target, params)
     exact = np.hypot(*(vel - dec.velocity).T)
+    rep = obstacle_velocity(ob, ob_ok, params) if ob.shape[1] else np.zeros_like(vel)
+    goal = dec.goal
+    if params.arrival == "settle":  # rule 3: moving or held, whichever some period gives
+        goal = nominal_batch(nb, nb_ok, ob, ob_ok, target, params).goal
+        moving = norm(goal) > 0
+        held = np.zeros(len(pairs), dtype=bool)
+        ran = np.zeros(len(pairs), dtype=bool)
+        for period in np.geomspace(params.period / slack, params.period * slack,
+                                   _SETTLE_PERIODS):
+            at = decide_batch(nb, nb_ok, ob, ob_ok, target, replace(params, period=period))
+            stop = moving & (norm(at.goal) == 0)
+            held |= stop
+            ran |= ~stop
+        hold = clip_speed(rep, params.v_max)
+        hold = safe_velocity(hold, nb, nb_ok, ob, ob_ok, params)
+        exact = np.where(held, np.minimum(exact, np.hypot(*(vel - hold).T)), exact)
+        goal = np.where(ran[:, None], goal, 0.0)
+    free = _speed_search(vel, goal, rep, nb, nb_ok, ob, ob_ok, params, slack)
+    return np.minimum(free, exact)
+
+
+def _speed_search(vel: NDArray[np.float64], goal: NDArray[np.float64],
+                  rep: NDArray[np.float64], nb: NDArray[np.float64], nb_ok: NDArray[np.bool_],
+                  ob: NDArray[np.float64], ob_ok: NDArray[np.bool_], params: Params,
+                  slack: float) -> NDArray[np.float64]:
+    """Rule 3's period-free deviation: the distance from each command to the set of
+    ``safety(clip(u·s + rep))`` over the speeds s the law can give toward ``goal``."""
     # The period-free part of the law, from the law's own pieces: direction to p_g, speed
     # model, obstacle term; only the overshoot cap depends on the period.
-    gdist = norm(dec.goal)
-    u = unit(dec.goal)
+    gdist = norm(goal)
+    u = unit(goal)
     base = cruise_speed(gdist, params)
-    rep = obstacle_velocity(ob, ob_ok, params) if ob.shape[1] else np.zeros_like(vel)
     lo = np.minimum(base, gdist / (params.period * slack))
     hi = np.minimum(base, gdist * slack / params.period)
     for _round in range(_ROUNDS):
@@ -242,8 +271,8 @@ def _deviations(pairs: list[Pair], params: Params, slack: float) -> NDArray[np.f
         lo_new = np.maximum(lo, centre - step)
         hi = np.minimum(hi, centre + step)
         lo = lo_new
-    free = dev[np.arange(len(pairs)), best]
-    return np.minimum(free, exact)
+    out: NDArray[np.float64] = dev[np.arange(len(vel)), best]
+    return out
 
 
 def audit_pairs(pairs: list[Pair], scenario: Scenario, unpaired: dict[tuple[str, int], int],
