@@ -14,7 +14,9 @@ from world.scenario import load
 
 
 def test_box_start_is_uniform_in_the_box_and_seeded() -> None:
-    scen = load("flock20", ["swarm.box_center=[5.0, -3.0]", "swarm.box_size=[4.0, 2.0]"])
+    # Points (flock20's bodies could not fit 500 in this box; tests/test_bodies.py has those).
+    scen = load("flock20", ["swarm.box_center=[5.0, -3.0]", "swarm.box_size=[4.0, 2.0]",
+                            "body.radius=0.0"])
     a = BatchSim(scen, seed=3, n=500)
     assert a.positions.shape == (500, 2)
     assert np.all(np.abs(a.positions - [5.0, -3.0]) <= [2.0, 1.0])

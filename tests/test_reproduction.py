@@ -92,3 +92,11 @@ def test_cli_refuses_unknown_figure(tmp_path: Path) -> None:
                           timeout=60, check=False)
     assert done.returncode == 2
     assert "unknown figure 'fig8'" in done.stderr and "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize("name", rp.SAFE_CHECKS)
+def test_safe_variants_keep_bodies_apart_and_arrive(name: str) -> None:
+    """Sized down: two seeds no default was tuned on (`tfa reproduce safe` runs ten)."""
+    check = rp.check_safe(name, [3000, 3001])
+    assert check.passed, check.measured
+    assert "closest pair" in check.measured and check.figure == f"{name} (safe)"

@@ -4,8 +4,10 @@ Rules:
 1. Runs with ``world.batch`` and ``world.ensemble``, measures with ``world.metrics``, draws with
    ``deploy.view.plots``. ``reproduce_figure`` writes ``DIR/<fig>.png``; ``write_checks`` writes
    ``DIR/checks.md``; the check functions (``check_fig3``, ``check_small_swarms``,
-   ``check_fig6``, ``check_flocking``) are the same ones ``tests/test_reproduction.py`` runs,
-   sized down.
+   ``check_fig6``, ``check_flocking``, ``check_safe``) are the same ones
+   ``tests/test_reproduction.py`` runs, sized down.
+5. ``safe`` is not a figure of the paper: it checks the safe variants of fig9b and fig10b and
+   the shipped flock20 (bodies and ``agents.safety``; ``deploy.analysis.safe_variants``).
 2. Many seeds of one scenario run as one ensemble (``world.ensemble.simulate_many``), bit for
    bit the loop of independent ``world.batch.simulate`` runs (checked on every ensemble).
 3. Seeds are given by the caller: same seeds, same checks.md, bit for bit.
@@ -23,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from deploy.analysis import safe_variants
 from deploy.analysis.report import summarise, trace
 from deploy.recording.output import write_text
 from deploy.view import plots
@@ -32,7 +35,10 @@ from world.batch import simulate
 from world.ensemble import simulate_many
 from world.scenario import load
 
-FIGURES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig9a", "fig9b", "fig10a", "fig10b")
+FIGURES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig9a", "fig9b", "fig10a", "fig10b",
+           "safe")
+#: What ``safe`` checks: the safe variants of these figures, and the shipped flock20.
+SAFE_CHECKS = ("fig9b", "fig10b", "flock20")
 FLOCKING = ("fig7", "fig9a", "fig9b", "fig10a", "fig10b")
 FIG3_STARTS = ("fig3a", "fig3b", "fig3c", "fig3d")
 FIG3_BAND = 0.02     # the check's ±2% of d_u
@@ -193,6 +199,14 @@ def check_flocking(name: str, seeds: Sequence[int],
             if metrics.min_obstacle_clearance(p, geo.obstacles) <= 0.0))
 
 
+def check_safe(name: str, seeds: Sequence[int], progress: Tick | None = None) -> Check:
+    """A safe variant (``safe_variants.SAFE``) or flock20 keeps its bodies apart and arrives."""
+    claim, measured, passed, failing = safe_variants.check_rows(name, seeds, progress)
+    return Check(figure=f"{name} (safe)", claim=claim, measured=measured, passed=passed,
+                 command=f"tfa reproduce safe --out DIR --flock-seeds {len(seeds)}",
+                 failing_seeds=failing)
+
+
 # -- figures ---------------------------------------------------------------------------------
 
 
@@ -233,7 +247,8 @@ def plan(figs: Sequence[str], k: int, kf: int) -> int:
     ``kf`` flocking seeds."""
     units = 0
     for fig in figs:
-        units += {"fig3": 8, "fig4": 3 * k + 1, "fig5": 3 * k + 1, "fig6": k + 2}.get(fig, kf + 1)
+        units += {"fig3": 8, "fig4": 3 * k + 1, "fig5": 3 * k + 1, "fig6": k + 2,
+                  "safe": len(SAFE_CHECKS) * kf + 1}.get(fig, kf + 1)
     return units
 
 
@@ -276,6 +291,10 @@ def reproduce_figure(fig: str, out: Path, seeds: list[int], fseeds: list[int],
         plots.save(plots.aggregation_figure(traces, counts, load("fig6").n),
                    out / "fig6.png")
         tick(2)
+    elif fig == "safe":
+        checks += [check_safe(name, fseeds, tick) for name in SAFE_CHECKS]
+        plots.save(plots.report_figure([run_trace("flock20")]), out / "safe.png")
+        tick(1)
     else:
         check = check_flocking(fig, fseeds, tick)
         checks.append(check)
