@@ -35,9 +35,12 @@ The law, per robot (paper sections III–V):
   robot moves again as soon as a neighbour's motion makes its step stick. Memoryless: it
   reads only what it senses now. The cost: a robot may rest up to one step (v_max·period) or
   the tolerance off its goal, and the look-ahead assumes the others hold still. The default
-  tolerance, 0.04, is inside the ±5% band the formation is measured with; it also stops the
-  lattice's synchronous "breathing" (every robot stepping fully onto a goal 0.1–0.2 d_u off
-  that its neighbours' steps move again) that a look-ahead with the others still cannot see.
+  tolerance, 0.04, is inside the ±5% band the formation is measured with. (c) Near its goal a
+  settling robot steps at most half-way there in one period (``SETTLE_STEP``, speed cap
+  |p_g|/(2·period) instead of |p_g|/period). Every robot stepping fully onto a goal that its
+  neighbours' steps move again is a Jacobi iteration with factor 1: the lattice "breathes",
+  and pairs of robots flip each other's pair in cycles no look-ahead with the others still can
+  see; half steps damp it.
 * Safety (``safety``): ``"off"`` is the paper (points, no robot-robot avoidance);
   ``"barrier"`` passes the velocity through ``agents.safety.barrier_velocity``, which keeps
   bodies of ``radius`` apart using the sensed positions only (see ``agents.safety``).
@@ -51,7 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.avoidance import repulsion
+from agents.motion import SETTLE_STEP, clip_speed, cruise_speed, goal_speed_cap, obstacle_velocity
 from agents.neighbours import select_pairs
 from agents.params import (
     ARRIVALS,
@@ -67,10 +70,11 @@ from agents.safety import barrier_velocity, neighbour_range
 from agents.tfa import goal_position
 from agents.vec import norm, unit
 
-__all__ = ["ARRIVALS", "MODES", "SPEED_MODELS", "VIRTUAL_FACTOR", "Arrival", "Decision", "Mode",
-           "Observation", "Params", "SpeedModel", "clip_speed", "cruise_speed", "decide",
-           "decide_batch", "flock_direction", "half_disc", "needs_all_neighbours", "nominal_batch",
-           "obstacle_velocity", "safe_velocity", "safety_range"]
+__all__ = ["ARRIVALS", "MODES", "SETTLE_STEP", "SPEED_MODELS", "VIRTUAL_FACTOR", "Arrival",
+           "Decision", "Mode", "Observation", "Params", "SpeedModel", "clip_speed", "cruise_speed",
+           "decide", "decide_batch", "flock_direction", "goal_speed_cap", "half_disc",
+           "needs_all_neighbours", "nominal_batch", "obstacle_velocity", "safe_velocity",
+           "safety_range"]
 #: ``settle`` holds a robot whose look-ahead velocity points back more than this fraction of
 #: its velocity (v'·v < −BACK·|v|²): a step it would undo.
 BACK = 0.5
@@ -118,52 +122,6 @@ def flock_direction(target: ArrayLike) -> NDArray[np.float64]:
         Shape ``(..., 2)``, unitless.
     """
     return unit(target)
-
-
-def cruise_speed(goal_distance: ArrayLike, params: Params) -> NDArray[np.float64]:
-    """The speed model toward p_g before the one-period overshoot cap, units/s.
-
-    Args:
-        goal_distance: Shape ``(n,)``, |p_g|, units.
-        params: ``constant``: v_max; ``proportional``: min(v_max, gain·|p_g|).
-
-    Returns:
-        Shape ``(n,)``.
-    """
-    gdist = np.asarray(goal_distance, dtype=np.float64)
-    if params.speed_model == "constant":
-        return np.full(gdist.shape, params.v_max)
-    speed: NDArray[np.float64] = np.minimum(params.v_max, params.gain * gdist)
-    return speed
-
-
-def obstacle_velocity(obstacle_points: ArrayLike, valid: ArrayLike,
-                      params: Params) -> NDArray[np.float64]:
-    """The obstacle term v_max · repulsion (Eq. 1–2) added to the TFA velocity, units/s.
-
-    Args:
-        obstacle_points: Shape ``(n, M, 2)``, nearest obstacle points, robot frame, units.
-        valid: Shape ``(n, M)``, bool.
-        params: Gives v_max and the margin d.
-
-    Returns:
-        Shape ``(n, 2)``.
-    """
-    return params.v_max * repulsion(obstacle_points, params.margin, valid)
-
-
-def clip_speed(velocity: ArrayLike, v_max: float) -> NDArray[np.float64]:
-    """Scales each velocity down to at most ``v_max`` (units/s), keeping its direction.
-
-    Args:
-        velocity: Shape ``(..., 2)``, units/s.
-        v_max: Top speed, units/s.
-    """
-    vel = np.asarray(velocity, dtype=np.float64)
-    speed = norm(vel)
-    clipped: NDArray[np.float64] = vel * np.minimum(
-        1.0, v_max / np.where(speed > 0, speed, 1.0))[..., None]
-    return clipped
 
 
 def half_disc(points: ArrayLike, valid: ArrayLike, direction: ArrayLike) -> NDArray[np.bool_]:
@@ -263,7 +221,7 @@ def _nominal(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: Array
         goal = np.where((rest if hold is None else rest | hold)[:, None], 0.0, goal)
 
     gdist = norm(goal)
-    speed = np.minimum(cruise_speed(gdist, params), gdist / params.period)
+    speed = np.minimum(cruise_speed(gdist, params), goal_speed_cap(gdist, params))
     vel = unit(goal) * speed[:, None]
     obs = np.asarray(obstacles, dtype=np.float64)
     if obs.size:  # without obstacles nothing is added, so no -0.0 turns into 0.0

@@ -150,8 +150,8 @@ def test_settle_holds_a_robot_whose_goal_is_within_the_rest_tolerance():
         settle = decide(Observation(neighbours=nb), Params(d_u=1.0, arrival="settle"))
         assert np.hypot(*paper) > 0
         assert bool(np.hypot(*settle) > 0) is moves
-        if moves:
-            np.testing.assert_array_equal(settle, paper)
+        if moves:  # half-way in one period (SETTLE_STEP), where the paper steps all the way
+            np.testing.assert_allclose(settle, 0.5 * paper, rtol=1e-12)
 
 
 def test_settle_holds_a_step_that_the_next_period_would_undo():
@@ -168,12 +168,15 @@ def test_settle_holds_a_step_that_the_next_period_would_undo():
 
 @given(pts, st.sampled_from(["aggregate", "flock"]))
 def test_settle_either_takes_the_papers_step_or_holds(neighbours, mode):
-    """Without obstacles settle changes nothing but whether the robot moves at all."""
+    """Without obstacles settle changes only whether the robot moves, and near its goal how
+    far: the paper's direction, at the paper's speed or at half the distance per period."""
     target = np.array([7.0, -3.0])
     obs = Observation(neighbours=neighbours, target=target)
     paper = decide(obs, Params(d_u=4.0, mode=mode))
     settle = decide(obs, Params(d_u=4.0, mode=mode, arrival="settle"))
-    assert np.array_equal(settle, paper) or not settle.any()
+    if settle.any():
+        assert abs(paper[0] * settle[1] - paper[1] * settle[0]) <= 1e-9 * (paper @ paper)
+        assert paper @ settle > 0 and settle @ settle <= paper @ paper * (1 + 1e-12)
 
 
 def test_settle_keeps_the_obstacle_term_while_holding():

@@ -45,6 +45,7 @@ from agents.controller import (
     clip_speed,
     cruise_speed,
     decide_batch,
+    goal_speed_cap,
     nominal_batch,
     obstacle_velocity,
     safe_velocity,
@@ -254,8 +255,8 @@ def _speed_search(vel: NDArray[np.float64], goal: NDArray[np.float64],
     gdist = norm(goal)
     u = unit(goal)
     base = cruise_speed(gdist, params)
-    lo = np.minimum(base, gdist / (params.period * slack))
-    hi = np.minimum(base, gdist * slack / params.period)
+    lo = np.minimum(base, goal_speed_cap(gdist, replace(params, period=params.period * slack)))
+    hi = np.minimum(base, goal_speed_cap(gdist, replace(params, period=params.period / slack)))
     for _round in range(_ROUNDS):
         s = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, _GRID)[None, :]
         cand = clip_speed(u[:, None, :] * s[..., None] + rep[:, None, :], params.v_max)
