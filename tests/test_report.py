@@ -209,3 +209,12 @@ def test_swarm_metrics_of_a_hand_built_crash(tmp_path: Path) -> None:
     assert summary["min_pair_distance"] == pytest.approx(min(sides))
     assert summary["union_final"] == 1.0 and summary["deviation_energy_final"] == 0.0
     assert summary["order_mean"] is None  # every velocity recorded is zero: no angle
+
+
+def test_help_defines_the_swarm_metrics(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["report", "--help"])
+    out = capsys.readouterr().out
+    for word in ("collisions", "SwarmLab", "order", "union", "connectivity", "Olfati-Saber",
+                 "min pair dist"):
+        assert word in out
