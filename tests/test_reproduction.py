@@ -100,3 +100,16 @@ def test_safe_variants_keep_bodies_apart_and_arrive(name: str) -> None:
     check = rp.check_safe(name, [3000, 3001])
     assert check.passed, check.measured
     assert "closest pair" in check.measured and check.figure == f"{name} (safe)"
+
+
+@pytest.mark.parametrize("name", rp.SAFE_CHECKS)
+def test_ensemble_equals_independent_runs_with_safety_on(name: str) -> None:
+    """Safety (and flock20's settle) run in the ensemble's all-candidates law exactly as in
+    the batch simulator's pair-then-nearby (or full-set) path."""
+    from deploy.analysis.safe_variants import variant
+
+    sc = variant(name, True)
+    times, pos = ensemble_runs(sc, [4, 5], None, 15.0)
+    for k, seed in enumerate((4, 5)):
+        run = simulate(sc, seed, duration=15.0)
+        assert np.array_equal(run.times, times) and np.array_equal(run.positions, pos[k])
