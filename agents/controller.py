@@ -22,7 +22,7 @@ The law, per robot (paper sections III–V):
   A flocking robot whose reply carries no target falls back to aggregation.
 * Speed. ``constant``: the paper's unit speed (``v_max``) toward p_g, which gives Fig. 3's
   oscillation; ``proportional``: min(v_max, gain·|p_g|). Both are capped at |p_g|/period so a
-  command held for one control period never overshoots p_g.
+  command held for one control period never overshoots p_g (half that with ``settle``).
 * Obstacles: v = v_tfa + v_max · repulsion (Eq. 1–2), then clipped to v_max.
 * Arrival (``arrival``; the paper is silent on coming to rest). ``"paper"``: as above, so a
   robot whose pair flips between two near-tied neighbours (or whose SA_d flips next to the
