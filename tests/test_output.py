@@ -18,6 +18,7 @@ from deploy.recording.output import atomic_output, partial_path, staging_path, w
 from deploy.view import plots
 from protocol.errors import RecordingError
 from protocol.messages import WorldState
+from tests.procs import start_agents, start_world
 from world.scenario import load
 
 KEY = "tfa/o/world/state"
@@ -60,6 +61,16 @@ def test_ctrl_c_finishes_the_file(tmp_path: Path) -> None:
         rec.write(KEY, "world_state", _state(0).encode(), 1)
         raise KeyboardInterrupt
     assert len(list(iter_messages(out))) == 1  # the run up to the stop
+
+
+def test_ctrl_c_before_any_message_keeps_the_old_file(tmp_path: Path) -> None:
+    """E.g. ``tfa sim --live-wait`` stopped while no viewer came: nothing was recorded."""
+    out = tmp_path / "run.mcap"
+    out.write_bytes(b"old run")
+    with pytest.raises(KeyboardInterrupt), McapRecorder(out) as rec:
+        rec.run_info("sim", "sim")
+        raise KeyboardInterrupt
+    assert out.read_bytes() == b"old run" and not partial_path(out).exists()
 
 
 def test_a_killed_runs_partial_file_is_never_overwritten(tmp_path: Path) -> None:
@@ -164,3 +175,21 @@ def test_audit_json_through_the_real_command(tmp_path: Path,
     partial_path(out).write_text("killed")
     assert main(["audit", str(rec), "--json", str(out)]) == 2
     assert "unfinished output" in capsys.readouterr().err
+
+
+@pytest.mark.integration
+def test_agent_timing_replaces_its_file(tmp_path: Path) -> None:
+    """``tfa agent --timing FILE``, a real agent against a real world."""
+    timing = tmp_path / "agent-0.json"
+    timing.write_text("old")
+    world, ep = start_world("fig5", "ot", n=1)
+    with world:
+        (agent,) = start_agents("ot", [0], ep, "--timing", str(timing))
+        with agent:
+            agent.wait_for(r"READY agent id=0")
+            assert timing.read_text() == "old"  # untouched while it runs
+            assert agent.stop() == 0, agent.output
+        assert world.stop() == 0
+    report = json.loads(timing.read_text())
+    assert report["id"] == 0 and report["ticks"] > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["agent-0.json"]
