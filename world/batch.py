@@ -7,7 +7,9 @@ Rules:
 2. The law is ``agents.controller.decide_batch`` with ``scenario.params()`` (period = dt), the
    very code the agent processes run; candidates come from ``world.neighbour_search`` (exact,
    SR-limited), obstacles and target from ``world.sensing``, so a robot here senses what the
-   world service would tell it.
+   world service would tell it. ``batch.kernel`` picks how it is computed: the numpy law, or
+   its compiled transcription ``world.kernel`` (proven equal to it, bit for bit), which
+   ``"auto"`` takes whenever it implements the scenario's law; ``BatchSim.kernel`` says which.
 3. Every random draw (start box, which robots re-decide under ``batch.update_fraction``) comes
    from ``np.random.default_rng(seed)``: same scenario and seed, same run, bit for bit. It reads
    no clock (except the benchmark timer the caller may hand in) and does no I/O but the optional
@@ -33,7 +35,23 @@ from world.physics import advance, clamp_speed
 from world.sensing import SpatialIndex, obstacle_points, sense_one
 
 if TYPE_CHECKING:
+    from world.kernel import CompiledLaw
     from world.scenario import Scenario
+
+
+def _pick_kernel(scenario: Scenario, params: Params) -> tuple[str, str]:
+    """``(kernel, note)`` for ``batch.kernel``: the path taken and why auto chose numpy."""
+    wanted = scenario.batch.kernel
+    if wanted == "numpy":
+        return "numpy", ""
+    from world.kernel import unsupported
+
+    reason = unsupported(params)
+    if reason is None:
+        return "compiled", ""
+    if wanted == "compiled":
+        raise ConfigError(f"{scenario.source}: batch.kernel = 'compiled', but {reason}")
+    return "numpy", reason
 
 
 def start_positions(scenario: Scenario, rng: np.random.Generator, n: int) -> NDArray[np.float64]:
@@ -77,7 +95,15 @@ class BatchSim:
             (``world.neighbour_search``): a speed knob that never changes a result. None
             (default): everyone when n <= 64, else 24 (24 then 48 in flocking, where
             only the half disc SA_d counts).
-        last_stats: Counters of the last ``decide_all`` (``world.neighbour_search.SearchStats``).
+        last_stats: Counters of the last ``decide_all`` (``world.neighbour_search.SearchStats``;
+            on the compiled path every robot is decided on its full SR set, and the phases are
+            ``grid`` and ``law``).
+        kernel: ``"numpy"`` or ``"compiled"``: the path this run takes (``batch.kernel``).
+        kernel_note: Why ``"auto"`` took the numpy path, or "".
+
+    Raises:
+        ConfigError: on a bad ``n``, or ``batch.kernel = "compiled"`` for a law the compiled
+            kernel does not implement.
     """
 
     def __init__(self, scenario: Scenario, seed: int, n: int | None = None) -> None:
@@ -105,6 +131,12 @@ class BatchSim:
         self.clock: Callable[[], float] | None = None
         self._cache: NeighbourCache | None = None
         self._index: tuple[NDArray[np.float64], SpatialIndex] | None = None
+        self.kernel, self.kernel_note = _pick_kernel(scenario, self.params)
+        self._compiled: CompiledLaw | None = None
+        if self.kernel == "compiled":
+            from world.kernel import CompiledLaw
+
+            self._compiled = CompiledLaw(self.params, self.sr, self.obstacles, self.target)
 
     @property
     def n(self) -> int:
@@ -130,6 +162,12 @@ class BatchSim:
         pos = self.positions
         if not np.isfinite(pos).all():
             raise SimulationError(f"tick {self.tick}: non-finite positions, cannot sense")
+        if self._compiled is not None:
+            every = len(rows) == len(pos)  # rows are always increasing, so this is arange(n)
+            out = self._compiled.decide(pos, None if every else rows, clock=self.clock)
+            self.last_stats = SearchStats(rebuilt=True, fast=0, full=len(rows),
+                                          seconds=dict(self._compiled.seconds))
+            return out
         if len(self.obstacles):
             obs_pts, obs_ok = obstacle_points(pos, self.obstacles, self.sr)
         else:

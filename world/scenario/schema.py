@@ -132,6 +132,9 @@ class BatchSection:
     """``[batch]``: the batch simulator's own settings."""
 
     update_fraction: float = key(_number(0.0, 1.0, open_lo=True), 1.0)
+    # "auto": the compiled law (world.kernel) when it implements the scenario's law, else the
+    # numpy law; "numpy" / "compiled" force one (compiled fails on a law it lacks).
+    kernel: str = key(_choice(("auto", "numpy", "compiled")), "auto")
 
 
 @dataclass(frozen=True, kw_only=True)

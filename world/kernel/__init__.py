@@ -1,0 +1,213 @@
+"""The batch simulator's compiled law: exact SR-limited selection and TFA in numba loops.
+
+Rules:
+1. One law. ``agents.controller.decide_batch`` is the definition; this package repeats it as
+   plain loops (``world.kernel.law``, ``world.kernel.scan``) for speed, and the tests prove the
+   two equal, bit for bit, on random and degenerate inputs and on whole ``tfa sim`` runs.
+2. What it implements: the law of ``agents.controller.Params`` with the fields in ``KNOWN``
+   (aggregate/flock, constant/proportional, both irregular rules, disc obstacles). A field
+   outside ``KNOWN`` (a law option added later) is fine only at its default, which is the
+   paper's behaviour; at any other value ``unsupported`` names it and the batch simulator runs
+   the numpy law instead (``batch.kernel = "auto"``), or refuses (``"compiled"``).
+3. Neighbours come from a cell list rebuilt every tick (O(n)), not from a KD-tree, scanned in
+   rings around each robot until a bound proves that nobody farther can be selected
+   (``world.kernel.scan``, rule 2). Obstacle points come from
+   ``world.sensing.obstacle_points``, the numpy path's own function.
+4. Importing this package imports numba; the first call of a kernel compiles it (seconds), and
+   later processes load it from numba's cache (``world.kernel.jit``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import MISSING, dataclass, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from agents.controller import Decision, Params
+from world.kernel.scan import (
+    PARALLEL_FROM,
+    build_grid,
+    decide_grid_parallel,
+    decide_grid_serial,
+    decide_padded,
+)
+from world.sensing import obstacle_points
+
+#: The ``Params`` fields the kernel implements, every value of each.
+KNOWN = frozenset({"d_u", "mode", "speed_model", "v_max", "gain", "period", "margin",
+                   "virtual_distance", "irregular_rule"})
+#: Robots per cell on average over the swarm's bounding box (a speed knob, never a result).
+ROBOTS_PER_CELL = 1.0
+#: Cells are at least SR / MAX_RINGS wide, so a lone robot scans at most that many rings.
+MAX_RINGS = 8
+
+
+def unsupported(params: Any) -> str | None:
+    """Why the kernel cannot run this law (rule 2), or None when it can.
+
+    Args:
+        params: An ``agents.controller.Params`` (any dataclass with its fields).
+    """
+    for f in fields(params):
+        if f.name in KNOWN:
+            continue
+        value = getattr(params, f.name)
+        if f.default is MISSING or value != f.default:
+            return f"the compiled kernel does not implement Params.{f.name} = {value!r}"
+    return None
+
+
+def _clock() -> float:
+    return 0.0
+
+
+@dataclass
+class Grid:
+    """The cell list of one tick (``scan.build_grid``) and its shape."""
+
+    cx: NDArray[np.int64]
+    cy: NDArray[np.int64]
+    start: NDArray[np.int64]
+    order: NDArray[np.int64]
+    nx: int
+    ny: int
+    h: float
+    x0: float
+    y0: float
+    inv: float
+    slack: float
+
+
+def grid(px: NDArray[np.float64], py: NDArray[np.float64], sr: float) -> Grid:
+    """The cell list over the robots ``(px, py)`` (world frame, units), cells of side h."""
+    n = len(px)
+    x0, y0 = float(px.min()), float(py.min())
+    ex, ey = float(px.max()) - x0, float(py.max()) - y0
+    area = max(ex, sr) * max(ey, sr)
+    h = max(math.sqrt(area * ROBOTS_PER_CELL / n), sr / MAX_RINGS)
+    inv = 1.0 / h
+    nx, ny = int(ex * inv) + 1, int(ey * inv) + 1
+    cx, cy, start, order = build_grid(px, py, x0, y0, inv, nx, ny)
+    # Cell bounds are exact but for the rounding of (x − x0)/h: far below this, in units.
+    slack = 1e-12 * (max(abs(x0), abs(y0), abs(x0 + ex), abs(y0 + ey)) + h)
+    return Grid(cx, cy, start, order, nx, ny, h, x0, y0, inv, slack)
+
+
+class CompiledLaw:
+    """The TFA law of ``params`` for a swarm, on exact SR-limited neighbour sets.
+
+    Args:
+        params: The law's parameters; must be supported (``unsupported`` is None).
+        sr: Sensing range, units.
+        obstacles: Shape ``(m, 3)``: ``cx, cy, r`` per disc.
+        target: Shape ``(2,)``, world frame, or None.
+
+    Attributes:
+        seconds: Wall time of the last ``decide`` by phase (``grid``: cells and obstacle points,
+            ``law``: the scan and the law), from the clock handed to ``decide``.
+
+    Raises:
+        ValueError: when the law is not supported.
+    """
+
+    def __init__(self, params: Params, sr: float, obstacles: ArrayLike,
+                 target: ArrayLike | None) -> None:
+        reason = unsupported(params)
+        if reason is not None:
+            raise ValueError(reason)
+        self.params = params
+        self.sr = float(sr)
+        self.obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
+        self.target = None if target is None else np.asarray(target, dtype=np.float64)
+        self.flock = params.mode == "flock" and self.target is not None
+        self.seconds: dict[str, float] = {}
+
+    def decide(self, positions: ArrayLike, rows: ArrayLike | None = None, *,
+               clock: Callable[[], float] | None = None
+               ) -> tuple[Decision, NDArray[np.intp], NDArray[np.intp]]:
+        """The law for ``rows`` (default: every robot), as ``NeighbourCache.decide`` returns it.
+
+        Args:
+            positions: Shape ``(n, 2)``, finite, world frame, units.
+            rows: Shape ``(r,)``, the robots that decide now.
+            clock: A timer for ``seconds``.
+
+        Returns:
+            ``(decision, s1, s2)``: the decision of each of ``rows`` (its i1/i2 are robot
+            indices, like s1/s2), and the robot indices of s1 and s2, -1 where s1 is the
+            virtual point or a neighbour is absent.
+        """
+        tick = clock or _clock
+        pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+        px, py = np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1])
+        t0 = tick()
+        g = grid(px, py, self.sr)
+        sx, sy = px[g.order], py[g.order]
+        if rows is None:  # every robot, in cell order: neighbours share cache lines
+            sel = np.arange(len(pos), dtype=np.int64)
+            at = np.stack([sx, sy], axis=1)
+        else:
+            rank = np.empty(len(pos), dtype=np.int64)
+            rank[g.order] = np.arange(len(pos))
+            want = np.asarray(rows, dtype=np.int64)
+            sel = rank[want]
+            at = pos[want]
+        r = len(sel)
+        if len(self.obstacles):
+            pts, ook = obstacle_points(at, self.obstacles, self.sr)
+            ox, oy = np.ascontiguousarray(pts[..., 0]), np.ascontiguousarray(pts[..., 1])
+        else:
+            ox = oy = np.zeros((r, 0))
+            ook = np.zeros((r, 0), dtype=bool)
+        vel, goal = np.empty((r, 2)), np.empty((r, 2))
+        s1, s2 = np.empty(r, dtype=np.int64), np.empty(r, dtype=np.int64)
+        p = self.params
+        tx, ty = (0.0, 0.0) if self.target is None else (float(self.target[0]),
+                                                         float(self.target[1]))
+        t1 = tick()
+        kernel = decide_grid_parallel if r >= PARALLEL_FROM else decide_grid_serial
+        kernel(sel, g.x0, g.y0, g.start, g.order, sx, sy, g.nx, g.ny, g.h, g.inv, g.slack,
+               self.sr, self.flock, tx, ty, float(p.flock_distance), float(p.d_u),
+               p.irregular_rule == "any_side", p.speed_model == "proportional",
+               float(p.v_max), float(p.gain), float(p.period), float(p.margin), ox, oy, ook,
+               vel, goal, s1, s2)
+        if rows is None:  # back from cell order to robot order
+            back = np.empty_like(g.order)
+            back[g.order] = np.arange(len(pos))
+            vel, goal, s1, s2 = vel[back], goal[back], s1[back], s2[back]
+        self.seconds = {"grid": t1 - t0, "law": tick() - t1}
+        i1, i2 = s1.astype(np.intp), s2.astype(np.intp)
+        return Decision(velocity=vel, goal=goal, i1=i1, i2=i2), i1, i2
+
+
+def decide_padded_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
+                        obstacle_valid: ArrayLike, target: ArrayLike | None,
+                        params: Params) -> Decision:
+    """The compiled law on ``decide_batch``'s own arguments (same shapes, same result)."""
+    reason = unsupported(params)
+    if reason is not None:
+        raise ValueError(reason)
+    pts = np.ascontiguousarray(neighbours, dtype=np.float64)
+    n = pts.shape[0]
+    pts = pts.reshape(n, -1, 2)
+    ok = np.ascontiguousarray(neighbour_valid, dtype=bool).reshape(n, pts.shape[1])
+    obs = np.asarray(obstacles, dtype=np.float64).reshape(n, -1, 2)
+    ook = np.ascontiguousarray(obstacle_valid, dtype=bool).reshape(n, obs.shape[1])
+    flock = params.mode == "flock" and target is not None
+    tgt = (np.zeros((n, 2)) if target is None
+           else np.ascontiguousarray(target, dtype=np.float64).reshape(n, 2))
+    vel, goal = np.empty((n, 2)), np.empty((n, 2))
+    i1, i2 = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    decide_padded(pts, ok, flock, tgt, float(params.flock_distance), float(params.d_u),
+                  params.irregular_rule == "any_side", params.speed_model == "proportional",
+                  float(params.v_max), float(params.gain), float(params.period),
+                  float(params.margin), np.ascontiguousarray(obs[..., 0]),
+                  np.ascontiguousarray(obs[..., 1]), ook, vel, goal, i1, i2)
+    return Decision(velocity=vel, goal=goal, i1=i1.astype(np.intp), i2=i2.astype(np.intp))
+
+
+__all__ = ["KNOWN", "CompiledLaw", "Grid", "decide_padded_batch", "grid", "unsupported"]

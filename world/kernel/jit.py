@@ -1,0 +1,51 @@
+"""The one place numba is imported: ``jit`` compiles a plain-loop function, cached on disk.
+
+Rules:
+1. Every kernel of ``world.kernel`` is ``jit(fn)`` or ``jit(fn, parallel=True)``: nopython,
+   ``cache=True``, numpy's error model (a float division by zero gives inf or nan, as numpy
+   does, instead of raising) and never ``fastmath``: no reassociation and no fused multiply-add,
+   so every floating operation rounds exactly as the numpy law's does.
+2. The cache. numba writes compiled code beside the source (``__pycache__``); where that folder
+   is read-only (a system install) it uses the user's cache (``~/.cache/numba``, or
+   ``NUMBA_CACHE_DIR`` when set). Where neither can be written, the kernel still runs, compiled
+   once per process, and ``CACHE_OK`` is False.
+3. ``parallel=True`` kernels split work over robots only: every robot's result is computed by
+   one thread from shared read-only inputs, so the thread count never changes a result.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+import numba
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+#: False when numba could not find a writable cache folder for some kernel (rule 2).
+CACHE_OK = True
+
+
+def jit(fn: F, *, parallel: bool = False, inline: bool = False) -> F:
+    """``fn`` compiled by numba (rule 1), with an on-disk cache where one can be written.
+
+    Args:
+        fn: A plain-loop function of scalars and arrays.
+        parallel: Compile ``prange`` loops to threads (rule 3).
+        inline: Inline ``fn`` into its compiled callers (numba's ``inline="always"``): small
+            helpers called per candidate cost a call and reference counting otherwise.
+    """
+    global CACHE_OK
+    options: dict[str, Any] = {"error_model": "numpy", "parallel": parallel,
+                               "inline": "always" if inline else "never"}
+    try:
+        compiled = numba.njit(cache=True, **options)(fn)
+    except RuntimeError:  # "cannot cache function ...: no locator available"
+        CACHE_OK = False
+        compiled = numba.njit(cache=False, **options)(fn)
+    return cast(F, compiled)
+
+
+def threads() -> int:
+    """Threads the parallel kernels use (numba's, ``NUMBA_NUM_THREADS``)."""
+    return int(numba.get_num_threads())
