@@ -78,5 +78,5 @@ def test_a_law_the_kernel_lacks_runs_on_numpy_or_is_refused(
     sets = ["control.speed_model=proportional"]
     sim = BatchSim(load("fig5", sets), 0)
     assert sim.kernel == "numpy" and "speed_model" in sim.kernel_note
-    with pytest.raises(ConfigError, match="compiled.*speed_model"):
+    with pytest.raises(ConfigError, match=r"compiled.*speed_model"):
         BatchSim(load("fig5", [*sets, "batch.kernel=compiled"]), 0)

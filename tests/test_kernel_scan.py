@@ -59,7 +59,7 @@ def test_lattice_swarms(cells: list[tuple[int, int]], step: float, sr: float, la
                         with_obstacles: bool, target: tuple[float, float] | None,
                         offset: float) -> None:
     pos = np.array(cells, dtype=np.float64) * step + offset
-    obstacles = OBSTACLES + [offset, offset, 0.0] if with_obstacles else np.zeros((0, 3))
+    obstacles = OBSTACLES + np.array([offset, offset, 0.0]) if with_obstacles else np.zeros((0, 3))
     tgt = None if target is None else np.array(target) + offset
     check(pos, sr, law, obstacles, tgt)
 
