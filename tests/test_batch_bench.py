@@ -39,6 +39,9 @@ def test_report_prints_every_size_and_the_breakdown(capsys: pytest.CaptureFixtur
     out = capsys.readouterr().out
     assert "baseline: literal per-robot Python" in out
     rows = [line.split() for line in out.splitlines() if line.strip().startswith(("60", "200"))]
-    assert [r[0] for r in rows] == ["60", "200"]
-    assert all(float(r[2].replace(",", "")) > 0 for r in rows)
-    assert "index" in out and "fallback" in out and "cost per tick grew" in out
+    assert [(r[0], r[1]) for r in rows] == [("60", "numpy"), ("60", "compiled"),
+                                            ("200", "numpy"), ("200", "compiled")]
+    assert all(float(r[3].replace(",", "")) > 0 for r in rows)
+    assert "index" in out and "fallback" in out and "grid" in out
+    assert "numpy: cost per tick grew" in out and "compiled: cost per tick grew" in out
+    assert "compiled over numpy, same run" in out and "first ticks" in out

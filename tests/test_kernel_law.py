@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -104,3 +105,26 @@ def test_a_law_option_it_lacks_is_named() -> None:
     assert unsupported(Later(d_u=1.0)) is None  # at its default: the paper's law
     reason = unsupported(Later(d_u=1.0, safety="cbf"))
     assert reason is not None and "Params.safety = 'cbf'" in reason
+
+
+def test_a_kernel_runs_uncached_where_no_cache_folder_can_be_written(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import numba
+
+    from world.kernel import jit as jit_module
+
+    real = numba.njit
+
+    def refuse(*args: object, cache: bool = False, **kwargs: object) -> object:
+        if cache:
+            raise RuntimeError("cannot cache function 'f': no locator available for file 'x'")
+        return real(*args, cache=cache, **kwargs)
+
+    monkeypatch.setattr(numba, "njit", refuse)
+    monkeypatch.setattr(jit_module, "CACHE_OK", True)
+
+    def twice(x: float) -> float:
+        return 2.0 * x
+
+    assert jit_module.jit(twice)(3.0) == 6.0
+    assert jit_module.CACHE_OK is False

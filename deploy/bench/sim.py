@@ -2,15 +2,19 @@
 
 Rules:
 1. A benchmark prints figures; nothing here asserts a speed. It measures ``world.batch.BatchSim``
-   exactly as ``tfa sim`` runs it (exact neighbour selection, ``decide_batch``), on a dense
-   random aggregation swarm: SR = 20 and a square box sized so that a robot has on average
-   ``--density`` (20) robots within SR (each robot covers π·SR²/density units²).
+   exactly as ``tfa sim`` runs it (exact neighbour selection), on both of its paths
+   (``batch.kernel``): ``numpy`` (``decide_batch`` on KD-tree candidates) and ``compiled``
+   (``world.kernel``, bit for bit the same law), on a dense random aggregation swarm: SR = 20
+   and a square box sized so that a robot has on average ``--density`` (20) robots within SR
+   (each robot covers π·SR²/density units²). Before timing, one tick of the compiled path is
+   run untimed: the first run on a machine compiles the kernel, later ones load numba's cache.
 2. The baseline is a literal per-robot Python transcription of the paper: a loop over robots,
    each scanning every robot for those within SR, then ``select_pair`` and ``goal_position``,
    then the constant-speed step. It runs at N = 300, and its commands are checked against the
    batch law on the same state before its speed is reported.
-3. Every figure states how it was measured (wall clock, best of ``--repeat``). The timed ticks
-   start from a fresh simulator, so they include the first build of the K-nearest lists.
+3. Every figure states how it was measured (wall clock, best of ``--repeat``; beside it the
+   process CPU time over wall time, which shows threads at work or a busy machine). The timed
+   ticks start from a fresh simulator, so they include the first build of the K-nearest lists.
 """
 
 from __future__ import annotations
@@ -31,13 +35,18 @@ HELP = "robot-steps/s of the batch simulator at N = 1e3..1e6, vs a per-robot Pyt
 SR = 20.0
 D_U = 5.0
 DT = 0.1
-PHASES = ("index", "query", "select", "law", "fallback", "integrate")
+PHASES = ("index", "query", "select", "grid", "law", "fallback", "integrate")
 SEARCH = PHASES[:-1]
+PATHS = ("numpy", "compiled")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 10_000, 100_000],
-                        metavar="N", help="swarm sizes (default: 1000 10000 100000; add 1000000)")
+                        metavar="N", help="swarm sizes (default: 1000 10000 100000)")
+    parser.add_argument("--million", action="store_true",
+                        help="also N = 1000000 (minutes: the numpy path takes seconds a tick)")
+    parser.add_argument("--paths", nargs="+", choices=PATHS, default=list(PATHS),
+                        help="the batch.kernel paths to time (default: both)")
     parser.add_argument("--density", type=float, default=20.0,
                         help="mean number of robots within SR of a robot (default 20)")
     parser.add_argument("--steps", type=int, default=None,
@@ -47,8 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
 
 
-def bench_scenario(n: int, density: float) -> Scenario:
-    """An aggregation scenario of ``n`` robots, uniform in a square of the given density."""
+def bench_scenario(n: int, density: float, kernel: str = "auto") -> Scenario:
+    """An aggregation scenario of ``n`` robots, uniform in a square of the given density, on
+    the ``batch.kernel`` path ``kernel``."""
     side = math.sqrt(n * math.pi * SR * SR / density)
     return parse(f"""
 [scenario]
@@ -61,6 +71,8 @@ dt = {DT}
 sr = {SR}
 d_u = {D_U}
 box_size = [{side!r}, {side!r}]
+[batch]
+kernel = "{kernel}"
 """, "bench")
 
 
@@ -99,17 +111,19 @@ def _steps_for(n: int, steps: int | None) -> int:
     return steps if steps is not None else int(min(50, max(2, 2_000_000 // n)))
 
 
-def measure(n: int, density: float, steps: int, repeat: int, seed: int) -> dict[str, float]:
-    """Best-of-``repeat`` timing of ``steps`` law ticks at size ``n``, with the phase split."""
+def measure(n: int, density: float, steps: int, repeat: int, seed: int,
+            kernel: str = "numpy") -> dict[str, float]:
+    """Best-of-``repeat`` timing of ``steps`` law ticks at size ``n`` on path ``kernel``, with
+    the phase split."""
     best: dict[str, float] | None = None
     for _ in range(repeat):
-        sim = BatchSim(bench_scenario(n, density), seed)
+        sim = BatchSim(bench_scenario(n, density, kernel), seed)
         sim.clock = time.perf_counter
         # No warm-up: the first timed tick builds the K-nearest lists, so the figure includes
         # at least one build (pessimistic when a run is shorter than the rebuild interval).
         phases = dict.fromkeys(PHASES, 0.0)
         full = rebuilds = 0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(steps):
             s0 = time.perf_counter()
             sim.step()
@@ -120,9 +134,9 @@ def measure(n: int, density: float, steps: int, repeat: int, seed: int) -> dict[
             phases["integrate"] += total - sum(sec.get(k, 0.0) for k in SEARCH)
             full += sim.last_stats.full
             rebuilds += sim.last_stats.rebuilt
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         within = int(np.mean([len(sim.sense(i).neighbours) for i in range(min(n, 200))]))
-        result = {"n": n, "steps": steps, "wall": wall, "rate": n * steps / wall,
+        result = {"n": n, "steps": steps, "wall": wall, "cpu": cpu, "rate": n * steps / wall,
                   "full": full / (n * steps), "rebuilds": rebuilds, "within": within,
                   **phases}
         if best is None or result["rate"] > best["rate"]:
@@ -134,7 +148,7 @@ def measure(n: int, density: float, steps: int, repeat: int, seed: int) -> dict[
 def baseline(n: int, density: float, seed: int, repeat: int) -> tuple[float, float]:
     """Robot-steps/s of ``literal_step`` at size ``n``, and its largest disagreement with the
     batch law on the same state (units/s)."""
-    sim = BatchSim(bench_scenario(n, density), seed)
+    sim = BatchSim(bench_scenario(n, density, "numpy"), seed)
     for _ in range(3):
         sim.step()
     v_max = float(sim.scenario.control.v_max)
@@ -147,8 +161,20 @@ def baseline(n: int, density: float, seed: int, repeat: int) -> tuple[float, flo
     return n / best, err
 
 
+def warm_up(density: float, seed: int) -> float:
+    """Seconds of the untimed compiled ticks (one on threads, one without): compiling the
+    kernels, or loading them from numba's cache."""
+    from world.kernel.scan import PARALLEL_FROM
+
+    t0 = time.perf_counter()
+    for n in (PARALLEL_FROM + 1, 100):
+        BatchSim(bench_scenario(n, density, "compiled"), seed).step()
+    return time.perf_counter() - t0
+
+
 def run(args: argparse.Namespace) -> int:
-    if any(n < 3 for n in args.sizes) or args.baseline_n < 3:
+    sizes = [*args.sizes, *([1_000_000] if args.million and 1_000_000 not in args.sizes else [])]
+    if any(n < 3 for n in sizes) or args.baseline_n < 3:
         raise ConfigError("--sizes and --baseline-n must be >= 3")
     if not (math.isfinite(args.density) and args.density > 0):
         raise ConfigError(f"--density must be > 0, got {args.density}")
@@ -161,28 +187,45 @@ def run(args: argparse.Namespace) -> int:
     print(f"baseline: literal per-robot Python (loops, select_pair + goal_position), "
           f"N = {args.baseline_n}: {base_rate:,.0f} robot-steps/s; agrees with the batch law to "
           f"{base_err:.1e} units/s")
-    head = (f"{'N':>9} {'steps':>5} {'robot-steps/s':>14} {'ns/robot-step':>13} {'x base':>7} "
-            f"{'in SR':>5} {'full':>6} {'rebuilt':>7} " + " ".join(f"{p:>9}" for p in PHASES))
+    if "compiled" in args.paths:
+        from world.kernel.jit import CACHE_OK, threads
+
+        first = warm_up(args.density, args.seed)
+        print(f"compiled path: numba, {threads()} threads, first ticks {first:.2f} s "
+              f"(compile or cache load){'' if CACHE_OK else '; no writable cache: compiled per process'}")
+    head = (f"{'N':>9} {'path':>8} {'steps':>5} {'robot-steps/s':>14} {'ns/robot-step':>13} "
+            f"{'x base':>7} {'cpu/wall':>8} {'in SR':>5} {'full':>6} {'rebuilt':>7} "
+            + " ".join(f"{p:>9}" for p in PHASES))
     print(head)
-    rows = []
-    for n in args.sizes:
-        r = measure(n, args.density, _steps_for(n, args.steps), args.repeat, args.seed)
-        rows.append(r)
-        per = {p: r[p] / r["wall"] * 100 for p in PHASES}
-        print(f"{n:>9,} {r['steps']:>5} {r['rate']:>14,.0f} {1e9 / r['rate']:>13,.0f} "
-              f"{r['rate'] / base_rate:>7.0f} {r['within']:>5} {r['full']:>6.1%} "
-              f"{r['rebuilds']:>3}/{r['steps']:<3} "
-              + " ".join(f"{per[p]:>8.1f}%" for p in PHASES))
-    if len(rows) >= 2:
-        a, b = rows[0], rows[-1]
-        growth = (b["wall"] / b["steps"]) / (a["wall"] / a["steps"])
-        nlogn = (b["n"] * math.log(b["n"])) / (a["n"] * math.log(a["n"]))
-        print(f"cost per tick grew {growth:.1f}x from N = {a['n']:,} to {b['n']:,} "
-              f"(N log N: {nlogn:.1f}x, N: {b['n'] / a['n']:.1f}x)")
+    rows: dict[str, list[dict[str, float]]] = {path: [] for path in args.paths}
+    for n in sizes:
+        for path in args.paths:
+            r = measure(n, args.density, _steps_for(n, args.steps), args.repeat, args.seed, path)
+            rows[path].append(r)
+            per = {p: r[p] / r["wall"] * 100 for p in PHASES}
+            print(f"{n:>9,} {path:>8} {r['steps']:>5} {r['rate']:>14,.0f} "
+                  f"{1e9 / r['rate']:>13,.0f} {r['rate'] / base_rate:>7.0f} "
+                  f"{r['cpu'] / r['wall']:>8.2f} {r['within']:>5} {r['full']:>6.1%} "
+                  f"{r['rebuilds']:>3}/{r['steps']:<3} "
+                  + " ".join(f"{per[p]:>8.1f}%" if r[p] else f"{'-':>9}" for p in PHASES))
+    for path, found in rows.items():
+        if len(found) >= 2:
+            a, b = found[0], found[-1]
+            growth = (b["wall"] / b["steps"]) / (a["wall"] / a["steps"])
+            nlogn = (b["n"] * math.log(b["n"])) / (a["n"] * math.log(a["n"]))
+            print(f"{path}: cost per tick grew {growth:.1f}x from N = {a['n']:,} to {b['n']:,} "
+                  f"(N log N: {nlogn:.1f}x, N: {b['n'] / a['n']:.1f}x)")
+    if len(rows) == 2 and all(rows.values()):
+        ratio = ", ".join(f"N = {c['n']:,}: {c['rate'] / p['rate']:.1f}x"
+                          for p, c in zip(rows["numpy"], rows["compiled"], strict=True))
+        print(f"compiled over numpy, same run: {ratio}")
     print("in SR = mean robots within SR of a robot; full = robot decisions made on the full SR "
-          "set (ties or no certificate); rebuilt = ticks that rebuilt the K-nearest lists")
+          "set (numpy: ties or no certificate; compiled: every robot, its SR set bounded by the "
+          "ring scan); rebuilt = ticks that rebuilt the K-nearest lists (compiled: the cell "
+          "list, every tick)")
     print("phases: index = KD-tree build; query = K-nearest query (K = 24, within SR + SR/8); "
-          "select = cached-list scan, pair and certificate; law = decide_batch on the pairs; "
+          "select = cached-list scan, pair and certificate; grid = cell list and obstacle "
+          "points (compiled); law = decide_batch on the pairs (compiled: ring scan + law); "
           "fallback = K-nearest queries (K doubled) + decide_batch on full SR sets; "
           "integrate = the rest of the tick (obstacles, target, p += v·dt)")
     return 0

@@ -5,10 +5,12 @@ Rules:
    ``cache=True``, numpy's error model (a float division by zero gives inf or nan, as numpy
    does, instead of raising) and never ``fastmath``: no reassociation and no fused multiply-add,
    so every floating operation rounds exactly as the numpy law's does.
-2. The cache. numba writes compiled code beside the source (``__pycache__``); where that folder
-   is read-only (a system install) it uses the user's cache (``~/.cache/numba``, or
-   ``NUMBA_CACHE_DIR`` when set). Where neither can be written, the kernel still runs, compiled
-   once per process, and ``CACHE_OK`` is False.
+2. The cache. numba writes compiled code beside the source (``__pycache__``, so a fresh clone
+   compiles once, on its first run); where that folder is read-only (a system install) it uses
+   the user's cache (``$XDG_CACHE_HOME/numba`` or ``~/.cache/numba``); ``NUMBA_CACHE_DIR``
+   overrides both. Where nothing can be written, the kernel still runs, compiled once per
+   process, and ``CACHE_OK`` is False. On this 2-core machine, loaded: compiling takes about
+   20–40 s, loading from the cache well under 1 s.
 3. ``parallel=True`` kernels split work over robots only: every robot's result is computed by
    one thread from shared read-only inputs, so the thread count never changes a result.
 """
