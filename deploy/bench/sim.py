@@ -191,10 +191,12 @@ def run(args: argparse.Namespace) -> int:
         from world.kernel.jit import CACHE_OK, threads
 
         first = warm_up(args.density, args.seed)
+        note = "" if CACHE_OK else "; no writable cache: compiled per process"
         print(f"compiled path: numba, {threads()} threads, first ticks {first:.2f} s "
-              f"(compile or cache load){'' if CACHE_OK else '; no writable cache: compiled per process'}")
+              f"(compile or cache load){note}")
     head = (f"{'N':>9} {'path':>8} {'steps':>5} {'robot-steps/s':>14} {'ns/robot-step':>13} "
-            f"{'x base':>7} {'cpu/wall':>8} {'in SR':>5} {'full':>6} {'rebuilt':>7} "
+            f"{'x base':>7} {'cpu/wall':>8} {'per CPU s':>11} {'in SR':>5} {'full':>6} "
+            f"{'rebuilt':>7} "
             + " ".join(f"{p:>9}" for p in PHASES))
     print(head)
     rows: dict[str, list[dict[str, float]]] = {path: [] for path in args.paths}
@@ -205,7 +207,8 @@ def run(args: argparse.Namespace) -> int:
             per = {p: r[p] / r["wall"] * 100 for p in PHASES}
             print(f"{n:>9,} {path:>8} {r['steps']:>5} {r['rate']:>14,.0f} "
                   f"{1e9 / r['rate']:>13,.0f} {r['rate'] / base_rate:>7.0f} "
-                  f"{r['cpu'] / r['wall']:>8.2f} {r['within']:>5} {r['full']:>6.1%} "
+                  f"{r['cpu'] / r['wall']:>8.2f} {n * r['steps'] / r['cpu']:>11,.0f} "
+                  f"{r['within']:>5} {r['full']:>6.1%} "
                   f"{r['rebuilds']:>3}/{r['steps']:<3} "
                   + " ".join(f"{per[p]:>8.1f}%" if r[p] else f"{'-':>9}" for p in PHASES))
     for path, found in rows.items():
@@ -219,6 +222,8 @@ def run(args: argparse.Namespace) -> int:
         ratio = ", ".join(f"N = {c['n']:,}: {c['rate'] / p['rate']:.1f}x"
                           for p, c in zip(rows["numpy"], rows["compiled"], strict=True))
         print(f"compiled over numpy, same run: {ratio}")
+    print("cpu/wall = process CPU time over wall time (2 = both cores busy with this run; "
+          "below 1 = the machine is busy with others); per CPU s = robot-steps per CPU second")
     print("in SR = mean robots within SR of a robot; full = robot decisions made on the full SR "
           "set (numpy: ties or no certificate; compiled: every robot, its SR set bounded by the "
           "ring scan); rebuilt = ticks that rebuilt the K-nearest lists (compiled: the cell "
