@@ -1,5 +1,10 @@
 """The batch simulator's two paths (batch.kernel): the compiled law writes the very bytes of the
 numpy law on every figure scenario, the choice is visible, and a law the kernel lacks falls back.
+
+Every shipped scenario runs in full on both paths and the states (every position and velocity,
+which are all a recording's messages are made of) are compared bit for bit; four of them also
+go through ``tfa sim`` and every message of both MCAP files is hashed (all thirteen pass that
+too, but take five minutes).
 """
 
 from __future__ import annotations
@@ -33,6 +38,14 @@ def message_hash(path: Path) -> tuple[str, int]:
 
 
 @pytest.mark.parametrize("name", FIGURES)
+def test_every_figure_scenario_is_the_same_run_on_both_paths(name: str) -> None:
+    runs = [simulate(load(name, [f"batch.kernel={k}"]), 3) for k in ("numpy", "compiled")]
+    assert runs[0].positions.shape[0] > 100
+    np.testing.assert_array_equal(runs[0].positions, runs[1].positions)
+    np.testing.assert_array_equal(runs[0].velocities, runs[1].velocities)
+
+
+@pytest.mark.parametrize("name", ["fig3a", "fig6", "fig9b", "flock20"])
 def test_tfa_sim_writes_the_same_messages_on_both_paths(tmp_path: Path, name: str) -> None:
     hashes = {}
     for kernel in ("numpy", "compiled"):

@@ -1,5 +1,8 @@
 """world.batch / world.neighbour_search: the batch selection is the exact full-SR selection.
 
+The scenarios here pin ``batch.kernel = "numpy"`` (the cached K-nearest lists under test); the
+last test runs the same checks on the compiled path.
+
 Every robot's (s1, s2) from ``BatchSim.decide_all`` must equal ``agents.neighbours.select_pair``
 applied to that robot's full sensed set (``BatchSim.sense``), filtered to SA_d in flocking, and its
 velocity must equal ``agents.controller.decide`` on that same reply.
@@ -20,7 +23,8 @@ from world.scenario import parse
 
 def scenario_text(positions: np.ndarray, *, mode: str = "aggregate", sr: float = 20.0,
                   d_u: float = 5.0, target: tuple[float, float] = (100.0, 30.0),
-                  obstacles: tuple[tuple[float, float, float], ...] = ()) -> str:
+                  obstacles: tuple[tuple[float, float, float], ...] = (),
+                  kernel: str = "numpy") -> str:
     pts = ", ".join(f"[{float(x)!r}, {float(y)!r}]" for x, y in positions)
     text = f"""
 [scenario]
@@ -37,6 +41,8 @@ box_size = [1.0, 1.0]
 positions = [{pts}]
 [target]
 position = [{target[0]!r}, {target[1]!r}]
+[batch]
+kernel = "{kernel}"
 """
     for cx, cy, r in obstacles:
         text += f"[[obstacles]]\ncenter = [{cx!r}, {cy!r}]\nradius = {r!r}\n"
@@ -234,4 +240,18 @@ def test_fallback_chunks_do_not_change_the_result(monkeypatch: pytest.MonkeyPatc
     got = sim.decide_all()
     assert got.velocity.tobytes() == ref.velocity.tobytes()
     np.testing.assert_array_equal(got.i2, ref.i2)
+    check_all(sim)
+
+
+@pytest.mark.parametrize("mode", ["aggregate", "flock"])
+def test_the_compiled_path_is_exact_while_robots_move(mode: str) -> None:
+    rng = np.random.default_rng(11)
+    sim = make_sim(rng.uniform(0, 50, (250, 2)), mode=mode, sr=10.0, d_u=3.0,
+                   target=(25.0, 300.0), obstacles=((20.0, 20.0, 3.0),), kernel="compiled")
+    assert sim.kernel == "compiled"
+    for tick in range(12):
+        if tick % 3 == 0:
+            check_all(sim)
+        sim.step()
+    sim.positions[40:45] = sim.positions[40]  # five robots on one spot
     check_all(sim)
