@@ -17,6 +17,7 @@ Rules:
 
 from __future__ import annotations
 
+import types
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
@@ -46,6 +47,17 @@ def jit(fn: F, *, parallel: bool = False, inline: bool = False) -> F:
         CACHE_OK = False
         compiled = numba.njit(cache=False, **options)(fn)
     return cast(F, compiled)
+
+
+def renamed(fn: F, name: str) -> F:
+    """A copy of ``fn`` named ``name``: numba keys its cache by a function's module, name and
+    signature (not by options such as ``parallel``), so a function compiled two ways needs two
+    names."""
+    copy = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    copy.__qualname__ = name
+    copy.__doc__ = fn.__doc__
+    copy.__annotations__ = dict(fn.__annotations__)
+    return cast(F, copy)
 
 
 def threads() -> int:

@@ -29,7 +29,7 @@ import numpy as np
 from numba import prange
 from numpy.typing import NDArray
 
-from world.kernel.jit import jit
+from world.kernel.jit import jit, renamed
 from world.kernel.law import command, goal, norm, pick
 
 #: Robots per unit of parallel work; a result never depends on it.
@@ -328,7 +328,9 @@ def _settle_py(bx: NDArray[np.float64], by: NDArray[np.float64], bj: NDArray[np.
 
 _settle = jit(_settle_py, inline=True)
 decide_grid_parallel = jit(_decide_grid, parallel=True)
-decide_grid_serial = jit(_decide_grid)
+# A copy under its own name: numba's cache is keyed by the function's name and signature, not by
+# ``parallel``, so one function compiled both ways would load either from the other's cache.
+decide_grid_serial = jit(renamed(_decide_grid, "_decide_grid_serial"))
 
 
 def _decide_padded(pts: NDArray[np.float64], ok: NDArray[np.bool_], flock: bool,
