@@ -4,7 +4,7 @@ numpy law on every figure scenario, the choice is visible, and a law the kernel 
 Every shipped scenario runs in full on both paths and the states (every position and velocity,
 which are all a recording's messages are made of) are compared bit for bit; four of them also
 go through ``tfa sim`` and every message of both MCAP files is hashed (all thirteen pass that
-too, but take five minutes).
+too, in about three minutes: parametrize it over ``FIGURES``).
 """
 
 from __future__ import annotations
