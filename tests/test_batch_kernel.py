@@ -1,9 +1,9 @@
 """The batch simulator's two paths (batch.kernel): the compiled law writes the very bytes of the
 numpy law on every figure scenario, the choice is visible, and a law the kernel lacks falls back.
 
-Every shipped scenario runs in full on both paths and the states (every position and velocity,
+Every shipped scenario of the paper's law runs in full on both paths and the states (every position and velocity,
 which are all a recording's messages are made of) are compared bit for bit; four of them also
-go through ``tfa sim`` and every message of both MCAP files is hashed (all thirteen pass that
+go through ``tfa sim`` and every message of both MCAP files is hashed (all twelve pass that
 too, in about three minutes: parametrize it over ``FIGURES``).
 """
 
@@ -22,8 +22,10 @@ from protocol.errors import ConfigError
 from world.batch import BatchSim, simulate
 from world.scenario import load
 
+#: The shipped scenarios that run the paper's law (flock20 adds bodies, the barrier safety and
+#: settle, which the kernel lacks: see the last test).
 FIGURES = ["fig3a", "fig3b", "fig3c", "fig3d", "fig4", "fig5", "fig6", "fig7", "fig9a", "fig9b",
-           "fig10a", "fig10b", "flock20"]
+           "fig10a", "fig10b"]
 
 
 def message_hash(path: Path) -> tuple[str, int]:
@@ -45,7 +47,7 @@ def test_every_figure_scenario_is_the_same_run_on_both_paths(name: str) -> None:
     np.testing.assert_array_equal(runs[0].velocities, runs[1].velocities)
 
 
-@pytest.mark.parametrize("name", ["fig3a", "fig6", "fig9b", "flock20"])
+@pytest.mark.parametrize("name", ["fig3a", "fig6", "fig9b", "fig10b"])
 def test_tfa_sim_writes_the_same_messages_on_both_paths(tmp_path: Path, name: str) -> None:
     hashes = {}
     for kernel in ("numpy", "compiled"):
@@ -66,7 +68,7 @@ def test_asynchronous_updates_are_the_same_run_on_both_paths() -> None:
 
 def test_a_large_flock_is_the_same_run_on_both_paths() -> None:
     sets = ["swarm.box_size=[120.0, 120.0]"]
-    runs = [simulate(load("flock20", [*sets, f"batch.kernel={k}"]), 2, n=1500, duration=1.5)
+    runs = [simulate(load("fig9b", [*sets, f"batch.kernel={k}"]), 2, n=1500, duration=1.5)
             for k in ("numpy", "compiled")]
     np.testing.assert_array_equal(runs[0].positions, runs[1].positions)
 
@@ -93,3 +95,10 @@ def test_a_law_the_kernel_lacks_runs_on_numpy_or_is_refused(
     assert sim.kernel == "numpy" and "speed_model" in sim.kernel_note
     with pytest.raises(ConfigError, match=r"compiled.*speed_model"):
         BatchSim(load("fig5", [*sets, "batch.kernel=compiled"]), 0)
+
+
+def test_flock20s_safety_and_settle_run_on_numpy() -> None:
+    sim = BatchSim(load("flock20"), 0)
+    assert sim.kernel == "numpy" and "Params." in sim.kernel_note
+    with pytest.raises(ConfigError, match="compiled"):
+        BatchSim(load("flock20", ["batch.kernel=compiled"]), 0)

@@ -138,3 +138,74 @@ def test_decide_equals_decide_batch_row():
 def test_params_reject_bad_values(field, value):
     with pytest.raises(ValueError, match=field):
         Params(**{"d_u": 1.0, field: value})
+
+
+def test_settle_holds_a_robot_whose_goal_is_within_the_rest_tolerance():
+    """Two neighbours 1 apart, the apex 0.03 d_u away: the paper's law steps onto it, settle
+    (default tolerance 0.04 d_u) holds; a goal 0.05 d_u away is still taken."""
+    apex = np.array([0.0, math.sqrt(3) / 2])
+    for off, moves in ((0.03, False), (0.05, True)):
+        nb = np.array([[-0.5, 0.0], [0.5, 0.0]]) - apex + [0.0, off]
+        paper = decide(Observation(neighbours=nb), Params(d_u=1.0))
+        settle = decide(Observation(neighbours=nb), Params(d_u=1.0, arrival="settle"))
+        assert np.hypot(*paper) > 0
+        assert bool(np.hypot(*settle) > 0) is moves
+        if moves:  # half-way in one period (SETTLE_STEP), where the paper steps all the way
+            np.testing.assert_allclose(settle, 0.5 * paper, rtol=1e-12)
+
+
+def test_settle_holds_a_step_that_the_next_period_would_undo():
+    """From here the pair is (s1 = the robot 0.94 away, ...); one step on, another robot is
+    nearest and the law drives back: the paper's law makes that two-tick back-and-forth,
+    settle holds still."""
+    nb = np.array([[-0.16, 1.29], [0.93, 0.31], [-0.8, 0.49]])
+    paper, settle = Params(d_u=1.0), Params(d_u=1.0, arrival="settle", rest_tolerance=0.0)
+    v = decide(Observation(neighbours=nb), paper)
+    back = decide(Observation(neighbours=nb - v * paper.period), paper)
+    assert back @ v < -0.5 * (v @ v)
+    np.testing.assert_array_equal(decide(Observation(neighbours=nb), settle), [0.0, 0.0])
+
+
+@given(pts, st.sampled_from(["aggregate", "flock"]))
+def test_settle_either_takes_the_papers_step_or_holds(neighbours, mode):
+    """Without obstacles settle changes only whether the robot moves, and near its goal how
+    far: the paper's direction, at the paper's speed or at half the distance per period."""
+    target = np.array([7.0, -3.0])
+    obs = Observation(neighbours=neighbours, target=target)
+    paper = decide(obs, Params(d_u=4.0, mode=mode))
+    settle = decide(obs, Params(d_u=4.0, mode=mode, arrival="settle"))
+    if settle.any():
+        assert abs(paper[0] * settle[1] - paper[1] * settle[0]) <= 1e-9 * (paper @ paper)
+        assert paper @ settle > 0 and settle @ settle <= paper @ paper * (1 + 1e-12)
+
+
+def test_settle_keeps_the_obstacle_term_while_holding():
+    params = Params(d_u=1.0, margin=2.0, arrival="settle")
+    apex = np.array([0.0, math.sqrt(3) / 2])
+    nb = np.array([[-0.5, 0.0], [0.5, 0.0]]) - apex
+    held = decide(Observation(neighbours=nb, obstacles=np.array([[1.0, 0.0]])), params)
+    np.testing.assert_allclose(held, [-0.5, 0.0])
+
+
+@pytest.mark.parametrize(("field", "value"), [("radius", -0.1), ("safety", "cbf"),
+                                              ("arrival", "park"), ("safety_gain", 0.0),
+                                              ("rest_tolerance", -1.0)])
+def test_params_reject_bad_safety_and_arrival_values(field, value):
+    with pytest.raises(ValueError, match=field):
+        Params(**{"d_u": 1.0, field: value})
+
+
+def test_settle_judges_the_certified_step():
+    """With safety on, the look-ahead moves the robot by its certified velocity: a robot held
+    back by a body ahead is judged on the step it really takes (decide equals decide_batch)."""
+    params = Params(d_u=4.0, mode="flock", v_max=2.0, period=0.05, radius=0.4,
+                    safety="barrier", safety_margin=0.1, arrival="settle")
+    nb = np.array([[0.95, 0.0], [4.0, 3.0], [-3.0, 2.0]])
+    obs = Observation(neighbours=nb, target=np.array([30.0, 0.0]))
+    one = decide(obs, params)
+    batch = decide_batch(nb[None], np.ones((1, 3), bool), np.zeros((1, 0, 2)),
+                         np.zeros((1, 0), bool), np.array([[30.0, 0.0]]), params)
+    np.testing.assert_array_equal(one, batch.velocity[0])
+    assert np.hypot(*one) <= 2.0 + 1e-12
+    q = nb[0]
+    assert q @ one <= params.safety_gain * (q @ q - 0.9**2) / 4 + 1e-9  # robot 0's constraint

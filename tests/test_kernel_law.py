@@ -99,12 +99,14 @@ def test_collinear_and_coincident_by_hand() -> None:
 def test_a_law_option_it_lacks_is_named() -> None:
     @dataclass(frozen=True)
     class Later(Params):
-        safety: str = "none"
+        later_option: str = "none"
 
     assert unsupported(Params(d_u=1.0)) is None
     assert unsupported(Later(d_u=1.0)) is None  # at its default: the paper's law
-    reason = unsupported(Later(d_u=1.0, safety="cbf"))
-    assert reason is not None and "Params.safety = 'cbf'" in reason
+    reason = unsupported(Later(d_u=1.0, later_option="cbf"))
+    assert reason is not None and "Params.later_option = 'cbf'" in reason
+    for option in ({"safety": "barrier"}, {"arrival": "settle"}, {"radius": 0.4}):
+        assert unsupported(Params(d_u=1.0, **option)) is not None  # type: ignore[arg-type]
 
 
 def test_a_kernel_runs_uncached_where_no_cache_folder_can_be_written(
