@@ -1,10 +1,10 @@
 """The batch simulator's two paths (batch.kernel): the compiled law writes the very bytes of the
 numpy law on every figure scenario, the choice is visible, and a law the kernel lacks falls back.
 
-Every shipped scenario of the paper's law runs in full on both paths and the states (every position and velocity,
-which are all a recording's messages are made of) are compared bit for bit; four of them also
-go through ``tfa sim`` and every message of both MCAP files is hashed (all twelve pass that
-too, in about three minutes: parametrize it over ``FIGURES``).
+Every shipped scenario of the paper's law runs in full on both paths and the states (every
+position and velocity, which are all a recording's messages are made of) are compared bit for
+bit; four of them also go through ``tfa sim`` and every message of both MCAP files is hashed
+(all twelve pass that too, in about three minutes: parametrize it over ``FIGURES``).
 """
 
 from __future__ import annotations
