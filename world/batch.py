@@ -14,7 +14,11 @@ Rules:
    through the world's own path instead (``world.sensed``: ``sense_one``,
    ``SensorModel.apply``, ``decide``), drawing from the world's sensor stream for the seed.
    ``batch.timing = "processes"`` runs ``world.twin.TwinSim`` instead: each robot on its
-   agent's clock.
+   agent's clock. ``batch.kernel`` picks how the paper's law (safety off, arrival paper, point
+   bodies) is computed for the whole swarm at once: the numpy law, or its compiled
+   transcription ``world.kernel`` (proven equal to it, bit for bit), which ``"auto"`` takes
+   whenever it implements the scenario's law and the run is vectorised (no sensor model, no
+   process timing); ``BatchSim.kernel`` says which.
 3. Every random draw (start box, which robots re-decide under ``batch.update_fraction``) comes
    from ``np.random.default_rng(seed)`` (sensor noise from ``world.sensed.sensor_rng(seed)``):
    same scenario and seed, same run, bit for bit. It reads
@@ -48,35 +52,33 @@ from protocol.errors import ConfigError, SimulationError
 from protocol.messages import SenseReply, WorldState
 from world.neighbour_search import NeighbourCache, SearchStats
 from world.physics import advance, clamp_speed
-from world.placement import box_positions, check_positions
+from world.placement import start_positions
 from world.sensed import sensed_velocities, sensor_rng
 from world.sensing import SpatialIndex, nearby, obstacle_points, sense_one
 from world.sensor_model import SensorModel
 
 if TYPE_CHECKING:
+    from world.kernel import CompiledLaw
     from world.scenario import Scenario
 
 
-def start_positions(scenario: Scenario, rng: np.random.Generator, n: int) -> NDArray[np.float64]:
-    """The start positions of ``n`` robots, shape ``(n, 2)``, world frame.
+def _pick_kernel(scenario: Scenario, params: Params) -> tuple[str, str]:
+    """``(kernel, note)`` for ``batch.kernel``: the path taken and why auto chose numpy."""
+    wanted = scenario.batch.kernel
+    if wanted == "numpy":
+        return "numpy", ""
+    from world.kernel import unsupported
 
-    ``swarm.start = "box"``: uniform in ``box_center ± box_size/2`` from ``rng``, bodies kept
-    apart (``world.placement``); ``"positions"``: as given in the file (``n`` must equal their
-    number), checked for overlapping bodies.
-
-    Raises:
-        ConfigError: when ``n`` does not match the file's positions, or the bodies cannot be
-            placed apart.
-    """
-    sw = scenario.swarm
-    if sw.start == "positions":
-        pos = np.array(sw.positions, dtype=np.float64).reshape(-1, 2)
-        if len(pos) != n:
-            raise ConfigError(f"{scenario.source}: swarm.start = 'positions' lists {len(pos)} "
-                              f"robots, so n cannot be {n}")
-        check_positions(scenario, pos)
-        return pos
-    return box_positions(scenario, rng, n)
+    reason = unsupported(params)
+    if scenario.batch.timing != "sync":
+        reason = "the process twin (batch.timing) decides robot by robot with the numpy law"
+    elif not SensorModel(**dataclasses.asdict(scenario.sensor)).ideal:
+        reason = "a [sensor] model senses robot by robot through the world's own path"
+    if reason is None:
+        return "compiled", ""
+    if wanted == "compiled":
+        raise ConfigError(f"{scenario.source}: batch.kernel = 'compiled', but {reason}")
+    return "numpy", reason
 
 
 class BatchSim:
@@ -99,7 +101,15 @@ class BatchSim:
             (``world.neighbour_search``): a speed knob that never changes a result. None
             (default): everyone when n <= 64, else 24 (24 then 48 in flocking, where
             only the half disc SA_d counts).
-        last_stats: Counters of the last ``decide_all`` (``world.neighbour_search.SearchStats``).
+        last_stats: Counters of the last ``decide_all`` (``world.neighbour_search.SearchStats``;
+            on the compiled path every robot is decided on its full SR set, and the phases are
+            ``grid`` and ``law``).
+        kernel: ``"numpy"`` or ``"compiled"``: the path this run takes (``batch.kernel``).
+        kernel_note: Why ``"auto"`` took the numpy path, or "".
+
+    Raises:
+        ConfigError: on a bad ``n``, or ``batch.kernel = "compiled"`` for a law the compiled
+            kernel does not implement.
     """
 
     def __init__(self, scenario: Scenario, seed: int, n: int | None = None) -> None:
@@ -130,6 +140,12 @@ class BatchSim:
         #: The ``[sensor]`` model and its generator: the Zenoh world's stream for this seed.
         self.sensor = SensorModel(**dataclasses.asdict(scenario.sensor))
         self.sensor_rng = sensor_rng(self.seed)
+        self.kernel, self.kernel_note = _pick_kernel(scenario, self.params)
+        self._compiled: CompiledLaw | None = None
+        if self.kernel == "compiled":
+            from world.kernel import CompiledLaw
+
+            self._compiled = CompiledLaw(self.params, self.sr, self.obstacles, self.target)
 
     @property
     def n(self) -> int:
@@ -155,6 +171,12 @@ class BatchSim:
         pos = self.positions
         if not np.isfinite(pos).all():
             raise SimulationError(f"tick {self.tick}: non-finite positions, cannot sense")
+        if self._compiled is not None:
+            every = len(rows) == len(pos)  # rows are always increasing, so this is arange(n)
+            out = self._compiled.decide(pos, None if every else rows, clock=self.clock)
+            self.last_stats = SearchStats(rebuilt=True, fast=0, full=len(rows),
+                                          seconds=dict(self._compiled.seconds))
+            return out
         if len(self.obstacles):
             obs_pts, obs_ok = obstacle_points(pos, self.obstacles, self.sr)
         else:

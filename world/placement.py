@@ -125,3 +125,25 @@ def box_positions(scenario: Scenario, rng: np.random.Generator, n: int) -> NDArr
                 f"robot {int(i)} after {MAX_TRIES} draws): enlarge the box or shrink the body")
         placed[i] = True
     return pos
+
+
+def start_positions(scenario: Scenario, rng: np.random.Generator, n: int) -> NDArray[np.float64]:
+    """The start positions of ``n`` robots, shape ``(n, 2)``, world frame.
+
+    ``swarm.start = "box"``: uniform in ``box_center ± box_size/2`` from ``rng``, bodies kept
+    apart (``world.placement``); ``"positions"``: as given in the file (``n`` must equal their
+    number), checked for overlapping bodies.
+
+    Raises:
+        ConfigError: when ``n`` does not match the file's positions, or the bodies cannot be
+            placed apart.
+    """
+    sw = scenario.swarm
+    if sw.start == "positions":
+        pos = np.array(sw.positions, dtype=np.float64).reshape(-1, 2)
+        if len(pos) != n:
+            raise ConfigError(f"{scenario.source}: swarm.start = 'positions' lists {len(pos)} "
+                              f"robots, so n cannot be {n}")
+        check_positions(scenario, pos)
+        return pos
+    return box_positions(scenario, rng, n)

@@ -149,6 +149,9 @@ class BatchSection:
     #: seeded clock ([runtime]), with zero-order hold and the watchdog (``world.twin``).
     timing: str = key(_choice(("sync", "processes")), "sync")
     delay: float = key(_number(0.0, 10.0), 0.0)  # s, sense-to-command (timing = "processes")
+    # "auto": the compiled law (world.kernel) when it implements the scenario's law, else the
+    # numpy law; "numpy" / "compiled" force one (compiled fails on a law it lacks).
+    kernel: str = key(_choice(("auto", "numpy", "compiled")), "auto")
 
 
 @dataclass(frozen=True, kw_only=True)

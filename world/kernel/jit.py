@@ -1,0 +1,65 @@
+"""The one place numba is imported: ``jit`` compiles a plain-loop function, cached on disk.
+
+Rules:
+1. Every kernel of ``world.kernel`` is ``jit(fn)`` or ``jit(fn, parallel=True)``: nopython,
+   ``cache=True``, numpy's error model (a float division by zero gives inf or nan, as numpy
+   does, instead of raising) and never ``fastmath``: no reassociation and no fused multiply-add,
+   so every floating operation rounds exactly as the numpy law's does.
+2. The cache. numba writes compiled code beside the source (``__pycache__``, so a fresh clone
+   compiles once, on its first run); where that folder is read-only (a system install) it uses
+   the user's cache (``$XDG_CACHE_HOME/numba`` or ``~/.cache/numba``); ``NUMBA_CACHE_DIR``
+   overrides both. Where nothing can be written, the kernel still runs, compiled once per
+   process, and ``CACHE_OK`` is False. On this 2-core machine, loaded: compiling takes about
+   20–40 s, loading from the cache well under 1 s.
+3. ``parallel=True`` kernels split work over robots only: every robot's result is computed by
+   one thread from shared read-only inputs, so the thread count never changes a result.
+"""
+
+from __future__ import annotations
+
+import types
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+import numba
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+#: False when numba could not find a writable cache folder for some kernel (rule 2).
+CACHE_OK = True
+
+
+def jit(fn: F, *, parallel: bool = False, inline: bool = False) -> F:
+    """``fn`` compiled by numba (rule 1), with an on-disk cache where one can be written.
+
+    Args:
+        fn: A plain-loop function of scalars and arrays.
+        parallel: Compile ``prange`` loops to threads (rule 3).
+        inline: Inline ``fn`` into its compiled callers (numba's ``inline="always"``): small
+            helpers called per candidate cost a call and reference counting otherwise.
+    """
+    global CACHE_OK
+    options: dict[str, Any] = {"error_model": "numpy", "parallel": parallel,
+                               "inline": "always" if inline else "never"}
+    try:
+        compiled = numba.njit(cache=True, **options)(fn)
+    except RuntimeError:  # "cannot cache function ...: no locator available"
+        CACHE_OK = False
+        compiled = numba.njit(cache=False, **options)(fn)
+    return cast(F, compiled)
+
+
+def renamed(fn: F, name: str) -> F:
+    """A copy of ``fn`` named ``name``: numba keys its cache by a function's module, name and
+    signature (not by options such as ``parallel``), so a function compiled two ways needs two
+    names."""
+    copy = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    copy.__qualname__ = name
+    copy.__doc__ = fn.__doc__
+    copy.__annotations__ = dict(fn.__annotations__)
+    return cast(F, copy)
+
+
+def threads() -> int:
+    """Threads the parallel kernels use (numba's, ``NUMBA_NUM_THREADS``)."""
+    return int(numba.get_num_threads())
