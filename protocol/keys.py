@@ -87,6 +87,11 @@ class Keys:
         return f"{self.prefix}/alive/*"
 
     @property
+    def served_all(self) -> str:
+        """``world/served/*``: the world's one publisher for its matching status (recorders)."""
+        return f"{self.prefix}/world/served/*"
+
+    @property
     def world_alive(self) -> str:
         return f"{self.prefix}/world/alive"
 

@@ -25,7 +25,7 @@ from deploy.recording.mcap_io import iter_messages
 from deploy.security.acl import Users
 from deploy.security.credentials import USERS_FILE, Credentials, missing_certs
 from deploy.zenoh.config import read_password, session_config
-from protocol import Command, Keys, WorldState
+from protocol import Command, Keys, SenseExchange, WorldState
 from protocol.errors import ConfigError, LaunchError
 from tests.procs import REPO, Proc, free_port
 from tests.swarm_helpers import leftovers
@@ -198,6 +198,10 @@ def test_spawn_with_profile_runs_a_protected_swarm(profile: str, tmp_path: Path)
     assert any(len(s.ids) == 3 and s.alive.all() for s in states), len(states)
     commanders = {Command.decode(m.data).id for m in iter_messages(out, ["command"])}
     assert commanders == {0, 1, 2}
+    # The world tracks recorders with one wildcard publisher (world/served/*) through the ACL.
+    sensed = {SenseExchange.decode(m.data).request.id
+              for m in iter_messages(out, ["sense_exchange"])}
+    assert sensed == {0, 1, 2}
 
 
 @pytest.mark.integration

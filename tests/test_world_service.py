@@ -202,13 +202,16 @@ def test_served_exchange_only_while_matched(port: ZenohPort) -> None:
     assert ex.request == SenseRequest(id=1, seq=seq, t=1.5)
     assert ex.reply.seq == seq and ex.reply.t == reply.t
     np.testing.assert_array_equal(ex.reply.neighbours, reply.neighbours)
-    port.sense(SenseRequest(id=2, seq=1, t=0.0))  # nobody listens to served/2
+    # Nobody listens to served/2, but the world tracks one wildcard (served/*), not a key per
+    # robot: it publishes robot 2's exchange too, and Zenoh delivers it to no one.
+    port.sense(SenseRequest(id=2, seq=1, t=0.0))
     sub.undeclare()
     while stats(port)["served_matched"] > 0:
         assert port.advance(0.02).t < deadline + 5
     published = stats(port)["traffic"]["exchanges_published"]
     port.sense(SenseRequest(id=1, seq=seq + 1, t=0.0))
-    assert published == before + 1
+    assert published == before + 2
+    assert [ex.request.id for ex in got] == [1]
     assert stats(port)["traffic"]["exchanges_published"] == published
 
 

@@ -11,8 +11,11 @@ Rules:
 3. Zenoh callbacks run on Zenoh's threads; the core's lock guards the shared state. The physics
    loop runs on its own thread, ticks scheduled at ``t0 + k * dt`` on the monotonic clock (late
    ticks run at once and are counted, so world time never drifts from the wall).
-4. ``SenseExchange`` is put on ``Keys.served(id)`` only while a subscriber matches that key
-   (one publisher per robot, its matching listener keeps a flag).
+4. ``SenseExchange`` is put on ``Keys.served(id)`` only while a subscriber matches
+   ``Keys.served_all``: one publisher declared on that wildcard, never put on, whose one
+   matching listener keeps a flag; the exchanges are session puts on the concrete keys. So the
+   world's threads and declarations do not grow with n (zenoh-python runs each callback on its
+   own thread, and declaring a publisher per robot costs time quadratic in n: 8.5 s for 10,000).
 5. ``WorldService`` is a context manager: leaving it stops the loop and closes the session.
 """
 
@@ -52,11 +55,12 @@ class WorldService:
     def __init__(self, scenario: Scenario, swarm: str, seed: int, conf: zenoh.Config,
                  status_every: float = 5.0, log: TextIO | None = None,
                  snapshot: Path | None = None, snapshot_every: float = 0.0) -> None:
+        self.log = log or sys.stderr
+        print(f"world: starting swarm={swarm} n={scenario.n}", file=self.log, flush=True)
         self._snapshot = snapshot
         self._snapshot_every = snapshot_every
         self.core = WorldCore(scenario, swarm, seed)
         self.keys = self.core.keys
-        self.log = log or sys.stderr
         self.counters = Counters(self.log)
         self._conf = conf
         self._status_every = status_every
@@ -65,8 +69,7 @@ class WorldService:
         self._thread = threading.Thread(target=self._loop, name="world-physics", daemon=True)
         self._session: zenoh.Session | None = None
         self._held: list[Any] = []          # declarations kept alive (tokens undeclare on GC)
-        self._served: list[zenoh.Publisher] = []
-        self._matched: list[bool] = []
+        self._recorded = False              # a subscriber matches Keys.served_all
         self._state_pub: zenoh.Publisher | None = None
         self._late = 0
         self._started = time.monotonic()
@@ -117,14 +120,11 @@ class WorldService:
     def _declare(self, s: zenoh.Session) -> None:
         k = self.keys
         self._state_pub = s.declare_publisher(k.state)
-        for i in range(self.core.n):
-            pub = s.declare_publisher(k.served(i))
-            self._served.append(pub)
-            self._matched.append(False)
-            self._held.append(pub.declare_matching_listener(self._on_matching(i)))
-            # matching_status is a MatchingStatus object in zenoh-python 1.10 (a bool in the stubs)
-            status = pub.matching_status
-            self._matched[i] = self._matched[i] or bool(getattr(status, "matching", status))
+        served = s.declare_publisher(k.served_all)  # for its matching status only
+        self._held += [served, served.declare_matching_listener(self._on_matching)]
+        # matching_status is a MatchingStatus object in zenoh-python 1.10 (a bool in the stubs)
+        status = served.matching_status
+        self._recorded = self._recorded or bool(getattr(status, "matching", status))
         self._held += [
             s.declare_subscriber(k.cmd_all, self._guard("cmd", self._on_cmd)),
             s.liveliness().declare_subscriber(k.alive_all, self._guard("alive", self._on_alive),
@@ -146,10 +146,8 @@ class WorldService:
                     traceback.print_exc(file=self.log)  # rate-limited like the line above
         return run
 
-    def _on_matching(self, i: int) -> Any:
-        def update(status: zenoh.MatchingStatus) -> None:
-            self._matched[i] = bool(status.matching)
-        return update
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        self._recorded = bool(status.matching)
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -187,8 +185,9 @@ class WorldService:
             return
         query.reply(self.keys.sense(reply.id), reply.encode())
         self.counters.count("served")
-        if self._matched[reply.id]:
-            self._served[reply.id].put(SenseExchange(request=req, reply=reply).encode())
+        if self._recorded and self._session is not None:
+            self._session.put(self.keys.served(reply.id),
+                              SenseExchange(request=req, reply=reply).encode())
             self.counters.count("exchanges_published")
 
     def _plain(self, channel: str, query: zenoh.Query) -> bool:
@@ -221,7 +220,7 @@ class WorldService:
         with self.core.lock:
             t, tick = self.core.t, self.core.tick
         return {"t": t, "tick": tick, "n": self.core.n, **self.core.census(),
-                "late_ticks": self._late, "served_matched": sum(self._matched)}
+                "late_ticks": self._late, "served_matched": int(self._recorded)}
 
     # --------------------------------------------------------------------------- physics
     def _publish_state(self) -> None:
