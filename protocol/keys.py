@@ -23,6 +23,7 @@ import re
 from dataclasses import dataclass
 
 from protocol.errors import ProtocolError
+from protocol.validate import shown
 
 _SWARM_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 _ID_RE = re.compile(r"^(0|[1-9][0-9]{0,8})$")
@@ -31,17 +32,19 @@ MAX_ROBOT_ID = 999_999_999
 
 def check_swarm(name: str) -> str:
     """Returns ``name`` if it is a valid swarm name, else raises ProtocolError."""
-    if not isinstance(name, str) or not _SWARM_RE.match(name):
-        raise ProtocolError("bad-swarm", f"swarm name {name!r} must match [A-Za-z0-9_-]{{1,64}}")
+    if type(name) is not str or not _SWARM_RE.match(name):
+        raise ProtocolError("bad-swarm",
+                            f"swarm name {shown(name)} must match [A-Za-z0-9_-]{{1,64}}")
     return name
 
 
 def check_robot_id(robot_id: object) -> int:
-    """Returns ``robot_id`` if it is an int in [0, MAX_ROBOT_ID], else raises ProtocolError."""
-    if isinstance(robot_id, bool) or not isinstance(robot_id, int):
+    """Returns ``robot_id`` if it is exactly an ``int`` in [0, MAX_ROBOT_ID], else raises
+    ProtocolError (``bool`` and int subclasses are not robot ids)."""
+    if type(robot_id) is not int:
         raise ProtocolError("bad-id", f"robot id must be an integer, got {type(robot_id).__name__}")
     if not 0 <= robot_id <= MAX_ROBOT_ID:
-        raise ProtocolError("bad-id", f"robot id {robot_id} outside [0, {MAX_ROBOT_ID}]")
+        raise ProtocolError("bad-id", f"robot id {shown(robot_id)} outside [0, {MAX_ROBOT_ID}]")
     return robot_id
 
 

@@ -50,7 +50,7 @@ def _unpack(payload: bytes | bytearray | memoryview, max_bytes: int) -> dict[str
         )
     except Exception as exc:  # msgpack raises many types (ValueError, ExtraData, ...)
         raise ProtocolError("not-msgpack", f"{type(exc).__name__}: {exc}") from None
-    if not isinstance(obj, dict):
+    if type(obj) is not dict:
         raise ProtocolError("not-a-map", f"top level is {type(obj).__name__}, not a map")
     return obj
 
@@ -79,11 +79,12 @@ class Message:
     @classmethod
     def check_header(cls, data: dict[str, Any]) -> dict[str, Any]:
         """Checks type, version and field names of a decoded map; returns it without header."""
-        if data.get("type") != cls.TYPE:
-            raise ProtocolError("bad-type", f"expected type {cls.TYPE!r}, got {data.get('type')!r}")
-        if data.get("v") != PROTOCOL_VERSION:
-            raise ProtocolError("bad-version",
-                                f"version {data.get('v')!r}, this side speaks {PROTOCOL_VERSION}")
+        if not v.is_exactly(data.get("type"), cls.TYPE):
+            raise ProtocolError("bad-type",
+                                f"expected type {cls.TYPE!r}, got {v.shown(data.get('type'))}")
+        if not v.is_exactly(data.get("v"), PROTOCOL_VERSION):  # True and 1.0 are not 1
+            raise ProtocolError("bad-version", f"version {v.shown(data.get('v'))}, this side "
+                                               f"speaks the integer {PROTOCOL_VERSION}")
         body = {k: val for k, val in data.items() if k not in ("type", "v")}
         v.check_fields(body, cls.REQUIRED, cls.OPTIONAL, cls.TYPE)
         return body
@@ -288,7 +289,7 @@ class WorldInfo(Message):
     @classmethod
     def from_map(cls, d: dict[str, Any]) -> Self:
         ids = d["ids"]
-        if not isinstance(ids, list) or len(ids) > MAX_ROBOTS:
+        if type(ids) is not list or len(ids) > MAX_ROBOTS:
             raise ProtocolError("bad-field", "ids must be a list of at most 2**20 robot ids")
         target = d.get("target")
         return cls(
@@ -323,7 +324,7 @@ class SenseExchange(Message):
     @classmethod
     def from_map(cls, d: dict[str, Any]) -> Self:
         for name in ("request", "reply"):
-            if not isinstance(d[name], dict):
+            if type(d[name]) is not dict:
                 raise ProtocolError("bad-field", f"{name} must be a map")
         request = SenseRequest.from_map(SenseRequest.check_header(d["request"]))
         reply = SenseReply.from_map(SenseReply.check_header(d["reply"]))
@@ -365,7 +366,8 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
 def decode_any(payload: bytes | bytearray | memoryview) -> Message:
     """Decodes a message of any type by its ``"type"`` tag."""
     data = _unpack(payload, WorldState.MAX_BYTES)
-    kind = MESSAGE_TYPES.get(data.get("type"))  # type: ignore[arg-type]
+    tag = data.get("type")
+    kind = MESSAGE_TYPES.get(tag) if type(tag) is str else None
     if kind is None:
-        raise ProtocolError("bad-type", f"unknown message type {data.get('type')!r}")
+        raise ProtocolError("bad-type", f"unknown message type {v.shown(tag)}")
     return kind.from_map(kind.check_header(data))

@@ -4,6 +4,10 @@ Rules:
 1. Each check takes the raw decoded value and the field name, and returns the clean value or
    raises ``ProtocolError`` with a reason from ``REASONS`` and a detail naming the field.
 2. No check mutates its input; arrays come back as read-only numpy copies.
+3. Types are checked exactly, never with ``==`` or ``isinstance`` alone: an int field takes only
+   ``int`` (not ``bool``, whose ``True == 1``, nor ``1.0``, nor an int subclass), a float field
+   takes ``float`` or ``int`` (never ``bool``) and hands back a ``float``, a string ``str``. So
+   what the protocol says about msgpack types holds for maps built in Python as well.
 """
 
 from __future__ import annotations
@@ -39,27 +43,53 @@ MAX_ABS_COORD = 1e6
 MAX_ABS_SPEED = 1e3
 
 
+def shown(value: Any, width: int = 40) -> str:
+    """A short ``repr`` for error details; safe for any value (an int of 5,000 digits has none)."""
+    if type(value) is int and value.bit_length() > 64:
+        return f"an integer of {value.bit_length()} bits"
+    try:
+        text = repr(value)
+    except Exception:  # a hostile __repr__, or a repr Python refuses
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= width else text[:width - 3] + "..."
+
+
+def is_exactly(value: Any, expected: int | str) -> bool:
+    """True when ``value`` has the very type and value of ``expected`` (``True`` is not ``1``)."""
+    return type(value) is type(expected) and value == expected
+
+
 def as_int(value: Any, field: str, lo: int = 0, hi: int = 2**63 - 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
+    """Checks an integer field: exactly ``int``, within ``[lo, hi]``."""
+    if type(value) is not int:
         raise ProtocolError("bad-field", f"{field} must be an integer, got {type(value).__name__}")
     if not lo <= value <= hi:
-        raise ProtocolError("out-of-range", f"{field}={value} outside [{lo}, {hi}]")
+        raise ProtocolError("out-of-range", f"{field}={shown(value)} outside [{lo}, {hi}]")
     return value
 
 
 def as_float(value: Any, field: str, limit: float = MAX_ABS_COORD) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
+    """Checks a float field: exactly ``float`` or ``int``, finite, ``|value| <= limit``.
+
+    Returns:
+        The value as a ``float`` (an integer, however large, is range-checked before that).
+    """
+    if type(value) is int:
+        if abs(value) > limit:
+            raise ProtocolError("out-of-range", f"|{field}| is an integer beyond {limit:g}")
+        return float(value)
+    if type(value) is not float:
         raise ProtocolError("bad-field", f"{field} must be a number, got {type(value).__name__}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ProtocolError("not-finite", f"{field} is {number}")
-    if abs(number) > limit:
-        raise ProtocolError("out-of-range", f"|{field}|={abs(number):g} exceeds {limit:g}")
-    return number
+    if not math.isfinite(value):
+        raise ProtocolError("not-finite", f"{field} is {value}")
+    if abs(value) > limit:
+        raise ProtocolError("out-of-range", f"|{field}|={abs(value):g} exceeds {limit:g}")
+    return value
 
 
 def as_str(value: Any, field: str, max_len: int = 1 << 20) -> str:
-    if not isinstance(value, str):
+    """Checks a string field: exactly ``str``, at most ``max_len`` characters."""
+    if type(value) is not str:
         raise ProtocolError("bad-field", f"{field} must be a string, got {type(value).__name__}")
     if len(value) > max_len:
         raise ProtocolError("too-large", f"{field} has {len(value)} characters, max {max_len}")
@@ -67,7 +97,8 @@ def as_str(value: Any, field: str, max_len: int = 1 << 20) -> str:
 
 
 def as_vec2(value: Any, field: str, limit: float = MAX_ABS_COORD) -> tuple[float, float]:
-    if not isinstance(value, list | tuple) or len(value) != 2:
+    """Checks a list of 2 float fields; returns them as a tuple of ``float``."""
+    if type(value) not in (list, tuple) or len(value) != 2:
         raise ProtocolError("bad-field", f"{field} must be a list of 2 numbers")
     return (as_float(value[0], f"{field}[0]", limit), as_float(value[1], f"{field}[1]", limit))
 
@@ -79,7 +110,7 @@ def as_points(value: Any, field: str, max_rows: int, width: int = 2,
     Returns:
         A read-only array of shape ``(k, width)``, dtype float64.
     """
-    if not isinstance(value, bytes | bytearray):
+    if type(value) not in (bytes, bytearray):
         raise ProtocolError("bad-field",
                             f"{field} must be bin (float64 LE), got {type(value).__name__}")
     row = 8 * width
@@ -100,7 +131,7 @@ def as_points(value: Any, field: str, max_rows: int, width: int = 2,
 
 def as_uint_array(value: Any, field: str, dtype: str, max_rows: int) -> np.ndarray:
     """Decodes a little-endian unsigned integer array (``<u4`` or ``u1``) from msgpack bin."""
-    if not isinstance(value, bytes | bytearray):
+    if type(value) not in (bytes, bytearray):
         raise ProtocolError("bad-field",
                             f"{field} must be bin ({dtype}), got {type(value).__name__}")
     size = np.dtype(dtype).itemsize
@@ -130,4 +161,4 @@ def check_fields(data: dict[str, Any], required: tuple[str, ...], optional: tupl
     extra = set(data) - set(required) - set(optional)
     if extra:
         raise ProtocolError("unknown-field",
-                            f"{what} has unknown field(s) {sorted(map(str, extra))}")
+                            f"{what} has unknown field(s) {sorted(shown(k) for k in extra)}")

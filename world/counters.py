@@ -24,6 +24,7 @@ import msgpack
 
 from protocol.errors import ProtocolError
 from protocol.messages import PROTOCOL_VERSION
+from protocol.validate import is_exactly, shown
 
 STATS_TYPE = "world_stats"
 
@@ -113,8 +114,8 @@ def decode_stats(payload: bytes) -> dict[str, Any]:
         data = msgpack.unpackb(bytes(payload), raw=False)
     except Exception as exc:
         raise ProtocolError("not-msgpack", f"{type(exc).__name__}: {exc}") from None
-    if not isinstance(data, dict) or data.get("type") != STATS_TYPE:
+    if type(data) is not dict or not is_exactly(data.get("type"), STATS_TYPE):
         raise ProtocolError("bad-type", "not a world_stats map")
-    if data.get("v") != PROTOCOL_VERSION:
-        raise ProtocolError("bad-version", f"version {data.get('v')!r}")
+    if not is_exactly(data.get("v"), PROTOCOL_VERSION):  # True and 1.0 are not 1
+        raise ProtocolError("bad-version", f"version {shown(data.get('v'))}")
     return data
