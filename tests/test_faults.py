@@ -159,10 +159,13 @@ def test_world_sigkilled_and_restarted_from_its_snapshot(tmp_path: Path) -> None
                                      else None, 10, "a state of the restarted world")
         resume = max(firsts.values()) - ready
         assert resume < 2.0, firsts
-        # bodies start at the snapshot and move at most v_max per second of world time (at
-        # t = 0, the restarted world's first state, that is bit-for-bit equality)
+        # world time goes on from the snapshot's tick; bodies start at the snapshot and move at
+        # most v_max per second of world time since it (none: bit-for-bit equality)
+        assert saved.runtime.start_tick > 0
+        assert first_state.tick >= saved.runtime.start_tick, first_state
+        since = first_state.t - saved.runtime.start_tick * saved.scenario.dt
         drift = np.linalg.norm(first_state.pos - snap_pos, axis=1)
-        assert np.all(drift <= V_MAX * first_state.t + 1e-9), (drift, first_state.t)
+        assert np.all(drift <= V_MAX * since + 1e-9), (drift, since)
         for a in agents:
             a.wait_for(r"world answers again, resuming", timeout=10)
         print(f"\nworld restart: every agent commanding a move within {resume:.3f} s of the "

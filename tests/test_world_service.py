@@ -298,14 +298,24 @@ def test_snapshot_resumes_bodies(tmp_path: Path) -> None:
         while stats(port)["traffic"].get("snapshots", 0) < 2:  # periodic ones are written
             port.advance(0.05)
         assert proc.stop() == 0, proc.output
+    last_tick = final_stats(proc)["tick"]  # the snapshot on exit is taken after the last tick
     resumed_from = parse(snap.read_text(encoding="utf-8"), str(snap))
     assert resumed_from.swarm.start == "positions"
     np.testing.assert_array_equal(np.array(resumed_from.swarm.positions), still.pos)
     again, ep2 = start_world(snap, SWARM)
     with again:
         with ZenohPort(session_config("client", connect=[ep2]), SWARM) as port2:
-            np.testing.assert_array_equal(port2.advance(0.0).pos, still.pos)
+            first = port2.advance(0.0)
+            np.testing.assert_array_equal(first.pos, still.pos)
+            later = port2.advance(0.2)
         assert again.stop() == 0
+    # World time goes on from the snapshot: ticks count on from the last one, t = tick * dt.
+    dt = resumed_from.scenario.dt
+    assert last_tick > 0 and first.tick >= last_tick, (first.tick, last_tick)
+    assert later.tick > first.tick and later.t >= last_tick * dt
+    for state in (first, later):
+        assert state.t == state.tick * dt
+    assert final_stats(again)["tick"] > last_tick
 
 
 def test_exit_prints_counters(world: tuple[Proc, str]) -> None:

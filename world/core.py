@@ -109,14 +109,14 @@ class WorldCore:
         self.cmd_vel = np.zeros((self.n, 2))
         self.cmd_at = np.full(self.n, -math.inf)
         self.status = np.full(self.n, WAITING, dtype=np.int8)
-        self.tick = 0
+        self.tick = int(scenario.runtime.start_tick)  # 0, or a snapshot's tick
         self._info = self._make_info().encode()
         self._index = self._make_index()
 
     # ----------------------------------------------------------------------------- queries
     @property
     def t(self) -> float:
-        """World time, s: ``tick * dt``."""
+        """World time, s: ``tick * dt`` (a resumed world's ticks go on from its snapshot's)."""
         return self.tick * self.dt
 
     def present(self) -> NDArray[np.bool_]:

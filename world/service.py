@@ -21,6 +21,7 @@ Rules:
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
@@ -239,7 +240,8 @@ class WorldService:
     def _run_loop(self) -> None:
         dt = self.core.dt
         t0 = time.monotonic()
-        next_state = 0.0
+        # The first multiple of the state period after now: a resumed world starts at t > 0.
+        next_state = math.floor(self.core.t / self._state_period + 1e-9) * self._state_period
         next_status = t0 + self._status_every
         next_snapshot = t0 + self._snapshot_every
         k = 0

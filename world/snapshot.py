@@ -2,9 +2,11 @@
 
 Rules:
 1. A snapshot is a valid scenario TOML (``world/scenario``): the world's own scenario with
-   ``swarm.start = "positions"`` and ``swarm.positions`` = the positions at the snapshot, so
-   ``tfa world SNAPSHOT.toml`` resumes the bodies where they were. Velocities, commands and
-   liveliness are not kept (agents re-command; the watchdog holds bodies still until then).
+   ``swarm.start = "positions"``, ``swarm.positions`` = the positions at the snapshot and
+   ``runtime.start_tick`` = its tick, so ``tfa world SNAPSHOT.toml`` resumes the bodies where
+   they were and world time where it was (``t = tick * dt`` goes on from the snapshot's).
+   Velocities, commands and liveliness are not kept (agents re-command; the watchdog holds
+   bodies still until then).
 2. Floats are written with ``repr``: positions round-trip bit for bit.
 3. Files are replaced atomically (write a sibling, then rename), so a reader never sees half.
 """
@@ -34,6 +36,7 @@ def snapshot_toml(scenario: Scenario, positions: ArrayLike, t: float, tick: int)
     swarm = raw.setdefault("swarm", {})
     swarm["start"] = "positions"
     swarm["positions"] = np.asarray(positions, dtype=np.float64).reshape(-1, 2).tolist()
+    raw.setdefault("runtime", {})["start_tick"] = int(tick)
     return f"# tfa world snapshot at t={t!r} s, tick {tick}\n" + to_toml(raw)
 
 

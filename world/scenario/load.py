@@ -41,6 +41,9 @@ from world.scenario.schema import (
 T = TypeVar("T")
 #: Where the shipped scenarios live, and how error messages name them.
 SHIPPED = "world/scenario/shipped"
+#: Largest world time a run may start at (``runtime.start_tick * scenario.dt``), s: far below
+#: the protocol's limit on times (1e12 s).
+MAX_START_TIME = 1e9
 
 
 def _section(raw: Any, name: str, cls: type[T], where: str) -> T:
@@ -125,6 +128,10 @@ def _cross_check(s: Scenario) -> None:
                           f"barrier guarantee, got {s.control.safety_gain} * {s.scenario.dt}")
     if s.scenario.mode == "flock" and s.target is None:
         raise ConfigError(f"{where}: scenario.mode = 'flock' needs a [target] table")
+    if s.runtime.start_tick * s.scenario.dt > MAX_START_TIME:
+        raise ConfigError(f"{where}: runtime.start_tick * scenario.dt is "
+                          f"{s.runtime.start_tick * s.scenario.dt:g} s, more than "
+                          f"{MAX_START_TIME:g} s of world time")
     if s.swarm.start == "positions":
         pos = s.swarm.positions
         if pos is None:

@@ -161,6 +161,9 @@ class RuntimeSection:
     state_rate_hz: float = key(_number(0.1, 1000.0), 10.0)
     watchdog: float = key(POSITIVE, 0.5)     # s
     dead_body: str = key(_choice(("stay", "remove")), "stay")
+    # The world's first physics tick: 0, or a snapshot's tick, so that world time (tick * dt)
+    # goes on from the snapshot when a world resumes from one (``world.snapshot``).
+    start_tick: int = key(_number(0, 2**53, integer=True), 0)
 
 
 @dataclass(frozen=True, kw_only=True)
