@@ -30,6 +30,7 @@ Rules:
 from __future__ import annotations
 
 import contextlib
+import struct
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -312,6 +313,12 @@ class McapRecorder:
             self._stream.flush()
 
 
+#: What the mcap reader raises on a foreign, cut or tiny file: a file of a few bytes after the
+#: magic makes its summary seek land before the start (``OSError`` EINVAL), a cut record ends a
+#: struct early (``struct.error``).
+READ_ERRORS = (McapError, ValueError, EOFError, OSError, struct.error)
+
+
 def _open(path: str | Path) -> IO[bytes]:
     p = Path(path)
     if not p.is_file():
@@ -330,7 +337,7 @@ def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
     with _open(path) as stream:
         try:
             return {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}
-        except (McapError, ValueError, EOFError) as exc:
+        except READ_ERRORS as exc:
             raise RecordingError(f"{path}: cannot read metadata ({exc}); if the file was cut "
                                  f"off by a crash, rebuild it first") from None
 
@@ -385,6 +392,6 @@ def iter_messages(path: str | Path,
                 yield RecordedMessage(topic=channel.topic, tfa_type=kind,
                                       log_time=message.log_time,
                                       publish_time=message.publish_time, data=message.data)
-        except (McapError, ValueError, EOFError) as exc:
+        except READ_ERRORS as exc:
             raise RecordingError(f"{path}: cannot read messages ({exc}); if the file was cut "
                                  f"off by a crash, rebuild it first") from None
