@@ -11,6 +11,7 @@ import socket
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from deploy.launch.launcher import Launcher, SwarmSpec
@@ -20,6 +21,7 @@ from protocol.errors import ConfigError, LaunchError
 from tests.procs import Proc, free_port
 from tests.swarm_helpers import leftovers
 from world.metrics import frame_metrics
+from world.scenario import parse
 
 pytestmark = pytest.mark.integration
 
@@ -113,3 +115,30 @@ def test_launcher_rejects_a_bad_scenario_before_starting_anything(tmp_path: Path
     bad.write_text("[scenario]\nname = 'x'\n", encoding="utf-8")
     with pytest.raises(ConfigError, match="missing required"):
         Launcher(SwarmSpec(scenario=str(bad), port=free_port()))
+
+
+def test_spawn_set_overrides_the_scenario_of_every_part(tmp_path: Path) -> None:
+    port = free_port()
+    out = tmp_path / "set.mcap"
+    with Proc(["spawn", "fig5", "--n", "2", "--duration", "3", "--port", str(port),
+               "--set", "control.v_max=0.25", "--set", "swarm.d_u=4.5",
+               "--record", str(out)]) as spawn:
+        spawn.wait_for(r"READY spawn n=2", timeout=60)
+        assert spawn.wait(60) == 0, spawn.output
+    recorded = parse(read_metadata(out)["scenario"]["toml"], "recorded")  # the world's WorldInfo
+    assert recorded.control.v_max == 0.25 and recorded.swarm.d_u == 4.5 and recorded.n == 2
+    speeds = [np.hypot(*WorldState.decode(m.data).vel.T).max()
+              for m in iter_messages(out, ["world_state"])]
+    assert max(speeds) <= 0.25 + 1e-12  # the world clamps to the overridden v_max
+    assert leftovers(f"127.0.0.1:{port}") == []
+
+
+def test_spawn_set_with_an_unknown_key_is_one_line_and_starts_nothing() -> None:
+    port = free_port()
+    with Proc(["spawn", "fig5", "--n", "2", "--port", str(port),
+               "--set", "control.nope=1"]) as spawn:
+        assert spawn.wait(30) == 2
+    assert spawn.output.strip().splitlines() == [
+        "tfa spawn: error: --set 'control.nope=1': unknown key control.nope for "
+        "world/scenario/shipped/fig5.toml"], spawn.output
+    assert leftovers(f"127.0.0.1:{port}") == []

@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from deploy.cli_args import add_swarm_argument
+from deploy.cli_args import add_overrides_argument, add_swarm_argument
 from deploy.view.live import add_live_argument
 
 if TYPE_CHECKING:
@@ -29,6 +29,7 @@ EXAMPLE = ("  tfa spawn                                  # flock20: 20 robots, o
            "  tfa spawn flock20 --duration 30 --record run.mcap\n"
            "  tfa spawn fig5 --n 10 --seed 3 --port 7500\n"
            "  tfa spawn fig5 --n 5 --live 8765             # watch in Foxglove\n"
+           "  tfa spawn fig5 --n 10 --set control.v_max=0.5 --set swarm.d_u=4\n"
            "  tfa spawn fig5 --n 3 --profile secure       # router, ACL, a password each\n"
            "  tfa spawn fig5 --n 3 --profile tls          # router, ACL, mutual TLS")
 
@@ -43,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="record everything to this MCAP file (written as "
                              "NAME.part.mcap, which replaces FILE atomically once finished)")
     parser.add_argument("--seed", type=int, default=None, help="run seed")
+    add_overrides_argument(parser)
     parser.add_argument("--port", type=int, default=7447,
                         help="router port on 127.0.0.1 (localhost under tls)")
     parser.add_argument("--profile", default="local", metavar="NAME",
@@ -116,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
     spec = SwarmSpec(scenario=args.scenario, n=args.n, seed=args.seed, port=args.port,
                      swarm=args.swarm, record=args.record, live=args.live, log_dir=args.logs,
                      startup_timeout=args.startup_timeout, agent_nice=args.agent_nice,
-                     profile=args.profile, secrets=args.secrets, certs=args.certs)
+                     profile=args.profile, secrets=args.secrets, certs=args.certs,
+                     overrides=tuple(args.overrides))
     launcher = Launcher(spec)  # checks the scenario and the profile; starts nothing
     signal.signal(signal.SIGTERM, _interrupt)
     tty = sys.stdout.isatty()

@@ -86,6 +86,8 @@ class SwarmSpec:
         secrets: The credentials folder of ``secure``/``tls`` (kept), or None for a temporary
             one.
         certs: ``tls`` only: an existing ``tfa certs`` folder instead of new certificates.
+        overrides: ``SECTION.KEY=VALUE`` scenario overrides (``--set``), applied before ``n``
+            and ``seed``; the world gets them too, and the agents read the result from it.
     """
 
     scenario: str = "flock20"
@@ -106,6 +108,7 @@ class SwarmSpec:
     profile: str = "local"
     secrets: Path | None = None
     certs: Path | None = None
+    overrides: tuple[str, ...] = ()
 
     @property
     def endpoint(self) -> str:
@@ -129,7 +132,7 @@ class Launcher:
     def __init__(self, spec: SwarmSpec) -> None:
         self.spec = spec
         self.keys = Keys(spec.swarm)
-        overrides = [] if spec.n is None else [f"scenario.n={spec.n}"]
+        overrides = [*spec.overrides] + ([] if spec.n is None else [f"scenario.n={spec.n}"])
         if spec.seed is not None:
             overrides.append(f"scenario.seed={spec.seed}")
         self.scenario: Scenario = load(spec.scenario, overrides)
@@ -212,7 +215,8 @@ class Launcher:
                                             spec.swarm, "--n", str(self.n), "--listen", ep])
             router.wait_line("READY router", deadline)
             where = ["--mode", "client", "--connect", ep, *creds.client_args(users.world)]
-        world = self._spawn("world", ["world", spec.scenario, "--swarm", spec.swarm,
+        sets = [arg for item in spec.overrides for arg in ("--set", item)]
+        world = self._spawn("world", ["world", spec.scenario, "--swarm", spec.swarm, *sets,
                                       "--n", str(self.n), "--seed", str(self.seed),
                                       "--set", f"scenario.seed={self.seed}", *where])
         world.wait_line("READY world", deadline)
