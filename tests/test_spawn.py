@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import signal
 import socket
+import tempfile
 import time
 from pathlib import Path
 
@@ -142,3 +143,27 @@ def test_spawn_set_with_an_unknown_key_is_one_line_and_starts_nothing() -> None:
         "tfa spawn: error: --set 'control.nope=1': unknown key control.nope for "
         "world/scenario/shipped/fig5.toml"], spawn.output
     assert leftovers(f"127.0.0.1:{port}") == []
+
+
+def test_a_failed_start_up_leaves_no_empty_spawn_folder(tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where mkdtemp puts tfa-spawn-*
+    port = free_port()
+    launcher = Launcher(SwarmSpec(scenario="fig5", n=2, port=port, startup_timeout=0.01))
+    with pytest.raises(LaunchError, match="not ready in time"), launcher:
+        pytest.fail("the launch should have failed")
+    assert list(tmp_path.glob("tfa-spawn-*")) == []
+    assert leftovers(f"127.0.0.1:{port}") == []
+
+
+def test_a_failed_start_up_keeps_and_names_a_spawn_folder_with_logs(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    port = free_port()
+    launcher = Launcher(SwarmSpec(scenario="fig5", n=2, port=port, startup_timeout=60,
+                                  agent_args=("--scenario", str(tmp_path / "missing.toml"))))
+    with pytest.raises(LaunchError) as err, launcher:
+        pytest.fail("the launch should have failed")
+    kept = list(tmp_path.glob("tfa-spawn-*"))
+    assert len(kept) == 1 and any(kept[0].glob("agent-*.log")), kept
+    assert f"agent logs kept in {kept[0]}" in str(err.value)

@@ -157,6 +157,9 @@ class Launcher:
         except BaseException as exc:
             self.stop()
             self.creds.remove()  # a failed start-up keeps no temporary credentials
+            kept = self._own_logs and self.log_dir != Path() and self.log_dir.exists()
+            if isinstance(exc, LaunchError) and kept:
+                raise LaunchError(f"{exc}\n(agent logs kept in {self.log_dir})") from None
             if isinstance(exc, TfaError | KeyboardInterrupt):
                 raise
             raise LaunchError(f"start-up failed: {type(exc).__name__}: {exc}") from exc
@@ -348,7 +351,8 @@ class Launcher:
             if part.exit_code is not None:
                 self.exit_codes[part.name] = part.exit_code
         clean = all(code == 0 for code in self.exit_codes.values())
-        if self._own_logs and clean and self.log_dir != Path() and self.log_dir.exists():
+        own = self._own_logs and self.log_dir != Path() and self.log_dir.exists()
+        if own and (clean or not any(self.log_dir.iterdir())):  # keep logs only to read them
             shutil.rmtree(self.log_dir, ignore_errors=True)
         if clean:
             self.creds.remove()
