@@ -4,7 +4,13 @@ Thin shell over ``deploy.launch.launcher`` (processes) and ``deploy.launch.spawn
 is shown).
 ``--profile secure|tls`` adds a ``tfa router`` with the swarm's access rules and gives every
 process its own identity (``deploy.security.credentials``: fresh passwords, or certificates).
-Exit status: 0 when every process stopped with code 0, 1 otherwise, 2 when start-up failed.
+Agent loss is normal (``deploy.launch.supervise``): ``--on-agent-exit continue`` (default) runs
+on without an agent that exits, ``restart`` starts it again with the same id after a bounded
+backoff, ``stop`` stops everything. The world's exit stops everything unless ``--snapshot FILE``
+lets spawn restart it from its snapshot. Each event is a line; the status line counts them.
+Exit status: 0 when every process running at the end stopped with code 0 (agents that exited
+during the run under ``continue``/``restart`` do not count), 1 otherwise (and when a part's exit
+stopped the swarm), 2 when start-up failed.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from deploy.cli_args import add_overrides_argument, add_swarm_argument
+from deploy.launch.supervise import AGENT_EXIT_POLICIES
 from deploy.view.live import add_live_argument
 
 if TYPE_CHECKING:
@@ -67,6 +74,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "cores can serve the world keeps its CPU (default 0)")
     parser.add_argument("--startup-timeout", type=float, default=None, metavar="SECONDS",
                         help="seconds for everything to be ready (default: 30 + 0.4 per robot)")
+    parser.add_argument("--on-agent-exit", choices=AGENT_EXIT_POLICIES, default="continue",
+                        help="when an agent exits: continue without it (default), restart it "
+                             "(same id, backoff 0.5 s doubling to 8 s), or stop everything")
+    parser.add_argument("--snapshot", type=Path, default=None, metavar="FILE",
+                        help="the world snapshots bodies and time to FILE every second; if the "
+                             "world exits, spawn restarts it from FILE and the agents resume")
     add_live_argument(parser)
 
 
@@ -80,23 +93,24 @@ def _ignore_stop_signals() -> None:
 
 
 @contextlib.contextmanager
-def _status(monitor: SwarmMonitor, title: str, tty: bool) -> Iterator[Callable[[], None]]:
-    """The status shown while the swarm runs, as a tick for ``Launcher.watch``: a live table on a
-    terminal, else one line a second."""
+def _status(monitor: SwarmMonitor, title: str, tty: bool,
+            extra: Callable[[], str]) -> Iterator[Callable[[], None]]:
+    """The status shown while the swarm runs, as a tick for ``supervise.watch``: a live table on
+    a terminal, else one line a second; ``extra()`` adds the supervision counts."""
     from deploy.launch.spawn_status import table
 
     if tty:
         from rich.live import Live
 
-        with Live(table(monitor.snapshot(), title), refresh_per_second=2) as live:
-            yield lambda: live.update(table(monitor.snapshot(), title))
+        with Live(table(monitor.snapshot(), title, extra()), refresh_per_second=2) as live:
+            yield lambda: live.update(table(monitor.snapshot(), title, extra()))
         return
     next_line = time.monotonic() + 1.0
 
     def line() -> None:
         nonlocal next_line
         if time.monotonic() >= next_line:
-            print(f"spawn: {monitor.snapshot().line()}", flush=True)
+            print(f"spawn: {monitor.snapshot().line()} {extra()}", flush=True)
             next_line += 1.0
 
     yield line
@@ -105,6 +119,7 @@ def _status(monitor: SwarmMonitor, title: str, tty: bool) -> Iterator[Callable[[
 def run(args: argparse.Namespace) -> int:
     from deploy.launch.launcher import Launcher, SwarmSpec
     from deploy.launch.spawn_status import SwarmMonitor
+    from deploy.launch.supervise import Supervisor, watch
     from protocol.errors import ConfigError
 
     if args.n is not None and args.n < 1:
@@ -113,13 +128,15 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--duration must be > 0, got {args.duration}")
     if not 0 < args.port < 65536:
         raise ConfigError(f"--port must be in 1..65535, got {args.port}")
+    if args.snapshot is not None and not args.snapshot.parent.is_dir():
+        raise ConfigError(f"--snapshot {args.snapshot}: folder does not exist")
     if args.logs is not None:
         args.logs.mkdir(parents=True, exist_ok=True)
     spec = SwarmSpec(scenario=args.scenario, n=args.n, seed=args.seed, port=args.port,
                      swarm=args.swarm, record=args.record, live=args.live, log_dir=args.logs,
                      startup_timeout=args.startup_timeout, agent_nice=args.agent_nice,
                      profile=args.profile, secrets=args.secrets, certs=args.certs,
-                     overrides=tuple(args.overrides))
+                     overrides=tuple(args.overrides), snapshot=args.snapshot)
     launcher = Launcher(spec)  # checks the scenario and the profile; starts nothing
     signal.signal(signal.SIGTERM, _interrupt)
     tty = sys.stdout.isatty()
@@ -144,9 +161,11 @@ def run(args: argparse.Namespace) -> int:
                                lambda: len(launcher.alive))
         end = time.monotonic() + duration
         title = f"tfa spawn {launcher.scenario.name} ({launcher.n} robots)"
+        supervisor = Supervisor(args.on_agent_exit)
         try:
-            with _status(monitor, title, tty) as tick:
-                failed = launcher.watch(end, tick)
+            with _status(monitor, title, tty, supervisor.summary) as tick:
+                failed = watch(launcher, end, tick, supervisor,
+                               lambda text: print(f"spawn: {text}", flush=True))
         except KeyboardInterrupt:
             _ignore_stop_signals()
             print("spawn: interrupted, stopping", flush=True)
@@ -168,6 +187,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"spawn: agent logs kept in {launcher.log_dir}", file=sys.stderr)
     if bad and launcher.creds.temporary:
         print(f"spawn: credentials kept in {launcher.creds.folder}", file=sys.stderr)
+    if launcher.retired:
+        print(f"spawn: during the run {len(launcher.retired)} processes exited ("
+              + ", ".join(f"{p.name} code {p.exit_code}" for p in launcher.retired)
+              + f"); {supervisor.summary()}", flush=True)
     if args.record:
         print(f"spawn: recording written to {args.record}", flush=True)
-    return 0 if not bad else 1
+    return 0 if not bad and not failed else 1

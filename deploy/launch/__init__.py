@@ -1,5 +1,6 @@
 """Launching a swarm of processes: the all-or-nothing launcher (``launcher``), one launched
-process and its checks (``part``) and the status shown while it runs (``spawn_status``).
+process and its checks (``part``), what to launch (``spec``), what a part's exit during the
+run means (``supervise``) and the status shown while it runs (``spawn_status``).
 
 Rules:
 1. Owns processes: their start, readiness, stop and exit codes. Every part runs as

@@ -22,7 +22,10 @@ Rules:
    status subscribers pass (``deploy.security.acl``: it may subscribe, query ``world/info``,
    and publish nothing). A temporary credentials folder is removed after a clean stop or a
    failed start-up.
-6. Knows nothing of the control law; it only starts, watches and stops processes.
+6. Knows nothing of the control law; it only starts, watches and stops processes. What a part's
+   exit during the run means is ``deploy.launch.supervise``'s: it ``retire``s exited agents
+   (their exit is not the swarm's failure), and starts agents (``spawn_agent``) or the world
+   (``restart_world``, from ``SwarmSpec.snapshot``) again.
 """
 
 from __future__ import annotations
@@ -36,8 +39,6 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -46,74 +47,14 @@ import zenoh
 
 from deploy.launch import PARENT_ENV
 from deploy.launch.part import Part, port_free
+from deploy.launch.spec import SwarmSpec
 from deploy.security.credentials import Credentials
-from deploy.security.credentials import endpoint as profile_endpoint
 from protocol.errors import LaunchError, TfaError
 from protocol.keys import Keys
 from world.runners import check_runner
 from world.scenario import Scenario, load
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-
-@dataclass(frozen=True)
-class SwarmSpec:
-    """What to launch.
-
-    Attributes:
-        scenario: Scenario name or ``.toml`` path.
-        n: Number of robots (None: the scenario's).
-        seed: Run seed (None: the scenario's); agents get it too.
-        port: TCP port of the swarm's router (the world's under ``local``) on 127.0.0.1.
-        swarm: Swarm name.
-        record: MCAP file for a recorder, or None for no recorder.
-        live: Port of a Foxglove WebSocket live view served by the recorder (one is started,
-            recording into the log folder, when ``record`` is None), or None.
-        timing_dir: Folder for each agent's ``--timing`` JSON, or None.
-        log_dir: Folder for each process's output; None uses a temporary folder, removed after a
-            clean stop.
-        startup_timeout: Seconds for everything to be ready; None scales with n (30 + 0.4·n).
-        stop_timeout: Seconds each process gets to exit after SIGINT before SIGKILL.
-        agent_args: Extra arguments of every ``tfa agent``.
-        wave: Agents are started in waves of this many, each wave's tokens awaited before the
-            next, so that hundreds of interpreters starting at once do not starve the sessions
-            already up (their leases expire under such a load spike).
-        env: Extra environment of every process.
-        agent_nice: Niceness added to every agent (0: none). With more agents than the cores
-            can run, a positive value keeps the world (which serves them all) responsive.
-        profile: ``local`` (the world is the router), ``secure`` or ``tls`` (a ``tfa router``
-            with the swarm's access rules; see ``deploy.security.credentials``).
-        secrets: The credentials folder of ``secure``/``tls`` (kept), or None for a temporary
-            one.
-        certs: ``tls`` only: an existing ``tfa certs`` folder instead of new certificates.
-        overrides: ``SECTION.KEY=VALUE`` scenario overrides (``--set``), applied before ``n``
-            and ``seed``; the world gets them too, and the agents read the result from it.
-    """
-
-    scenario: str = "flock20"
-    n: int | None = None
-    seed: int | None = None
-    port: int = 7447
-    swarm: str = "default"
-    record: Path | None = None
-    live: int | None = None
-    timing_dir: Path | None = None
-    log_dir: Path | None = None
-    startup_timeout: float | None = None
-    stop_timeout: float = 15.0
-    agent_args: tuple[str, ...] = ()
-    wave: int = 25
-    agent_nice: int = 0
-    env: tuple[tuple[str, str], ...] = ()
-    profile: str = "local"
-    secrets: Path | None = None
-    certs: Path | None = None
-    overrides: tuple[str, ...] = ()
-
-    @property
-    def endpoint(self) -> str:
-        return profile_endpoint(self.profile, self.port)
-
 
 
 class Launcher:
@@ -142,6 +83,8 @@ class Launcher:
         self.creds = Credentials(spec.profile, self.n, spec.secrets, spec.certs)
         self.session: zenoh.Session | None = None
         self.parts: list[Part] = []
+        self.retired: list[Part] = []      # parts that exited and were let go (supervise)
+        self._where: list[str] = []
         self.alive: set[int] = set()
         self.world_alive = False
         self._cond = threading.Condition()
@@ -178,7 +121,7 @@ class Launcher:
                 **dict(self.spec.env)}
 
     def _spawn(self, name: str, args: list[str], log: Path | None = None,
-               nice: int = 0) -> Part:
+               nice: int = 0, append: bool = False) -> Part:
         cmd = [sys.executable, "-m", "deploy.child", *args]  # deploy.cli that dies with us
         if nice:  # nice(1) execs the interpreter: same pid, every later thread inherits it
             cmd = ["nice", "-n", str(nice), *cmd]
@@ -189,7 +132,7 @@ class Launcher:
             part = Part(name, popen)
             part.start_reader()
         else:
-            with open(log, "w", encoding="utf-8") as out:
+            with open(log, "a" if append else "w", encoding="utf-8") as out:
                 popen = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
                                          stdin=subprocess.DEVNULL, text=True,
                                          start_new_session=True, env=self._env())
@@ -218,11 +161,8 @@ class Launcher:
                                             spec.swarm, "--n", str(self.n), "--listen", ep])
             router.wait_line("READY router", deadline)
             where = ["--mode", "client", "--connect", ep, *creds.client_args(users.world)]
-        sets = [arg for item in spec.overrides for arg in ("--set", item)]
-        world = self._spawn("world", ["world", spec.scenario, "--swarm", spec.swarm, *sets,
-                                      "--n", str(self.n), "--seed", str(self.seed),
-                                      "--set", f"scenario.seed={self.seed}", *where])
-        world.wait_line("READY world", deadline)
+        self._where = where
+        self._spawn_world(spec.scenario).wait_line("READY world", deadline)
         self._open_session()
         self._wait(lambda: self.world_alive, deadline, "the world's liveliness token")
         if spec.record is not None or spec.live is not None:
@@ -235,16 +175,55 @@ class Launcher:
         for first in range(0, self.n, spec.wave):
             wave = range(first, min(first + spec.wave, self.n))
             for i in wave:
-                args = ["agent", "--id", str(i), "--swarm", spec.swarm,
-                        "--seed", str(self.seed), "--connect", ep,
-                        *creds.client_args(users.robot(i)), *spec.agent_args]
-                if spec.timing_dir is not None:
-                    args += ["--timing", str(Path(spec.timing_dir) / f"agent-{i}.json")]
-                self._spawn(f"agent {i}", args, log=self.log_dir / f"agent-{i}.log",
-                            nice=spec.agent_nice)
+                self.spawn_agent(i)
             self._check_exits()
             self._wait(lambda w=wave: all(i in self.alive for i in w), deadline,
                        lambda: f"{self.n - len(self.alive)} of {self.n} agent tokens")
+
+    def _spawn_world(self, scenario: str) -> Part:
+        spec = self.spec
+        sets = [arg for item in spec.overrides for arg in ("--set", item)]
+        keep = ([] if spec.snapshot is None else
+                ["--snapshot", str(spec.snapshot), "--snapshot-every", "1"])
+        return self._spawn("world", ["world", scenario, "--swarm", spec.swarm, *sets,
+                                     "--n", str(self.n), "--seed", str(self.seed),
+                                     "--set", f"scenario.seed={self.seed}", *keep,
+                                     *self._where])
+
+    def spawn_agent(self, robot_id: int, restart: bool = False) -> Part:
+        """Starts agent ``robot_id`` (again, with ``restart``: its log is appended to)."""
+        spec = self.spec
+        args = ["agent", "--id", str(robot_id), "--swarm", spec.swarm, "--seed",
+                str(self.seed), "--connect", spec.endpoint,
+                *self.creds.client_args(self.creds.users.robot(robot_id)), *spec.agent_args]
+        if spec.timing_dir is not None:
+            args += ["--timing", str(Path(spec.timing_dir) / f"agent-{robot_id}.json")]
+        return self._spawn(f"agent {robot_id}", args, log=self.log_dir / f"agent-{robot_id}.log",
+                           nice=spec.agent_nice, append=restart)
+
+    def restart_world(self, timeout: float = 60.0) -> None:
+        """Starts the world again from ``spec.snapshot`` and waits for its ``READY`` line.
+
+        Raises:
+            LaunchError: without a snapshot file, or when the new world is not ready in time.
+        """
+        snap = self.spec.snapshot
+        if snap is None or not Path(snap).is_file():
+            raise LaunchError(f"cannot restart the world: no snapshot file {snap}")
+        self._spawn_world(str(snap)).wait_line("READY world", time.monotonic() + timeout)
+
+    def retire(self, part: Part) -> int:
+        """Takes a part that exited out of ``parts`` (its exit is not the swarm's failure);
+        returns its exit code."""
+        code = part.popen.wait()
+        part.exit_code = code
+        if part._reader is not None:
+            part._reader.join(5)
+        if part.popen.stdout is not None:
+            part.popen.stdout.close()
+        self.parts.remove(part)
+        self.retired.append(part)
+        return code
 
     def _open_session(self) -> None:
         conf = self.creds.session_config(self.creds.users.recorder, self.spec.endpoint)
@@ -299,24 +278,6 @@ class Launcher:
     def exited(self) -> list[Part]:
         """Parts that have exited on their own (while the swarm should be running)."""
         return [p for p in self.parts if p.popen.poll() is not None]
-
-    def watch(self, until: float, tick: Callable[[], None], period: float = 0.5) -> list[str]:
-        """Runs the swarm until ``time.monotonic()`` reaches ``until`` or a part exits.
-
-        Args:
-            until: The end, in ``time.monotonic()`` seconds.
-            tick: Called every ``period`` seconds (a status display); it prints, not this.
-            period: Seconds between ticks (the last one is shorter, to end at ``until``).
-
-        Returns:
-            The names of the parts that exited on their own ([] when ``until`` came first).
-        """
-        failed: list[str] = []
-        while time.monotonic() < until and not failed:
-            time.sleep(min(period, max(0.0, until - time.monotonic())))
-            tick()
-            failed = [p.name for p in self.exited()]
-        return failed
 
     # ------------------------------------------------------------------ stopping
     def stop(self) -> dict[str, int]:

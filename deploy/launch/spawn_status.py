@@ -152,8 +152,8 @@ class SwarmMonitor:
             formation=formation)
 
 
-def table(snap: Snapshot, title: str) -> Any:
-    """A rich Table of a snapshot."""
+def table(snap: Snapshot, title: str, supervision: str = "") -> Any:
+    """A rich Table of a snapshot (and the supervision counts, ``agent_exits=.. ...``)."""
     from rich.table import Table
 
     tab = Table(title=title, show_header=True, header_style="bold")
@@ -167,6 +167,8 @@ def table(snap: Snapshot, title: str) -> Any:
             ("agent commands/s (mean)", _num(snap.cmd_rate_mean)),
             ("agent commands/s (min)", _num(snap.cmd_rate_min)),
             ("edges within ±5% of d_u", _pct(snap.formation))]
+    rows += [(key.replace("_", " "), value) for key, _, value in
+             (item.partition("=") for item in supervision.split())]
     for name, value in rows:
         tab.add_row(name, value)
     return tab
