@@ -10,6 +10,7 @@ Afterwards nothing with the swarm's endpoint is running and the temporary folder
 
 from __future__ import annotations
 
+import os
 import re
 import shlex
 import stat
@@ -78,7 +79,10 @@ def test_secure_credentials_are_fresh_private_and_never_on_a_command_line() -> N
         other = dict(ln.split(":", 1) for ln in
                      (second.folder / USERS_FILE).read_text().splitlines())
         assert not set(other.values()) & set(passwords.values())  # fresh every time
-        assert first.client_args(users.robot(1))[-1] == str(first.folder / "robot-1.pw")
+        handed = Path(first.client_args(users.robot(1))[-1])  # robot 1's own folder
+        assert handed.parent != first.folder and os.listdir(handed.parent) == ["robot-1.pw"]
+        assert read_password(handed) == passwords["robot-1"]
+        assert stat.S_IMODE(handed.parent.stat().st_mode) == 0o700
     finally:
         first.remove()
         second.remove()
@@ -109,8 +113,14 @@ def test_tls_certs_are_made_or_taken_from_a_complete_folder(tmp_path: Path) -> N
     given = Credentials("tls", 2, certs_dir=tmp_path / "made")
     given.create()  # writes nothing
     assert given.folder is None
-    assert given.client_args("robot-1") == ["--profile", "tls", "--certs",
-                                            str(tmp_path / "made"), "--user", "robot-1"]
+    args = given.client_args("robot-1")  # robot 1's own folder, not the whole --certs DIR
+    assert args[:3] == ["--profile", "tls", "--certs"] and args[4:] == ["--user", "robot-1"]
+    own = Path(args[3])
+    assert own != tmp_path / "made" and sorted(os.listdir(own)) == ["ca.pem", "robot-1.key",
+                                                                    "robot-1.pem"]
+    assert (own / "robot-1.key").read_bytes() == (tmp_path / "made" / "robot-1.key").read_bytes()
+    given.remove()
+    assert not own.exists() and (tmp_path / "made" / "robot-1.key").is_file()
     with pytest.raises(ConfigError, match=r"missing robot-2\.pem, robot-2\.key"):
         Credentials("tls", 3, certs_dir=tmp_path / "made")
     (tmp_path / "made" / "world.key").unlink()
@@ -176,6 +186,32 @@ def _intruders_are_refused(profile: str, ep: str, folder: Path) -> None:
         sub.undeclare()
 
 
+def _handed_files(marker: str, launcher_folder: Path) -> dict[str, tuple[Path, set[str]]]:
+    """Identity -> (its folder, the credential files in it) of each running child of the swarm,
+    read from its command line (``--certs DIR``, ``--password-file F``, ``--users F``).
+
+    Every such folder must be the child's own (mode 0700, files 0600), and no child may be told
+    of the launcher's folder, in its command line or its environment.
+    """
+    found: dict[str, tuple[Path, set[str]]] = {}
+    for line in leftovers(marker):
+        pid = int(line.split(":", 1)[0])
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
+        environ = Path(f"/proc/{pid}/environ").read_bytes().decode(errors="replace")
+        assert str(launcher_folder) not in " ".join(argv) + environ, argv
+        who = (argv[argv.index("--user") + 1] if "--user" in argv else
+               "router" if "router" in argv else "?")
+        paths = [Path(argv[argv.index(flag) + 1]) for flag in ("--certs", "--password-file",
+                                                                "--users") if flag in argv]
+        assert len(paths) == 1, argv
+        own = paths[0] if paths[0].is_dir() else paths[0].parent
+        assert stat.S_IMODE(own.stat().st_mode) == 0o700 and own != launcher_folder
+        files = {p.name for p in own.iterdir()}
+        assert all(stat.S_IMODE((own / f).stat().st_mode) == 0o600 for f in files)
+        found[who] = (own, files)
+    return found
+
+
 @pytest.mark.integration
 @pytest.mark.parametrize("profile", ["secure", "tls"])
 def test_spawn_with_profile_runs_a_protected_swarm(profile: str, tmp_path: Path) -> None:
@@ -187,12 +223,20 @@ def test_spawn_with_profile_runs_a_protected_swarm(profile: str, tmp_path: Path)
         spawn.wait_for(r"^READY spawn n=3", 60)
         spawn.wait_for(r"alive=3/3", 30)
         assert len(leftovers(ep)) == 6  # router, world, recorder, 3 agents
+        handed = _handed_files(ep, folder)
+        own = ({"ca.pem", "{}.pem", "{}.key"} if profile == "tls" else {"{}.pw"})
+        for who in ["world", "recorder", "robot-0", "robot-1", "robot-2"]:
+            assert handed[who][1] == {name.format(who) for name in own}, handed
+        assert handed["router"][1] == ({"ca.pem", "router.pem", "router.key"}
+                                       if profile == "tls" else {USERS_FILE})
+        assert (folder / "ca.key").is_file() == (profile == "tls")  # it stays with the launcher
         _intruders_are_refused(profile, ep, folder)
         assert spawn.wait(60) == 0, spawn.output
     assert "stopped 6 processes; all exited with code 0" in spawn.output, spawn.output
     assert f"router on {ep}" in spawn.output
     assert leftovers(ep) == []
     assert not folder.exists()  # the temporary credentials are gone after a clean stop
+    assert not [own for own, _ in handed.values() if own.exists()]  # and the copies handed out
     out = tmp_path / args[args.index("--record") + 1]
     states = [WorldState.decode(m.data) for m in iter_messages(out, ["world_state"])]
     assert any(len(s.ids) == 3 and s.alive.all() for s in states), len(states)

@@ -317,6 +317,8 @@ class Launcher:
             shutil.rmtree(self.log_dir, ignore_errors=True)
         if clean:
             self.creds.remove()
+        else:  # the launcher's folder is kept to look into; the processes' copies never are
+            self.creds.remove_handed()
 
     def _stop_group(self, parts: list[Part]) -> None:
         live = [p for p in parts if p.exit_code is None]

@@ -13,6 +13,11 @@ Rules:
    ``localhost``; none with ``--certs DIR``.
 3. It hands out the zenoh flags of each identity, never a password (processes read their own
    password file), and the zenoh config of the launcher's own session. It starts no process.
+4. Each process is handed only its own credentials: a private folder of its own (``tfa-<user>-*``,
+   mode 0700, outside the launcher's folder) with copies of what it needs and nothing else:
+   ``tls``: ``ca.pem`` and its own ``.pem`` and ``.key``; ``secure``: its own ``.pw`` (the
+   router: ``users.txt``). ``ca.key`` and the other identities never leave the launcher's
+   folder. ``remove_handed()`` deletes these copies (the launcher's own folder has the originals).
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ from protocol.errors import ConfigError
 #: The host of the tls router's endpoint and of its certificate's SAN.
 TLS_HOST = "localhost"
 USERS_FILE = "users.txt"
+#: The name of the router's identity (its certificate ``router.pem``, under tls).
+ROUTER = "router"
 
 
 def endpoint(profile: str, port: int) -> str:
@@ -100,6 +107,7 @@ class Credentials:
         if self._given is not None:
             _check_private(self._given)
         self.folder: Path | None = None
+        self._handed: dict[str, Path] = {}   # user -> that process's own folder (rule 4)
 
     @property
     def needed(self) -> bool:
@@ -136,23 +144,47 @@ class Credentials:
             self.certs = self.folder
 
     def remove(self) -> None:
-        """Deletes a temporary private folder (a ``--secrets DIR`` is kept)."""
+        """Deletes a temporary private folder (a ``--secrets DIR`` is kept) and the copies."""
+        self.remove_handed()
         if self.temporary and self.folder is not None:
             shutil.rmtree(self.folder, ignore_errors=True)
+
+    def remove_handed(self) -> None:
+        """Deletes every process's own folder of copies (rule 4)."""
+        for folder in self._handed.values():
+            shutil.rmtree(folder, ignore_errors=True)
+        self._handed.clear()
+
+    def handed(self, user: str) -> Path:
+        """The private folder of the process acting as ``user``: copies of its own credentials
+        only (rule 4), made on first use."""
+        if user in self._handed:
+            return self._handed[user]
+        if self.profile == "tls":
+            assert self.certs is not None, "create() first"
+            sources = [self.certs / "ca.pem", self.certs / f"{user}.pem",
+                       self.certs / f"{user}.key"]
+        else:
+            sources = [self._file(USERS_FILE if user == ROUTER else f"{user}.pw")]
+        folder = Path(tempfile.mkdtemp(prefix=f"tfa-{user}-"))  # mode 0700
+        self._handed[user] = folder
+        for source in sources:
+            _write_private(folder / source.name, source.read_text(encoding="utf-8"))
+        return folder
 
     def router_args(self) -> list[str]:
         """The credential flags of ``tfa router`` (its own identity and the dictionary)."""
         if self.profile == "secure":
-            return ["--profile", "secure", "--users", str(self._file(USERS_FILE))]
-        return ["--profile", "tls", "--certs", str(self.certs)]
+            return ["--profile", "secure", "--users", str(self.handed(ROUTER) / USERS_FILE)]
+        return ["--profile", "tls", "--certs", str(self.handed(ROUTER))]
 
     def client_args(self, user: str) -> list[str]:
         """The credential flags of a client process acting as ``user``."""
         if self.profile == "secure":
             return ["--profile", "secure", "--user", user,
-                    "--password-file", str(self._file(f"{user}.pw"))]
+                    "--password-file", str(self.handed(user) / f"{user}.pw")]
         if self.profile == "tls":
-            return ["--profile", "tls", "--certs", str(self.certs), "--user", user]
+            return ["--profile", "tls", "--certs", str(self.handed(user)), "--user", user]
         return []
 
     def session_config(self, user: str, connect: str) -> zenoh.Config:
