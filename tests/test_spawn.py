@@ -6,6 +6,7 @@ start-up failures must leave nothing running (checked in /proc by the test's uni
 
 from __future__ import annotations
 
+import re
 import signal
 import socket
 import tempfile
@@ -15,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from deploy.launch.capacity import Machine, agent_limit, this_machine
 from deploy.launch.launcher import Launcher, SwarmSpec
 from deploy.recording.mcap_io import iter_messages, read_metadata
 from protocol import WorldState
@@ -167,3 +169,24 @@ def test_a_failed_start_up_keeps_and_names_a_spawn_folder_with_logs(
     kept = list(tmp_path.glob("tfa-spawn-*"))
     assert len(kept) == 1 and any(kept[0].glob("agent-*.log")), kept
     assert f"agent logs kept in {kept[0]}" in str(err.value)
+
+
+def test_a_spawn_larger_than_the_machine_is_refused_before_anything_starts() -> None:
+    small = Machine(mem_available_mib=512 + 30 * 40 + 29, threads_free=10**6)
+    with pytest.raises(ConfigError, match=r"^41 agents are more than this machine can run: at "
+                                          r"most 40 \(limit: memory: 1741 MiB available"):
+        Launcher(SwarmSpec(scenario="fig5", n=41, port=free_port()), small)
+    Launcher(SwarmSpec(scenario="fig5", n=40, port=free_port()), small)  # fits: accepted
+    few_threads = Machine(mem_available_mib=10**6, threads_free=128 + 8 * 5)
+    assert agent_limit(few_threads) == (5, "threads: 168 more allowed for this user, about 8 "
+                                           "per agent process")
+    assert agent_limit(this_machine())[0] < 100000  # so this machine refuses the spawn below
+    port = free_port()
+    with Proc(["spawn", "fig5", "--n", "100000", "--port", str(port)]) as spawn:
+        assert spawn.wait(30) == 2
+    lines = spawn.output.splitlines()
+    assert len(lines) == 1 and re.fullmatch(
+        r"tfa spawn: error: 100000 agents are more than this machine can run: at most \d+ "
+        r"\(limit: (memory|threads): .+ per agent process, with 512 MiB and 128 threads kept "
+        r"for the world and the rest\)", lines[0]), spawn.output
+    assert leftovers(f"127.0.0.1:{port}") == []

@@ -45,7 +45,7 @@ from typing import Any
 
 import zenoh
 
-from deploy.launch import PARENT_ENV
+from deploy.launch import PARENT_ENV, capacity
 from deploy.launch.part import Part, port_free
 from deploy.launch.spec import SwarmSpec
 from deploy.security.credentials import Credentials
@@ -62,6 +62,8 @@ class Launcher:
 
     Args:
         spec: What to launch.
+        machine: What this machine can hold (``deploy.launch.capacity``; read when None). A
+            swarm larger than that is refused here, before anything starts.
 
     Attributes:
         scenario: The validated scenario (with ``n`` and ``seed`` applied).
@@ -70,7 +72,7 @@ class Launcher:
         creds: The identities of the parts (``secure``, ``tls``).
     """
 
-    def __init__(self, spec: SwarmSpec) -> None:
+    def __init__(self, spec: SwarmSpec, machine: capacity.Machine | None = None) -> None:
         self.spec = spec
         self.keys = Keys(spec.swarm)
         overrides = [*spec.overrides] + ([] if spec.n is None else [f"scenario.n={spec.n}"])
@@ -79,6 +81,7 @@ class Launcher:
         self.scenario: Scenario = load(spec.scenario, overrides)
         check_runner(self.scenario, "world")  # before anything starts
         self.n = self.scenario.n
+        capacity.check(self.n, capacity.this_machine() if machine is None else machine)
         self.seed = int(self.scenario.scenario.seed)
         self.creds = Credentials(spec.profile, self.n, spec.secrets, spec.certs)
         self.session: zenoh.Session | None = None
