@@ -77,11 +77,17 @@ class Proc:
         with self._cond:
             return "\n".join(self.lines)
 
-    def wait_for(self, pattern: str, timeout: float = 30.0) -> re.Match[str]:
-        """Blocks until a line matches ``pattern``; raises AssertionError with the output."""
+    def mark(self) -> int:
+        """How many lines were read so far (``wait_for(..., since=mark())`` skips them)."""
+        with self._cond:
+            return len(self.lines)
+
+    def wait_for(self, pattern: str, timeout: float = 30.0, since: int = 0) -> re.Match[str]:
+        """Blocks until a line (from line ``since`` on) matches ``pattern``; raises
+        AssertionError with the output."""
         regex = re.compile(pattern)
         deadline = time.monotonic() + timeout
-        seen = 0
+        seen = since
         with self._cond:
             while True:
                 for line in self.lines[seen:]:

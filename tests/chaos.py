@@ -1,0 +1,271 @@
+"""A chaos soak over ``tfa spawn``: seeded faults, then invariants checked on the recording.
+
+``python -m tests.chaos --minutes M [--seed S] [--n N]`` runs a recorded ``tfa spawn fig5``
+with ``--on-agent-exit restart --snapshot`` for M minutes and injects, at seeded random times,
+one fault per slot of ``GAP`` seconds after a warm-up:
+
+* ``agent-kill``: SIGKILL a random agent (spawn restarts it, same id);
+* ``agent-stop``: SIGSTOP a random agent for ``STOP_S`` s, past the world's watchdog, then
+  SIGCONT;
+* ``world-kill``: SIGKILL the world (spawn restarts it from its snapshot, agents resume);
+* ``drop``: under root with iptables, drop 5% of the swarm port's loopback packets for
+  ``DROP_S`` s (else skipped, and the reason printed);
+* the router is not exercised: spawn's ``local`` profile has none (the world is the router).
+
+Invariants, checked and printed: spawn exits 0 and the world never stops but for our world
+kills; after each fault the swarm re-forms (edges within ±5% of d_u, ``frame_metrics``, at least
+``FORM`` of them, all robots alive) within ``REFORM_S`` s of the fault's end; the recording
+(recovered with ``tfa recover`` if it was not finished) has no gap between world states longer
+than 1 s but the world's own downtime after a world kill; no process of the swarm is left.
+``tests/test_chaos.py`` runs a short version (each fault once) in the default test run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import itertools
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from deploy.recording.mcap_io import iter_messages
+from protocol import WorldState
+from protocol.errors import RecordingError
+from tests.procs import Proc, free_port
+from tests.swarm_helpers import leftovers
+from world.metrics import frame_metrics
+from world.scenario import load
+
+WARMUP_S = 14.0   # s before the first fault: the swarm forms
+GAP = 10.0        # s per fault slot
+STOP_S = 1.5      # s an agent is frozen (the watchdog is 0.5 s)
+DROP_S = 4.0      # s of 5% packet loss
+REFORM_S = 8.0    # s within which the survivors must re-form after a fault's end
+FORM = 0.8        # fraction of edges within ±5% of d_u that counts as formed
+KINDS = ("agent-kill", "agent-stop", "world-kill", "drop")
+
+
+@dataclass
+class Fault:
+    """One injected fault: its kind, target, and wall-clock start and end (s since epoch)."""
+
+    kind: str
+    target: str
+    start: float
+    end: float = 0.0
+    note: str = ""
+
+
+@dataclass
+class Result:
+    """What a soak did and found."""
+
+    faults: list[Fault] = field(default_factory=list)
+    checks: list[tuple[str, bool, str]] = field(default_factory=list)
+    began: float = 0.0  # wall clock of READY spawn, s since epoch
+
+    @property
+    def ok(self) -> bool:
+        return all(passed for _, passed, _ in self.checks)
+
+    def report(self) -> str:
+        lines = ["faults:"]
+        lines += [f"  {f.kind:<10} {f.target:<10} at {f.start - self.began:6.1f} s for "
+                  f"{f.end - f.start:5.2f} s"
+                  f"{'  ' + f.note if f.note else ''}" for f in self.faults]
+        lines.append("invariants:")
+        lines += [f"  [{'ok' if passed else 'FAIL'}] {name}: {detail}"
+                  for name, passed, detail in self.checks]
+        return "\n".join(lines)
+
+
+def can_drop() -> str:
+    """Why packet drop cannot run here, or '' when it can (root and iptables)."""
+    if os.geteuid() != 0:
+        return "not root"
+    if shutil.which("iptables") is None:
+        return "no iptables"
+    probe = subprocess.run(["iptables", "-L", "INPUT", "-n"], capture_output=True, text=True,
+                           check=False)
+    return "" if probe.returncode == 0 else f"iptables unusable: {probe.stderr.strip()[:80]}"
+
+
+def _drop_rule(op: str, port: int) -> list[str]:
+    return ["iptables", op, "INPUT", "-i", "lo", "-p", "tcp", "--dport", str(port), "-m",
+            "statistic", "--mode", "random", "--probability", "0.05", "-j", "DROP"]
+
+
+def _pid(marker: str, needle: str) -> int:
+    found = [int(line.split(":", 1)[0]) for line in leftovers(marker) if needle in line]
+    if len(found) != 1:
+        raise AssertionError(f"{len(found)} processes match {needle!r}: {leftovers(marker)}")
+    return found[0]
+
+
+def schedule(seconds: float, seed: int, drop: bool, every_kind: bool) -> list[tuple[float, str]]:
+    """(offset s after start, kind) of each fault: one per slot of ``GAP`` s (shorter when
+    ``every_kind`` needs them: each kind once first) after the warm-up, at a seeded random
+    point of the slot's first quarter."""
+    rng = random.Random(seed)
+    kinds = [k for k in KINDS if drop or k != "drop"]
+    span = seconds - WARMUP_S - REFORM_S
+    count = max(int(span // GAP), len(kinds) if every_kind else 1)
+    gap = span / count  # GAP, or shorter to fit every kind in a short soak
+    first = rng.sample(kinds, len(kinds)) if every_kind else []
+    chosen = (first + [rng.choice(kinds) for _ in range(count)])[:count]
+    return [(WARMUP_S + k * gap + rng.uniform(0, gap / 4), kind)
+            for k, kind in enumerate(chosen)]
+
+
+def inject(kind: str, spawn: Proc, marker: str, port: int, n: int, rng: random.Random,
+           world_kills: int) -> Fault:
+    """Does one fault and waits for its end (the process back, the rule gone)."""
+    if kind in ("agent-kill", "agent-stop"):
+        rid = rng.randrange(n)
+        pid = _pid(marker, f"agent --id {rid} ")
+        fault = Fault(kind, f"agent {rid}", time.time())
+        if kind == "agent-kill":
+            mark = spawn.mark()
+            os.kill(pid, signal.SIGKILL)
+            spawn.wait_for(rf"^spawn: agent {rid} restarted with the same id", 30, since=mark)
+        else:
+            os.kill(pid, signal.SIGSTOP)
+            try:
+                time.sleep(STOP_S)  # the fault's length, not a readiness wait
+            finally:
+                os.kill(pid, signal.SIGCONT)
+    elif kind == "world-kill":
+        fault = Fault(kind, "world", time.time())
+        mark = spawn.mark()
+        os.kill(_pid(marker, "deploy.child world "), signal.SIGKILL)
+        spawn.wait_for(r"^spawn: world restarted from ", 60, since=mark)
+    else:
+        fault = Fault(kind, f"port {port}", time.time())
+        subprocess.run(_drop_rule("-I", port), check=True)
+        try:
+            time.sleep(DROP_S)  # the fault's length
+        finally:
+            subprocess.run(_drop_rule("-D", port), check=True)
+    fault.end = time.time()
+    return fault
+
+
+def readable(out: Path) -> Path:
+    """The recording, or a copy rebuilt by ``tfa recover`` when it cannot be read as is."""
+    try:
+        sum(1 for _ in iter_messages(out, ["world_state"]))
+        return out
+    except RecordingError:
+        fixed = out.with_suffix(".recovered.mcap")
+        with Proc(["recover", str(out), str(fixed), "--force"]) as rec:
+            assert rec.wait(120) == 0, rec.output
+        return fixed
+
+
+def check(result: Result, out: Path, code: int, spawn: Proc, marker: str, n: int) -> None:
+    """Adds the invariants' verdicts to ``result``."""
+    checks = result.checks
+    kills = [f for f in result.faults if f.kind == "world-kill"]
+    exits = spawn.output.count("spawn: world exited")
+    checks.append(("spawn exits 0, the world stops only when we kill it",
+                   code == 0 and exits == len(kills) and "stopping everything" not in
+                   spawn.output, f"exit {code}; world exits {exits}, world kills {len(kills)}"))
+    path = readable(out)
+    states = [(m.log_time / 1e9, WorldState.decode(m.data))
+              for m in iter_messages(path, ["world_state"])]
+    gaps = [(a, b) for (a, _), (b, _) in itertools.pairwise(states) if b - a > 1.0]
+    own = [(a, b) for a, b in gaps if any(k.start - 1.0 <= a <= k.end for k in kills)]
+    others = [g for g in gaps if g not in own]
+    checks.append(("no gap > 1 s in the recording but the world's own downtime", not others,
+                   f"{len(states)} states in {path.name}; world downtime "
+                   + (", ".join(f"{b - a:.2f} s" for a, b in own) or "none")
+                   + (f"; other gaps {[(round(a, 2), round(b - a, 2)) for a, b in others]}"
+                      if others else "")))
+    scen = load("fig5")
+    sr, d_u = float(scen.swarm.sr), float(scen.swarm.d_u)
+    times = []
+    for fault in result.faults:
+        formed = next((t for t, s in states if t >= fault.end and len(s.ids) == n
+                       and s.alive.all()
+                       and frame_metrics(s.pos, sr=sr, d_u=d_u).edges_within >= FORM), None)
+        times.append(None if formed is None else formed - fault.end)
+    late = [f"{f.kind} {f.target}" for f, t in zip(result.faults, times, strict=True)
+            if t is None or t > REFORM_S]
+    checks.append((f"re-formed (>= {FORM:.0%} of edges within 5% of d_u) within {REFORM_S:g} s "
+                   "of each fault's end", not late,
+                   ", ".join("never" if t is None else f"{t:.1f} s" for t in times)
+                   + (f"; late: {late}" if late else "")))
+    left = leftovers(marker)
+    checks.append(("no process left behind", not left, f"{len(left)} left"))
+
+
+def run(seconds: float, seed: int = 1, n: int = 5, every_kind: bool = False,
+        folder: Path | None = None) -> Result:
+    """Runs one soak of ``seconds`` and returns its faults and verdicts."""
+    folder = Path(tempfile.mkdtemp(prefix="tfa-chaos-")) if folder is None else folder
+    port, out, snap = free_port(), folder / "chaos.mcap", folder / "world.snap.toml"
+    marker = f"127.0.0.1:{port}"
+    why_not = can_drop()
+    result = Result()
+    rng = random.Random(seed + 1)
+    plan = schedule(seconds, seed, not why_not, every_kind)
+    args = ["spawn", "fig5", "--n", str(n), "--seed", str(seed), "--port", str(port),
+            "--duration", str(seconds + 60), "--on-agent-exit", "restart",
+            "--snapshot", str(snap), "--record", str(out)]
+    with Proc(args) as spawn:
+        spawn.wait_for(rf"READY spawn n={n}", 60)
+        began = time.monotonic()
+        result.began = time.time()
+        world_kills = 0
+        for offset, kind in plan:
+            wait = began + offset - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)  # the seeded schedule, not a readiness wait
+            result.faults.append(inject(kind, spawn, marker, port, n, rng, world_kills))
+            world_kills += kind == "world-kill"
+        time.sleep(max(0.0, began + seconds - time.monotonic()))  # the last re-form window
+        code = spawn.stop(timeout=60)
+    if why_not:
+        result.faults.append(Fault("drop", "-", time.time(), time.time(),
+                                   f"skipped: {why_not}"))
+    result.faults.append(Fault("router", "-", time.time(), time.time(),
+                               "skipped: the local profile has no router"))
+    real = [f for f in result.faults if not f.note.startswith("skipped")]
+    result.faults, skipped = real, [f for f in result.faults if f not in real]
+    check(result, out, code, spawn, marker, n)
+    result.faults += skipped
+    with contextlib.suppress(OSError):
+        if result.ok:
+            shutil.rmtree(folder)
+        else:  # kept to look into: the recording, the snapshot and spawn's own output
+            (folder / "spawn.log").write_text(spawn.output + "\n", encoding="utf-8")
+            result.checks.append(("(evidence kept)", True, str(folder)))
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m tests.chaos", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--n", type=int, default=5)
+    args = parser.parse_args(argv)
+    if not args.minutes * 60 >= WARMUP_S + len(KINDS) * GAP + REFORM_S:
+        print(f"--minutes must give at least {WARMUP_S + len(KINDS) * GAP + REFORM_S:g} s",
+              file=sys.stderr)
+        return 2
+    result = run(args.minutes * 60, args.seed, args.n, every_kind=True)
+    print(result.report())
+    return 0 if result.ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
