@@ -258,6 +258,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--n", type=int, default=5)
     args = parser.parse_args(argv)
+    # Started in the background (``cmd &``), a process inherits SIGINT ignored, and so would
+    # spawn and every part: the soak's final SIGINT would be lost. Its children get the default.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     if not args.minutes * 60 >= WARMUP_S + len(KINDS) * GAP + REFORM_S:
         print(f"--minutes must give at least {WARMUP_S + len(KINDS) * GAP + REFORM_S:g} s",
               file=sys.stderr)
