@@ -6,13 +6,17 @@ start-up failures must leave nothing running (checked in /proc by the test's uni
 
 from __future__ import annotations
 
+import re
 import signal
 import socket
+import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from deploy.launch.capacity import Machine, agent_limit, this_machine
 from deploy.launch.launcher import Launcher, SwarmSpec
 from deploy.recording.mcap_io import iter_messages, read_metadata
 from protocol import WorldState
@@ -20,6 +24,7 @@ from protocol.errors import ConfigError, LaunchError
 from tests.procs import Proc, free_port
 from tests.swarm_helpers import leftovers
 from world.metrics import frame_metrics
+from world.scenario import parse
 
 pytestmark = pytest.mark.integration
 
@@ -113,3 +118,75 @@ def test_launcher_rejects_a_bad_scenario_before_starting_anything(tmp_path: Path
     bad.write_text("[scenario]\nname = 'x'\n", encoding="utf-8")
     with pytest.raises(ConfigError, match="missing required"):
         Launcher(SwarmSpec(scenario=str(bad), port=free_port()))
+
+
+def test_spawn_set_overrides_the_scenario_of_every_part(tmp_path: Path) -> None:
+    port = free_port()
+    out = tmp_path / "set.mcap"
+    with Proc(["spawn", "fig5", "--n", "2", "--duration", "3", "--port", str(port),
+               "--set", "control.v_max=0.25", "--set", "swarm.d_u=4.5",
+               "--record", str(out)]) as spawn:
+        spawn.wait_for(r"READY spawn n=2", timeout=60)
+        assert spawn.wait(60) == 0, spawn.output
+    recorded = parse(read_metadata(out)["scenario"]["toml"], "recorded")  # the world's WorldInfo
+    assert recorded.control.v_max == 0.25 and recorded.swarm.d_u == 4.5 and recorded.n == 2
+    speeds = [np.hypot(*WorldState.decode(m.data).vel.T).max()
+              for m in iter_messages(out, ["world_state"])]
+    assert max(speeds) <= 0.25 + 1e-12  # the world clamps to the overridden v_max
+    assert leftovers(f"127.0.0.1:{port}") == []
+
+
+def test_spawn_set_with_an_unknown_key_is_one_line_and_starts_nothing() -> None:
+    port = free_port()
+    with Proc(["spawn", "fig5", "--n", "2", "--port", str(port),
+               "--set", "control.nope=1"]) as spawn:
+        assert spawn.wait(30) == 2
+    assert spawn.output.strip().splitlines() == [
+        "tfa spawn: error: --set 'control.nope=1': unknown key control.nope for "
+        "world/scenario/shipped/fig5.toml"], spawn.output
+    assert leftovers(f"127.0.0.1:{port}") == []
+
+
+def test_a_failed_start_up_leaves_no_empty_spawn_folder(tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where mkdtemp puts tfa-spawn-*
+    port = free_port()
+    launcher = Launcher(SwarmSpec(scenario="fig5", n=2, port=port, startup_timeout=0.01))
+    with pytest.raises(LaunchError, match="not ready in time"), launcher:
+        pytest.fail("the launch should have failed")
+    assert list(tmp_path.glob("tfa-spawn-*")) == []
+    assert leftovers(f"127.0.0.1:{port}") == []
+
+
+def test_a_failed_start_up_keeps_and_names_a_spawn_folder_with_logs(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    port = free_port()
+    launcher = Launcher(SwarmSpec(scenario="fig5", n=2, port=port, startup_timeout=60,
+                                  agent_args=("--scenario", str(tmp_path / "missing.toml"))))
+    with pytest.raises(LaunchError) as err, launcher:
+        pytest.fail("the launch should have failed")
+    kept = list(tmp_path.glob("tfa-spawn-*"))
+    assert len(kept) == 1 and any(kept[0].glob("agent-*.log")), kept
+    assert f"agent logs kept in {kept[0]}" in str(err.value)
+
+
+def test_a_spawn_larger_than_the_machine_is_refused_before_anything_starts() -> None:
+    small = Machine(mem_available_mib=512 + 30 * 40 + 29, threads_free=10**6)
+    with pytest.raises(ConfigError, match=r"^41 agents are more than this machine can run: at "
+                                          r"most 40 \(limit: memory: 1741 MiB available"):
+        Launcher(SwarmSpec(scenario="fig5", n=41, port=free_port()), small)
+    Launcher(SwarmSpec(scenario="fig5", n=40, port=free_port()), small)  # fits: accepted
+    few_threads = Machine(mem_available_mib=10**6, threads_free=128 + 8 * 5)
+    assert agent_limit(few_threads) == (5, "threads: 168 more allowed for this user, about 8 "
+                                           "per agent process")
+    assert agent_limit(this_machine())[0] < 100000  # so this machine refuses the spawn below
+    port = free_port()
+    with Proc(["spawn", "fig5", "--n", "100000", "--port", str(port)]) as spawn:
+        assert spawn.wait(30) == 2
+    lines = spawn.output.splitlines()
+    assert len(lines) == 1 and re.fullmatch(
+        r"tfa spawn: error: 100000 agents are more than this machine can run: at most \d+ "
+        r"\(limit: (memory|threads): .+ per agent process, with 512 MiB and 128 threads kept "
+        r"for the world and the rest\)", lines[0]), spawn.output
+    assert leftovers(f"127.0.0.1:{port}") == []
