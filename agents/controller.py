@@ -104,11 +104,17 @@ class Observation:
         neighbours: Shape ``(k, 2)``, sensed robots, units.
         obstacles: Shape ``(m, 2)``, nearest point of each sensed obstacle, units.
         target: Shape ``(2,)`` relative target position, or None.
+        velocity: Shape ``(2,)``, the robot's own measured velocity, units/s, or None (the
+            world does not measure it). TFA ignores it; see ``agents.laws``.
+        neighbour_velocities: Shape ``(k, 2)``, each sensed robot's velocity relative to the
+            robot, rows as ``neighbours``, units/s, or None.
     """
 
     neighbours: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
     obstacles: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
     target: NDArray[np.float64] | None = None
+    velocity: NDArray[np.float64] | None = None
+    neighbour_velocities: NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)

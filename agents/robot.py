@@ -10,8 +10,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from agents.controller import Params
+from agents.laws import Controller
 
 
 @dataclass(frozen=True)
@@ -23,12 +25,20 @@ class RobotConfig:
         rate_hz: Nominal control rate, Hz (``runtime.agent_rate_hz``).
         rate_spread: Relative spread of the per-robot rate (``runtime.rate_spread``).
         jitter: Relative jitter of each tick (``runtime.jitter``).
+        law: The control law's name (``agents.laws.LAWS``, ``control.law``).
+        gains: The law's own constants (``agents.laws.Controller.gains``), or None.
     """
 
     params: Params
     rate_hz: float
     rate_spread: float
     jitter: float
+    law: str = "tfa"
+    gains: Any = None
+
+    def controller(self, period: float) -> Controller:
+        """The law this robot runs, with its own control period ``period`` (s)."""
+        return Controller(law=self.law, params=self.params, gains=self.gains).with_period(period)
 
 
 #: Turns the world's scenario text (``WorldInfo.scenario``) and a label for error messages

@@ -29,6 +29,8 @@ from world.scenario.schema import (
     BatchSection,
     ControlSection,
     Obstacle,
+    OlfatiSaberSection,
+    ReynoldsSection,
     RuntimeSection,
     ScenarioSection,
     SensorSection,
@@ -97,6 +99,8 @@ def parse(text: str, source: str = "<string>", overrides: Iterable[str] = ()) ->
     control, batch = table("control", ControlSection), table("batch", BatchSection)
     runtime, sensor = table("runtime", RuntimeSection), table("sensor", SensorSection)
     target = table("target", TargetSection) if "target" in raw else None
+    olfati_saber = table("olfati_saber", OlfatiSaberSection)
+    reynolds = table("reynolds", ReynoldsSection)
     obstacles_raw = raw.get("obstacles", [])
     if not isinstance(obstacles_raw, list):
         raise ConfigError(f"{source}: obstacles must be an array of tables ([[obstacles]])")
@@ -105,7 +109,7 @@ def parse(text: str, source: str = "<string>", overrides: Iterable[str] = ()) ->
         obstacles.append(_section(item, f"obstacles[{i}]", Obstacle, source))
     scen = Scenario(source=source, raw=raw, scenario=scenario, swarm=swarm, control=control,
                     batch=batch, runtime=runtime, sensor=sensor, target=target,
-                    obstacles=tuple(obstacles))
+                    obstacles=tuple(obstacles), olfati_saber=olfati_saber, reynolds=reynolds)
     _cross_check(scen)
     return scen
 

@@ -9,19 +9,22 @@ Rules:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from agents.controller import Params
+from agents.laws import Controller, OlfatiSaberGains, ReynoldsGains
 from agents.robot import RobotConfig
 from protocol.errors import ConfigError
 from world.scenario.schema import (
     BatchSection,
     ControlSection,
     Obstacle,
+    OlfatiSaberSection,
+    ReynoldsSection,
     RuntimeSection,
     ScenarioSection,
     SensorSection,
@@ -55,6 +58,7 @@ class Scenario:
         scenario, swarm, control, batch, runtime, sensor: Validated sections.
         target: The ``[target]`` section, or None when the file has none.
         obstacles: Disc obstacles.
+        olfati_saber, reynolds: The baseline laws' tables (their defaults when absent).
     """
 
     source: str
@@ -67,6 +71,8 @@ class Scenario:
     sensor: SensorSection
     target: TargetSection | None
     obstacles: tuple[Obstacle, ...]
+    olfati_saber: OlfatiSaberSection = field(default_factory=OlfatiSaberSection)
+    reynolds: ReynoldsSection = field(default_factory=ReynoldsSection)
 
     @property
     def name(self) -> str:
@@ -84,11 +90,23 @@ class Scenario:
                       margin=c.margin, virtual_distance=c.virtual_distance,
                       irregular_rule=c.irregular_rule)
 
+    def controller(self, period: float | None = None) -> Controller:
+        """The scenario's law (``control.law``) with its parameters and gains."""
+        law = self.control.law
+        gains: OlfatiSaberGains | ReynoldsGains | None = None
+        if law == "olfati_saber":
+            gains = OlfatiSaberGains(**asdict(self.olfati_saber))
+        elif law == "reynolds":
+            gains = ReynoldsGains(**asdict(self.reynolds))
+        return Controller(law=law, params=self.params(period), gains=gains)
+
     def robot_config(self) -> RobotConfig:
         """What one robot process takes from this scenario (``agents.process.RobotConfig``)."""
         rt = self.runtime
-        return RobotConfig(params=self.params(), rate_hz=rt.agent_rate_hz,
-                           rate_spread=rt.rate_spread, jitter=rt.jitter)
+        ctl = self.controller()
+        return RobotConfig(params=ctl.params, rate_hz=rt.agent_rate_hz,
+                           rate_spread=rt.rate_spread, jitter=rt.jitter, law=ctl.law,
+                           gains=ctl.gains)
 
     def geometry(self) -> Geometry:
         """The obstacles and the target as read-only arrays (``Geometry``)."""

@@ -17,6 +17,9 @@ from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
 from agents.controller import MODES, SPEED_MODELS, Mode, SpeedModel
+from agents.laws import LAW_NAMES
+from agents.laws.olfati_saber import OlfatiSaberGains
+from agents.laws.reynolds import ReynoldsGains
 from agents.tfa import IRREGULAR_RULES, IrregularRule
 
 Check = Callable[[Any], Any]
@@ -109,8 +112,13 @@ class SwarmSection:
 
 @dataclass(frozen=True, kw_only=True)
 class ControlSection:
-    """``[control]``: the law's parameters (``agents.controller.Params``)."""
+    """``[control]``: the law's parameters (``agents.controller.Params``).
 
+    ``law`` picks the control law (``agents.laws.LAWS``); the baselines read their own
+    constants from ``[olfati_saber]`` or ``[reynolds]``.
+    """
+
+    law: str = key(_choice(LAW_NAMES), "tfa")
     speed_model: SpeedModel = key(_choice(SPEED_MODELS), "constant")
     v_max: float = key(POSITIVE, 1.0)        # units/s
     gain: float = key(POSITIVE, 1.0)         # 1/s
@@ -163,6 +171,44 @@ class Obstacle:
     radius: float = key(POSITIVE)
 
 
+_LENGTH = _optional(POSITIVE)
+_GAIN = _number(0.0)
+_UNIT = _number(0.0, 1.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class OlfatiSaberSection:
+    """``[olfati_saber]``: ``agents.laws.olfati_saber.OlfatiSaberGains``, defaults from there."""
+
+    d: float | None = key(_LENGTH, OlfatiSaberGains.d)
+    r: float | None = key(_LENGTH, OlfatiSaberGains.r)
+    kappa: float = key(_number(1.0, open_lo=True), OlfatiSaberGains.kappa)
+    d_obstacle: float | None = key(_LENGTH, OlfatiSaberGains.d_obstacle)
+    epsilon: float = key(POSITIVE, OlfatiSaberGains.epsilon)
+    a: float = key(POSITIVE, OlfatiSaberGains.a)
+    b: float = key(POSITIVE, OlfatiSaberGains.b)
+    h_alpha: float = key(_UNIT, OlfatiSaberGains.h_alpha)
+    h_beta: float = key(_UNIT, OlfatiSaberGains.h_beta)
+    c1_alpha: float = key(_GAIN, OlfatiSaberGains.c1_alpha)
+    c1_beta: float = key(_GAIN, OlfatiSaberGains.c1_beta)
+    c1_gamma: float = key(_GAIN, OlfatiSaberGains.c1_gamma)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReynoldsSection:
+    """``[reynolds]``: ``agents.laws.reynolds.ReynoldsGains``, defaults from there."""
+
+    r_separation: float | None = key(_LENGTH, ReynoldsGains.r_separation)
+    r_neighbour: float | None = key(_LENGTH, ReynoldsGains.r_neighbour)
+    w_separation: float = key(_GAIN, ReynoldsGains.w_separation)
+    w_alignment: float = key(_GAIN, ReynoldsGains.w_alignment)
+    w_cohesion: float = key(_GAIN, ReynoldsGains.w_cohesion)
+    w_seek: float = key(_GAIN, ReynoldsGains.w_seek)
+    w_avoid: float = key(_GAIN, ReynoldsGains.w_avoid)
+    max_accel: float | None = key(_LENGTH, ReynoldsGains.max_accel)
+    slowing_radius: float | None = key(_LENGTH, ReynoldsGains.slowing_radius)
+
+
 #: Table name -> section class, in file order.
 SECTIONS: dict[str, type] = {
     "scenario": ScenarioSection,
@@ -172,9 +218,12 @@ SECTIONS: dict[str, type] = {
     "batch": BatchSection,
     "runtime": RuntimeSection,
     "sensor": SensorSection,
+    "olfati_saber": OlfatiSaberSection,
+    "reynolds": ReynoldsSection,
 }
 #: Tables a file may leave out (their defaults apply; ``[target]`` is then absent).
-OPTIONAL_SECTIONS = ("target", "batch", "runtime", "sensor", "control")
+OPTIONAL_SECTIONS = ("target", "batch", "runtime", "sensor", "control", "olfati_saber",
+                     "reynolds")
 
 
 def schema(cls: type) -> dict[str, tuple[Check, Any]]:

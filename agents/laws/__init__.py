@@ -1,0 +1,167 @@
+"""Every control law behind one interface, by name: ``"tfa"`` and the baselines.
+
+Rules:
+1. A law is a pure broadcasting numpy function ``LawFn``: what n robots sense (padded, each in
+   its own compass frame) and the shared ``agents.controller.Params`` in, a ``Decision`` out.
+   Keyword arguments carry what only some laws use: the robot's own measured ``velocity``
+   (n, 2), each sensed robot's relative velocity ``neighbour_velocities`` (n, K, 2) (both
+   from the sense reply; None when the world does not measure them) and the law's ``gains``.
+2. ``LAWS`` is the registry: the agent process, the batch simulator, the bridges (through the
+   world's replies) and ``tfa audit`` look a law up here and never special-case one.
+3. ``Law.pair_only`` says the law's decision depends only on the pair it selects (TFA), so a
+   caller may hand it just that pair (``world.neighbour_search``); every other law gets all
+   robots within SR, as the sense reply lists them.
+4. ``Controller`` binds a law to its parameters; ``decide`` is one robot (a batch of one).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from agents import controller
+from agents.controller import Decision, Observation, Params
+from agents.laws import olfati_saber, reynolds
+from agents.laws.olfati_saber import OlfatiSaberGains
+from agents.laws.reynolds import ReynoldsGains
+
+#: ``law(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params, *,
+#: velocity=None, neighbour_velocities=None, gains=None) -> Decision`` (rule 1).
+LawFn = Callable[..., Decision]
+Gains = OlfatiSaberGains | ReynoldsGains
+
+
+def tfa(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
+        obstacle_valid: ArrayLike, target: ArrayLike | None, params: Params, *,
+        velocity: ArrayLike | None = None, neighbour_velocities: ArrayLike | None = None,
+        gains: object | None = None) -> Decision:
+    """The TFA law, ``agents.controller.decide_batch``; it uses no velocity and no gains."""
+    return controller.decide_batch(neighbours, neighbour_valid, obstacles, obstacle_valid,
+                                   target, params)
+
+
+@dataclass(frozen=True)
+class Law:
+    """One registered law.
+
+    Attributes:
+        name: Its name in ``control.law``.
+        decide_batch: The law (``LawFn``).
+        pair_only: Its decision depends only on the pair it selects (rule 3).
+        uses_velocities: It reads ``velocity`` and ``neighbour_velocities``.
+        acceleration: For a double-integrator law, its period-free acceleration u (same
+            arguments, shape ``(n, 2)``, units/s²): ``decide_batch`` is then
+            ``agents.laws.integrator.step_velocity(velocity, u, period, v_max)``. None for TFA.
+        gains: The type of its ``gains``, or None (it takes none).
+        source: The paper it comes from.
+    """
+
+    name: str
+    decide_batch: LawFn
+    pair_only: bool
+    uses_velocities: bool
+    gains: type | None
+    source: str
+    acceleration: Callable[..., NDArray[np.float64]] | None = None
+
+
+LAWS: dict[str, Law] = {law.name: law for law in (
+    Law("tfa", tfa, pair_only=True, uses_velocities=False, gains=None,
+        source="the TFA paper (agents.controller)"),
+    Law("olfati_saber", olfati_saber.decide_batch, pair_only=False, uses_velocities=True,
+        gains=OlfatiSaberGains, source="Olfati-Saber 2006, α-lattice with β- and γ-agents",
+        acceleration=olfati_saber.acceleration),
+    Law("reynolds", reynolds.decide_batch, pair_only=False, uses_velocities=True,
+        gains=ReynoldsGains, source="Reynolds 1987/1999, boids with seek",
+        acceleration=reynolds.acceleration),
+)}
+LAW_NAMES: tuple[str, ...] = tuple(LAWS)
+__all__ = ["LAWS", "LAW_NAMES", "Controller", "Gains", "Law", "LawFn", "OlfatiSaberGains",
+           "ReynoldsGains", "get", "tfa"]
+
+
+def get(name: str) -> Law:
+    """The law called ``name``.
+
+    Raises:
+        KeyError: naming the known laws.
+    """
+    if name not in LAWS:
+        raise KeyError(f"unknown law {name!r} (known: {', '.join(LAW_NAMES)})")
+    return LAWS[name]
+
+
+@dataclass(frozen=True)
+class Controller:
+    """A law with its parameters: what one robot (or a batch) runs.
+
+    Attributes:
+        law: The name of a law in ``LAWS``.
+        params: The shared parameters (d_u, mode, v_max, period, margin, ...).
+        gains: The law's own constants, or None for its defaults.
+    """
+
+    law: str
+    params: Params
+    gains: Any = None
+
+    def __post_init__(self) -> None:
+        spec = get(self.law)
+        if self.gains is not None and (spec.gains is None or not isinstance(self.gains,
+                                                                             spec.gains)):
+            raise ValueError(f"law {self.law!r} does not take {type(self.gains).__name__}")
+
+    @property
+    def spec(self) -> Law:
+        return LAWS[self.law]
+
+    def with_period(self, period: float) -> Controller:
+        """The same controller with another control period, s."""
+        return replace(self, params=replace(self.params, period=period))
+
+    def decide_batch(self, neighbours: ArrayLike, neighbour_valid: ArrayLike,
+                     obstacles: ArrayLike, obstacle_valid: ArrayLike,
+                     target: ArrayLike | None, *, velocity: ArrayLike | None = None,
+                     neighbour_velocities: ArrayLike | None = None) -> Decision:
+        """The law for n robots (shapes as ``LawFn``)."""
+        return self.spec.decide_batch(neighbours, neighbour_valid, obstacles, obstacle_valid,
+                                      target, self.params, velocity=velocity,
+                                      neighbour_velocities=neighbour_velocities,
+                                      gains=self.gains)
+
+    def acceleration(self, neighbours: ArrayLike, neighbour_valid: ArrayLike,
+                     obstacles: ArrayLike, obstacle_valid: ArrayLike,
+                     target: ArrayLike | None, *, velocity: ArrayLike | None = None,
+                     neighbour_velocities: ArrayLike | None = None) -> NDArray[np.float64]:
+        """A double-integrator law's acceleration u, shape ``(n, 2)``, units/s².
+
+        Raises:
+            ValueError: for a law without one (TFA).
+        """
+        fn = self.spec.acceleration
+        if fn is None:
+            raise ValueError(f"law {self.law!r} is not a double integrator")
+        out: NDArray[np.float64] = fn(neighbours, neighbour_valid, obstacles, obstacle_valid,
+                                      target, self.params, velocity=velocity,
+                                      neighbour_velocities=neighbour_velocities,
+                                      gains=self.gains)
+        return out
+
+    def decide(self, observation: Observation) -> NDArray[np.float64]:
+        """The law for one robot: shape ``(2,)`` velocity command, units/s, compass frame."""
+        nb = np.asarray(observation.neighbours, dtype=np.float64).reshape(1, -1, 2)
+        ob = np.asarray(observation.obstacles, dtype=np.float64).reshape(1, -1, 2)
+        tgt = (None if observation.target is None
+               else np.asarray(observation.target, dtype=np.float64).reshape(1, 2))
+        vel = (None if observation.velocity is None
+               else np.asarray(observation.velocity, dtype=np.float64).reshape(1, 2))
+        rel = (None if observation.neighbour_velocities is None
+               else np.asarray(observation.neighbour_velocities, np.float64).reshape(1, -1, 2))
+        out = self.decide_batch(nb, np.ones(nb.shape[:2], bool), ob, np.ones(ob.shape[:2], bool),
+                                tgt, velocity=vel, neighbour_velocities=rel)
+        velocity: NDArray[np.float64] = out.velocity[0]
+        return velocity
