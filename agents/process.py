@@ -2,8 +2,10 @@
 
 Rules:
 1. Owns the loop of one robot: ask the world what the robot senses (a query on
-   ``Keys.sense(id)``), run the pure law (``agents.controller.decide``), publish a ``Command``
-   with the same seq. The law itself lives in ``agents.controller``; this module only moves data.
+   ``Keys.sense(id)``), run the pure law (the scenario's ``control.law`` from ``agents.laws``:
+   TFA's ``agents.controller.decide`` or a baseline), publish a ``Command`` with the same seq.
+   A law that uses velocities asks for them (a version-2 ``SenseRequest``); TFA sends version
+   1. The laws live in ``agents/``; this module only moves data.
 2. Its rate, phase and jitter are its own (``agents.timing.Schedule`` seeded with (seed, id));
    ticks are scheduled on the monotonic clock and never synchronised with other robots.
 3. When the world does not answer (timeout, error, world gone) it holds still: it publishes a
@@ -26,7 +28,8 @@ from types import TracebackType
 import numpy as np
 import zenoh
 
-from agents.controller import Observation, Params, decide
+from agents.controller import Observation, Params
+from agents.laws import Controller
 from agents.robot import ConfigReader, RobotConfig
 from agents.timing import Schedule, TickLog
 from protocol.errors import LaunchError, ProtocolError
@@ -79,7 +82,9 @@ class AgentOptions:
 def observation_of(reply: SenseReply) -> Observation:
     """The controller's view of a sense reply (both are in the robot's compass frame)."""
     target = None if reply.target is None else np.asarray(reply.target, dtype=np.float64)
-    return Observation(neighbours=reply.neighbours, obstacles=reply.obstacles, target=target)
+    velocity = None if reply.velocity is None else np.asarray(reply.velocity, dtype=np.float64)
+    return Observation(neighbours=reply.neighbours, obstacles=reply.obstacles, target=target,
+                       velocity=velocity, neighbour_velocities=reply.neighbour_velocities)
 
 
 class Agent:
@@ -109,6 +114,7 @@ class Agent:
         self.log: TickLog | None = None
         self.schedule: Schedule | None = None
         self.params: Params | None = None
+        self.controller: Controller | None = None
         self.ready = False
         self.holding = False
         self._timeout = 0.0  # s, the sense timeout in use (set when the loop starts)
@@ -182,9 +188,10 @@ class Agent:
             stop.wait(INFO_RETRY)
         return None
 
-    def _sense(self, querier: zenoh.Querier, seq: int, now: float) -> SenseReply | None:
+    def _sense(self, querier: zenoh.Querier, seq: int, now: float,
+               velocities: bool = False) -> SenseReply | None:
         rid = self.options.robot_id
-        request = SenseRequest(id=rid, seq=seq, t=now).encode()
+        request = SenseRequest(id=rid, seq=seq, t=now, velocities=velocities).encode()
         try:
             for reply in querier.get(payload=request):
                 if reply.ok is None:
@@ -217,7 +224,9 @@ class Agent:
             return None
         self.schedule = sched = Schedule.draw(config.rate_hz, config.rate_spread, config.jitter,
                                               opts.seed, opts.robot_id, time.monotonic())
-        self.params = params = dataclasses.replace(config.params, period=sched.period)
+        self.params = dataclasses.replace(config.params, period=sched.period)
+        self.controller = law = config.controller(sched.period)
+        moving = law.spec.uses_velocities
         self.log = log = TickLog(period=sched.period)
         timeout = opts.sense_timeout or DEFAULT_TIMEOUT_FRACTION * sched.period
         self._timeout = timeout
@@ -233,11 +242,11 @@ class Agent:
                     break
                 seq += 1
                 started = time.monotonic()
-                sensed = self._sense(querier, seq, started)
+                sensed = self._sense(querier, seq, started, moving)
                 if sensed is None:
                     vel = (0.0, 0.0)
                 else:
-                    out = decide(observation_of(sensed), params)
+                    out = law.decide(observation_of(sensed))
                     vel = (float(out[0]), float(out[1]))
                 with contextlib.suppress(Exception):  # no router: the command is lost
                     publisher.put(Command(id=opts.robot_id, seq=seq, t=time.monotonic(),

@@ -2,11 +2,11 @@
 
 Rules:
 1. A message on the wire is one msgpack map with ``"type"`` (the tag below) and ``"v"``
-   (``PROTOCOL_VERSION``) plus its own fields; unknown fields are rejected.
+   plus its own fields; unknown fields are rejected. Version 2 only adds the velocities of
+   ``V2_FIELDS``; a message is written in the lowest version holding its fields, read in both.
 2. Arrays of points are msgpack ``bin``: float64 little-endian, row-major, shape ``(k, 2)``.
-3. Positions are in length units (the scenario's; metres on hardware), velocities in units/s,
-   times in seconds. Sensed points are in the receiving robot's compass frame: robot at the
-   origin, x east, y north.
+3. Lengths in units (the scenario's; metres on hardware), velocities in units/s, times in s.
+   Sensed points are in the receiving robot's compass frame: robot at origin, x east, y north.
 4. ``decode`` never raises anything but ``ProtocolError`` (with a reason from
    ``protocol.validate.REASONS``), whatever bytes it is given.
 """
@@ -23,7 +23,7 @@ from protocol import validate as v
 from protocol.errors import ProtocolError
 from protocol.keys import MAX_ROBOT_ID, check_robot_id, check_swarm
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION, LATEST_VERSION, VERSIONS = 1, 2, (1, 2)  # base (no v2 field), newest, read
 
 #: Default cap on one encoded message (bytes). WorldState of large swarms may raise it.
 MAX_MESSAGE_BYTES = 1 << 20
@@ -61,6 +61,7 @@ class Message:
     TYPE: ClassVar[str]
     REQUIRED: ClassVar[tuple[str, ...]]
     OPTIONAL: ClassVar[tuple[str, ...]] = ()
+    V2_FIELDS: ClassVar[tuple[str, ...]] = ()  # optional, version 2 only (refused in a v1 map)
     MAX_BYTES: ClassVar[int] = MAX_MESSAGE_BYTES
 
     def to_map(self) -> dict[str, Any]:
@@ -70,10 +71,15 @@ class Message:
     def from_map(cls, data: dict[str, Any]) -> Self:
         raise NotImplementedError
 
+    def version(self) -> int:  # the lowest version that holds this message's fields
+        return LATEST_VERSION if set(self.V2_FIELDS) & set(self.to_map()) else PROTOCOL_VERSION
+
+    def to_wire(self) -> dict[str, Any]:  # the full map: type, v, then the fields
+        return {"type": self.TYPE, "v": self.version(), **self.to_map()}
+
     def encode(self) -> bytes:
         """Returns the msgpack bytes of this message."""
-        data: bytes = msgpack.packb({"type": self.TYPE, "v": PROTOCOL_VERSION, **self.to_map()},
-                                    use_bin_type=True)
+        data: bytes = msgpack.packb(self.to_wire(), use_bin_type=True)
         return data
 
     @classmethod
@@ -81,11 +87,13 @@ class Message:
         """Checks type, version and field names of a decoded map; returns it without header."""
         if data.get("type") != cls.TYPE:
             raise ProtocolError("bad-type", f"expected type {cls.TYPE!r}, got {data.get('type')!r}")
-        if data.get("v") != PROTOCOL_VERSION:
+        version = data.get("v")
+        if isinstance(version, bool) or version not in VERSIONS:
             raise ProtocolError("bad-version",
-                                f"version {data.get('v')!r}, this side speaks {PROTOCOL_VERSION}")
+                                f"version {version!r}, this side speaks {VERSIONS}")
         body = {k: val for k, val in data.items() if k not in ("type", "v")}
-        v.check_fields(body, cls.REQUIRED, cls.OPTIONAL, cls.TYPE)
+        old = tuple(f for f in cls.OPTIONAL if f not in cls.V2_FIELDS)
+        v.check_fields(body, cls.REQUIRED, cls.OPTIONAL if version > 1 else old, cls.TYPE)
         return body
 
     @classmethod
@@ -112,21 +120,28 @@ class SenseRequest(Message):
         id: The asking robot; must equal the ``<id>`` of the key.
         seq: The agent's tick counter, strictly increasing per agent run.
         t: The agent's monotonic clock in seconds (informational, not comparable across hosts).
+        velocities: Version 2: ask for the measured velocities in the reply.
     """
 
     TYPE: ClassVar[str] = "sense_request"
     REQUIRED: ClassVar[tuple[str, ...]] = ("id", "seq", "t")
+    OPTIONAL: ClassVar[tuple[str, ...]] = ("velocities",)
+    V2_FIELDS: ClassVar[tuple[str, ...]] = ("velocities",)
     id: int
     seq: int
     t: float
+    velocities: bool = False
 
     def to_map(self) -> dict[str, Any]:
-        return {"id": self.id, "seq": self.seq, "t": float(self.t)}
+        return {"id": self.id, "seq": self.seq, "t": float(self.t),
+                **({"velocities": True} if self.velocities else {})}
 
     @classmethod
     def from_map(cls, d: dict[str, Any]) -> Self:
+        if not isinstance(wants := d.get("velocities", False), bool):
+            raise ProtocolError("bad-field", f"velocities must be a boolean, not {wants!r}")
         return cls(id=_id(d["id"]), seq=v.as_int(d["seq"], "seq"),
-                   t=v.as_float(d["t"], "t", 1e12))
+                   t=v.as_float(d["t"], "t", 1e12), velocities=wants)
 
 
 @dataclass(frozen=True)
@@ -140,17 +155,22 @@ class SenseReply(Message):
         neighbours: Shape ``(k, 2)``, relative positions of the robots within SR (self excluded).
         obstacles: Shape ``(m, 2)``, the nearest point of each obstacle within SR.
         target: Relative position of the flocking target, or None when the scenario has none.
+        velocity: Version 2: the robot's own measured velocity, units/s, or None.
+        neighbour_velocities: Version 2: shape ``(k, 2)``, v_j − v_i per row of ``neighbours``.
     """
 
     TYPE: ClassVar[str] = "sense_reply"
     REQUIRED: ClassVar[tuple[str, ...]] = ("id", "seq", "t", "neighbours", "obstacles")
-    OPTIONAL: ClassVar[tuple[str, ...]] = ("target",)
+    OPTIONAL: ClassVar[tuple[str, ...]] = ("target", "velocity", "neighbour_velocities")
+    V2_FIELDS: ClassVar[tuple[str, ...]] = ("velocity", "neighbour_velocities")
     id: int
     seq: int
     t: float
     neighbours: np.ndarray = field(default_factory=_empty_points)
     obstacles: np.ndarray = field(default_factory=_empty_points)
     target: tuple[float, float] | None = None
+    velocity: tuple[float, float] | None = None
+    neighbour_velocities: np.ndarray | None = None
 
     def to_map(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -158,18 +178,27 @@ class SenseReply(Message):
             "neighbours": v.points_to_bin(self.neighbours),
             "obstacles": v.points_to_bin(self.obstacles),
         }
-        if self.target is not None:
-            out["target"] = [float(self.target[0]), float(self.target[1])]
+        pairs = {"target": self.target, "velocity": self.velocity}
+        out.update({k: [float(x[0]), float(x[1])] for k, x in pairs.items() if x is not None})
+        if self.neighbour_velocities is not None:
+            out["neighbour_velocities"] = v.points_to_bin(self.neighbour_velocities)
         return out
 
     @classmethod
     def from_map(cls, d: dict[str, Any]) -> Self:
-        target = d.get("target")
+        target, own, rel = d.get("target"), d.get("velocity"), d.get("neighbour_velocities")
+        neighbours = v.as_points(d["neighbours"], "neighbours", MAX_SENSED)
+        rel_vel = None if rel is None else v.as_points(rel, "neighbour_velocities", MAX_SENSED,
+                                                       limit=2 * v.MAX_ABS_SPEED)
+        if rel_vel is not None and len(rel_vel) != len(neighbours):
+            raise ProtocolError("bad-field", "neighbour_velocities and neighbours differ in rows")
         return cls(
             id=_id(d["id"]), seq=v.as_int(d["seq"], "seq"), t=v.as_float(d["t"], "t", 1e12),
-            neighbours=v.as_points(d["neighbours"], "neighbours", MAX_SENSED),
-            obstacles=v.as_points(d["obstacles"], "obstacles", MAX_OBSTACLES),
+            neighbours=neighbours, obstacles=v.as_points(d["obstacles"], "obstacles",
+                                                         MAX_OBSTACLES),
             target=None if target is None else v.as_vec2(target, "target"),
+            velocity=None if own is None else v.as_vec2(own, "velocity", v.MAX_ABS_SPEED),
+            neighbour_velocities=rel_vel,
         )
 
 
@@ -315,10 +344,10 @@ class SenseExchange(Message):
     reply: SenseReply
 
     def to_map(self) -> dict[str, Any]:
-        return {
-            "request": {"type": SenseRequest.TYPE, "v": PROTOCOL_VERSION, **self.request.to_map()},
-            "reply": {"type": SenseReply.TYPE, "v": PROTOCOL_VERSION, **self.reply.to_map()},
-        }
+        return {"request": self.request.to_wire(), "reply": self.reply.to_wire()}
+
+    def version(self) -> int:  # v2 when a nested message is (each keeps its own "v")
+        return max(self.request.version(), self.reply.version())
 
     @classmethod
     def from_map(cls, d: dict[str, Any]) -> Self:

@@ -57,6 +57,10 @@ EXAMPLES: dict[str, Message] = {
                             target=None),
     "sense_exchange": SenseExchange(request=_REQ, reply=_REPLY),
     "liveliness": LivelinessEvent(key="tfa/default/alive/3", kind="delete", t=30.0),
+    # Version 2: a law that uses velocities asks for them, and the reply carries them.
+    "sense_request_v2": SenseRequest(id=3, seq=42, t=12.5, velocities=True),
+    "sense_reply_v2": dataclasses.replace(
+        _REPLY, velocity=(0.5, 0.0), neighbour_velocities=np.array([[-0.5, 0.25], [0.0, -1.0]])),
 }
 STATS_EXAMPLE = {"rejected": {"cmd/bad-version": 1, "sense/id-mismatch": 2},
                  "traffic": {"commands": 480, "served": 482, "states": 100},
@@ -64,10 +68,15 @@ STATS_EXAMPLE = {"rejected": {"cmd/bad-version": 1, "sense/id-mismatch": 2},
                  "alive": 1, "gone": 1, "late_ticks": 0, "served_matched": 0}
 
 
+def _set(value: Any) -> bool:
+    return value is not None and value is not False
+
+
 def human(msg: Any) -> Any:
     """A message as plain JSON-able values: arrays as nested lists, tuples as lists."""
-    if isinstance(msg, Message):
-        return {f.name: human(getattr(msg, f.name)) for f in dataclasses.fields(msg)}
+    if isinstance(msg, Message):  # version-2 fields only where they are set
+        return {f.name: human(getattr(msg, f.name)) for f in dataclasses.fields(msg)
+                if f.name not in msg.V2_FIELDS or _set(getattr(msg, f.name))}
     if isinstance(msg, np.ndarray):
         return msg.tolist()
     if isinstance(msg, tuple | list):
@@ -105,7 +114,8 @@ def test_readme_hex_decodes_to_the_documented_message() -> None:
             assert {k: v for k, v in data.items() if k not in ("type", "v")} == documented
             continue
         msg = decode_any(payload)
-        assert name == msg.TYPE
+        assert name.removesuffix("_v2") == msg.TYPE
+        assert msg.version() == (2 if name.endswith("_v2") else 1)
         assert human(msg) == documented, name
         assert msg.encode() == payload, f"{name}: encoding is not canonical"
 
@@ -208,7 +218,7 @@ REJECTS = [
     ("array top", Command, msgpack.packb([1, 2]), "not-a-map"),
     ("wrong type", Command, _map(Command, type="sense_request"), "bad-type"),
     ("no type", Command, _map(Command, type=_DROP), "bad-type"),
-    ("version 2", Command, _map(Command, v=2), "bad-version"),
+    ("version 3", Command, _map(Command, v=3), "bad-version"),
     ("no version", SenseRequest, _map(SenseRequest, v=_DROP), "bad-version"),
     ("missing vel", Command, _map(Command, vel=_DROP), "missing-field"),
     ("extra field", SenseRequest, _map(SenseRequest, hello=1), "unknown-field"),

@@ -4,10 +4,14 @@ Rules:
 1. It owns the ground truth of a batch run (positions, velocities, time). Kinematics are the
    world service's (``world.physics``): p += v·dt, v held for the tick (zero-order hold),
    clamped to control.v_max.
-2. The law is ``agents.controller.decide_batch`` with ``scenario.params()`` (period = dt), the
-   very code the agent processes run; candidates come from ``world.neighbour_search`` (exact,
-   SR-limited), obstacles and target from ``world.sensing``, so a robot here senses what the
-   world service would tell it.
+2. The law is the scenario's ``control.law`` (``Scenario.controller()``, period = dt), the
+   very code the agent processes run: TFA's ``agents.controller.decide_batch`` gets its pair
+   from ``world.neighbour_search`` (exact, SR-limited); a law that is not ``pair_only`` gets
+   every robot within SR (``world.sensing.sensed_sets``) and, as the world's version-2 reply
+   gives, its own velocity and the relative velocities v_j − v_i (the velocities applied in
+   the last tick). Obstacles and target come from ``world.sensing``, so a robot here senses
+   what the world service would tell it (except that a reply's cap of 4096 neighbours is not
+   applied).
 3. Every random draw (start box, which robots re-decide under ``batch.update_fraction``) comes
    from ``np.random.default_rng(seed)``: same scenario and seed, same run, bit for bit. It reads
    no clock (except the benchmark timer the caller may hand in) and does no I/O but the optional
@@ -26,11 +30,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.controller import Decision, Params, decide_batch, flock_direction
+from agents.laws import Controller
 from protocol.errors import ConfigError, SimulationError
 from protocol.messages import SenseReply, WorldState
 from world.neighbour_search import NeighbourCache, SearchStats
 from world.physics import advance, clamp_speed
-from world.sensing import SpatialIndex, obstacle_points, sense_one
+from world.sensing import SpatialIndex, obstacle_points, sense_one, sensed_sets
 
 if TYPE_CHECKING:
     from world.scenario import Scenario
@@ -87,6 +92,7 @@ class BatchSim:
         self.scenario = scenario
         self.seed = int(seed)
         self.params: Params = scenario.params()
+        self.controller: Controller = scenario.controller()
         self.dt = float(scenario.scenario.dt)
         self.sr = float(scenario.swarm.sr)
         self.v_max = float(scenario.control.v_max)
@@ -135,6 +141,8 @@ class BatchSim:
         else:
             obs_pts, obs_ok = np.zeros((len(pos), 0, 2)), np.zeros((len(pos), 0), bool)
         rel_target = None if self.target is None else self.target[None, :] - pos
+        if not self.controller.spec.pair_only:
+            return self._decide_sensed(rows, obs_pts, obs_ok, rel_target)
 
         def decide(sub: NDArray[np.intp], rel: NDArray[np.float64],
                    valid: NDArray[np.bool_]) -> Decision:
@@ -157,6 +165,20 @@ class BatchSim:
         out = self._cache.decide(pos, rows, decide, ahead, clock=self.clock, stats=stats)
         self.last_stats = stats
         return out
+
+    def _decide_sensed(self, rows: NDArray[np.intp], obs_pts: NDArray[np.float64],
+                       obs_ok: NDArray[np.bool_], rel_target: NDArray[np.float64] | None
+                       ) -> tuple[Decision, NDArray[np.intp], NDArray[np.intp]]:
+        """A law that is not ``pair_only``, on every robot within SR (rule 2)."""
+        index, found = sensed_sets(self.positions, rows, self.sr)
+        vel = self.velocities
+        rel_vel = np.where(found.valid[..., None], vel[np.maximum(index, 0)]
+                           - vel[rows][:, None, :], 0.0)
+        tgt = None if rel_target is None else rel_target[rows]
+        dec = self.controller.decide_batch(found.rel, found.valid, obs_pts[rows], obs_ok[rows],
+                                           tgt, velocity=vel[rows], neighbour_velocities=rel_vel)
+        none = np.full(len(rows), -1, dtype=np.intp)
+        return dec, none, none.copy()
 
     def decide_all(self) -> Decision:
         """The TFA law for every robot now, with exact SR-limited neighbour selection.

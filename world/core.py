@@ -40,7 +40,7 @@ from protocol.messages import (
 from world import physics
 from world.batch import BatchSim
 from world.scenario import Scenario
-from world.sensing import SpatialIndex, sense_one
+from world.sensing import SpatialIndex, relative_velocities, sense_one
 from world.sensor_model import SensorModel
 
 WAITING, ALIVE, GONE = 0, 1, 2
@@ -186,11 +186,22 @@ class WorldCore:
         with self.lock:
             index, t = self._index, self.t
             nb, ob, tg = sense_one(index, i, self.sr, self.obstacles, self.target)
-            nb, ob, tg = self.sensor.apply(self._rng, nb, ob, tg)
+            if not req.velocities:
+                nb, ob, tg = self.sensor.apply(self._rng, nb, ob, tg)
+                rel = own = None
+            else:  # version 2: what the world measures of the bodies' velocities
+                rel = relative_velocities(self.vel, i, index.within(i, self.sr))
+                nb, ob, tg, rel, own = self.sensor.apply_moving(self._rng, nb, ob, tg, rel,
+                                                                self.vel[i].copy())
+        if rel is not None and len(nb) > MAX_SENSED:
+            keep = nearest_rows(np.column_stack([nb, np.arange(len(nb))]), MAX_SENSED)
+            rel = rel[keep[:, 2].astype(np.intp)]
         nb, ob = nearest_rows(nb, MAX_SENSED), nearest_rows(ob, MAX_OBSTACLES)
         target = None if tg is None else (float(tg[0]), float(tg[1]))
         return req, SenseReply(id=i, seq=req.seq, t=t, neighbours=nb, obstacles=ob,
-                               target=target)
+                               target=target,
+                               velocity=None if own is None else (float(own[0]), float(own[1])),
+                               neighbour_velocities=rel)
 
     def set_liveliness(self, key: str, present: bool) -> int:
         """Marks a robot alive (its token appeared) or gone (it vanished); returns its id.

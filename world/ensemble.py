@@ -97,16 +97,17 @@ def simulate_many(scenario: Scenario, seeds: Sequence[int], *, n: int | None = N
     """Independent runs of one scenario for many seeds, as one vectorised ensemble.
 
     Equal, bit for bit, to ``world.batch.simulate(scenario, seed, n=n, duration=duration)`` for
-    each seed (checked on the first seed; on a mismatch, or with ``batch.update_fraction`` < 1,
-    it loops over ``simulate`` instead).
+    each seed (checked on the first seed; on a mismatch, with ``batch.update_fraction`` < 1, or
+    for a law other than TFA, it loops over ``simulate`` instead).
     """
     if not seeds:
         raise ConfigError("simulate_many needs at least one seed")
-    if scenario.batch.update_fraction >= 1.0:
+    vectorised = scenario.controller().spec.pair_only  # the baselines need velocities
+    if scenario.batch.update_fraction >= 1.0 and vectorised:
         times, pos = ensemble_runs(scenario, seeds, n, duration)
         ref = simulate(scenario, int(seeds[0]), n=n, duration=duration)
         if np.array_equal(ref.times, times) and np.array_equal(ref.positions, pos[0]):
             return Ensemble(times, pos, looped=False)
     runs = [simulate(scenario, int(s), n=n, duration=duration) for s in seeds]
     return Ensemble(runs[0].times, np.stack([r.positions for r in runs]),
-                    looped=scenario.batch.update_fraction >= 1.0)
+                    looped=scenario.batch.update_fraction >= 1.0 and vectorised)

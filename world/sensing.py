@@ -67,6 +67,31 @@ def candidates(positions: ArrayLike, rows: ArrayLike, index: ArrayLike,
     return Candidates(rel=rel, dist=dist, valid=real & (dist <= sr))
 
 
+def sensed_sets(positions: ArrayLike, rows: ArrayLike, sr: float
+                ) -> tuple[NDArray[np.intp], Candidates]:
+    """Every body within SR of each of ``rows``: what the world's sense reply lists.
+
+    A KD-tree proposes the bodies within a hair more than SR; ``candidates`` decides (rule 5).
+    Bodies come in increasing index, as in a reply; rows are padded with -1.
+
+    Args:
+        positions: Shape ``(n, 2)``, world frame, units.
+        rows: Shape ``(r,)``, the sensing robots.
+        sr: Sensing range, units.
+
+    Returns:
+        ``(index, found)``: shape ``(r, K)`` body indices (-1 padding) and their ``Candidates``.
+    """
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    me = np.asarray(rows, dtype=np.intp)
+    near = cKDTree(pos).query_ball_point(pos[me], sr * (1.0 + BALL_SLACK)) if len(me) else []
+    width = max([len(hits) for hits in near] + [1])
+    index = np.full((len(me), width), -1, dtype=np.intp)
+    for k, hits in enumerate(near):
+        index[k, :len(hits)] = np.sort(np.asarray(hits, dtype=np.intp))
+    return index, candidates(pos, me, index, sr)
+
+
 def obstacle_points(positions: ArrayLike, obstacles: ArrayLike,
                     sr: float) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Nearest point of every disc obstacle, relative to every robot.
@@ -118,6 +143,20 @@ class SpatialIndex:
         keep = candidates(self.positions, [i], hits[None, :], sr).valid[0]
         within: NDArray[np.intp] = hits[keep]
         return within
+
+
+def relative_velocities(velocities: ArrayLike, i: int, rows: ArrayLike) -> NDArray[np.float64]:
+    """What body ``i`` measures of the bodies ``rows``: v_j − v_i, shape ``(k, 2)``, units/s.
+
+    Args:
+        velocities: Shape ``(n, 2)``, every body's velocity (the one applied in the last tick),
+            world frame = compass frame, units/s.
+        i: The sensing body.
+        rows: Shape ``(k,)``, the bodies it senses (``SpatialIndex.within``).
+    """
+    vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
+    out: NDArray[np.float64] = vel[np.asarray(rows, dtype=np.intp)] - vel[i]
+    return out
 
 
 def sense_one(index: SpatialIndex, i: int, sr: float, obstacles: ArrayLike,

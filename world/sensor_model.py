@@ -53,12 +53,40 @@ class SensorModel:
         Returns:
             ``(neighbours (k', 2), obstacles (m, 2), target (2,) or None)``, k' <= k.
         """
+        nb, ob, tg, _, _ = self.apply_moving(rng, neighbours, obstacles, target)
+        return nb, ob, tg
+
+    def apply_moving(self, rng: np.random.Generator, neighbours: NDArray[np.float64],
+                     obstacles: NDArray[np.float64], target: NDArray[np.float64] | None,
+                     neighbour_velocities: NDArray[np.float64] | None = None,
+                     velocity: NDArray[np.float64] | None = None
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                NDArray[np.float64] | None, NDArray[np.float64] | None,
+                                NDArray[np.float64] | None]:
+        """``apply`` with the reply's measured velocities (protocol version 2).
+
+        A dropped neighbour drops its velocity row too, and the compass bias rotates the
+        velocities like the positions; velocities get no noise. It draws exactly what
+        ``apply`` draws, so the positions do not depend on whether velocities were asked for.
+
+        Args:
+            neighbour_velocities: Shape ``(k, 2)``, rows as ``neighbours``, units/s, or None.
+            velocity: Shape ``(2,)``, the robot's own velocity, units/s, or None.
+
+        Returns:
+            ``apply``'s three, then the velocities (same shapes, rows kept as ``neighbours``).
+        """
         if self.ideal:
-            return neighbours, obstacles, target
+            return neighbours, obstacles, target, neighbour_velocities, velocity
         nb = np.asarray(neighbours, dtype=np.float64).reshape(-1, 2)
         ob = np.asarray(obstacles, dtype=np.float64).reshape(-1, 2)
+        rel = (None if neighbour_velocities is None
+               else np.asarray(neighbour_velocities, dtype=np.float64).reshape(-1, 2))
+        own = None if velocity is None else np.asarray(velocity, dtype=np.float64).reshape(2)
         if self.dropout > 0:
-            nb = nb[rng.random(len(nb)) >= self.dropout]
+            keep = rng.random(len(nb)) >= self.dropout
+            nb = nb[keep]
+            rel = None if rel is None else rel[keep]
         if self.noise_std > 0:
             nb = nb + rng.normal(0.0, self.noise_std, nb.shape)
             ob = ob + rng.normal(0.0, self.noise_std, ob.shape)
@@ -68,4 +96,6 @@ class SensorModel:
             rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
             nb, ob = nb @ rot.T, ob @ rot.T
             tg = None if tg is None else rot @ tg
-        return nb, ob, tg
+            rel = None if rel is None else rel @ rot.T
+            own = None if own is None else rot @ own
+        return nb, ob, tg, rel, own

@@ -1,4 +1,4 @@
-"""Auditing a recording: did every robot command what the TFA law gives for what it sensed?
+"""Auditing a recording: did every robot command what its law gives for what it sensed?
 
 Rules:
 1. Pairs. A ``command`` (topic ``tfa/<swarm>/cmd/<id>``) is paired with the latest recorded
@@ -6,9 +6,10 @@ Rules:
    without one (the world did not answer, so the agent held still) are counted, not judged.
    Any recording with those two channels can be audited (``tfa spawn --record`` or
    ``tfa record``); a ``tfa sim`` recording has none.
-2. The law. Each pair's command is recomputed with ``agents.controller.decide_batch`` (the same
-   code as ``decide``) on the reply's neighbours, obstacles and target, with the control
-   parameters of the recording's ``scenario`` metadata.
+2. The law. Each pair's command is recomputed with the scenario's law (``control.law`` of the
+   recording's ``scenario`` metadata, through ``agents.laws``: the very code the agent ran) on
+   the reply's neighbours, obstacles, target and, for a law that uses them, the reply's
+   measured velocities (protocol version 2), with the scenario's control parameters.
 3. The period. ``Params.period`` caps the speed at |p_g|/period and is the agent's own (each
    agent draws its rate). It is estimated per robot as the median of the agent-clock intervals
    ``Command.t`` between consecutive seqs (or ``1/agent_rate_hz`` from a robot with one
@@ -17,7 +18,11 @@ Rules:
    ``s`` the law can give with such a period, where ``u`` (direction to p_g), the speed model
    and the repulsion do not depend on the period. The deviation of a pair is the distance
    (units/s) from the command to that set (found by a refined 1-D search on ``s``); the exact
-   law at the estimated period is also computed and can only lower it.
+   law at the estimated period is also computed and can only lower it. A baseline law's
+   command depends on the period as a whole (Olfati-Saber and Reynolds step their velocity by
+   T·u), so for them the deviation is the least distance from the command to the law's
+   commands over periods T in ``[P/slack, P·slack]``, found by the same refined 1-D search
+   on T.
 4. Verdict. A robot deviates when any of its pairs deviates by more than ``tol`` units/s
    (default 1e-4: honest agents reproduce to ~1e-12, the search resolves ~1e-9). Pure apart
    from ``audit_recording``, which reads the file.
@@ -41,6 +46,8 @@ from agents.controller import (
     decide_batch,
     obstacle_velocity,
 )
+from agents.laws import Controller
+from agents.laws.integrator import step_velocity
 from agents.vec import norm, unit
 from deploy.recording.mcap_io import RecordedMessage, iter_messages, read_scenario
 from protocol.errors import ConfigError, ProtocolError, RecordingError
@@ -185,24 +192,63 @@ def _pad(arrays: list[NDArray[np.float64]]) -> tuple[NDArray[np.float64], NDArra
     return out, valid
 
 
-def pair_deviations(pairs: list[Pair], params: Params, slack: float) -> NDArray[np.float64]:
+def pair_deviations(pairs: list[Pair], params: Params, slack: float,
+                    controller: Controller | None = None) -> NDArray[np.float64]:
     """Deviation of each pair's command from the law (rule 3), units/s.
 
     Args:
         pairs: Pairs of ONE robot whose agent ran with period ``params.period``.
         params: The control parameters, with the robot's estimated period.
         slack: The period is left free within ``[period/slack, period·slack]`` (>= 1).
+        controller: The robot's law (its ``params`` are replaced by ``params``); None: TFA.
 
     Returns:
         Shape ``(len(pairs),)``.
     """
     out = np.zeros(len(pairs))
-    with_target = [i for i, p in enumerate(pairs) if p.reply.target is not None]
-    without = [i for i, p in enumerate(pairs) if p.reply.target is None]
-    for rows in (with_target, without):
-        if rows:
-            out[rows] = _deviations([pairs[i] for i in rows], params, slack)
+    groups: dict[tuple[bool, bool], list[int]] = defaultdict(list)
+    for i, p in enumerate(pairs):
+        groups[(p.reply.target is not None, p.reply.velocity is not None)].append(i)
+    for rows in groups.values():
+        mine = [pairs[i] for i in rows]
+        if controller is None or controller.law == "tfa":
+            out[rows] = _deviations(mine, params, slack)
+        else:
+            out[rows] = _baseline_deviations(mine, replace(controller, params=params), slack)
     return out
+
+
+def _baseline_deviations(pairs: list[Pair], controller: Controller,
+                         slack: float) -> NDArray[np.float64]:
+    """Rule 3 for a double-integrator law: the least deviation over T in [P/slack, P·slack].
+
+    The law's command is ``step_velocity(p, u, T, v_max)`` with u from its own ``acceleration``
+    (period-free), so only the step depends on T.
+    """
+    nb, nb_ok = _pad([p.reply.neighbours for p in pairs])
+    ob, ob_ok = _pad([p.reply.obstacles for p in pairs])
+    rel, _ = _pad([np.zeros((len(p.reply.neighbours), 2)) if p.reply.neighbour_velocities is None
+                   else p.reply.neighbour_velocities for p in pairs])
+    has_target = pairs[0].reply.target is not None
+    target = np.array([p.reply.target for p in pairs], dtype=np.float64) if has_target else None
+    own = (np.array([p.reply.velocity for p in pairs], dtype=np.float64)
+           if pairs[0].reply.velocity is not None else np.zeros((len(pairs), 2)))
+    vel = np.stack([p.vel for p in pairs])
+    accel = controller.acceleration(nb, nb_ok, ob, ob_ok, target, velocity=own,
+                                    neighbour_velocities=rel)
+    period, v_max = controller.params.period, controller.params.v_max
+    exact = np.hypot(*(vel - step_velocity(own, accel, period, v_max)).T)
+    lo, hi = np.full(len(pairs), period / slack), np.full(len(pairs), period * slack)
+    for _round in range(_ROUNDS):
+        t = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, _GRID)[None, :]
+        cand = step_velocity(own[:, None, :], accel[:, None, :], t, v_max)
+        dev = np.hypot(*np.moveaxis(cand - vel[:, None, :], -1, 0))
+        best = np.argmin(dev, axis=1)
+        step = (hi - lo) / (_GRID - 1)
+        centre = lo + best * step
+        lo, hi = np.maximum(lo, centre - step), np.minimum(hi, centre + step)
+    free = dev[np.arange(len(pairs)), best]
+    return np.minimum(free, exact)
 
 
 def _deviations(pairs: list[Pair], params: Params, slack: float) -> NDArray[np.float64]:
@@ -260,6 +306,7 @@ def audit_pairs(pairs: list[Pair], scenario: Scenario, unpaired: dict[tuple[str,
     if period is not None and not (period > 0 and math.isfinite(period)):
         raise ConfigError(f"--period must be > 0, got {period}")
     base = scenario.params()
+    law = scenario.controller()
     nominal = 1.0 / float(scenario.runtime.agent_rate_hz)
     spread = float(scenario.runtime.rate_spread)
     by_robot: dict[tuple[str, int], list[Pair]] = defaultdict(list)
@@ -273,7 +320,7 @@ def audit_pairs(pairs: list[Pair], scenario: Scenario, unpaired: dict[tuple[str,
         if est is None:  # one command: the nominal period, widened by the rate spread
             est = nominal
             robot_slack = slack / (1.0 - spread) if spread < 1 else slack * 2
-        dev = (pair_deviations(mine, replace(base, period=est), robot_slack) if mine
+        dev = (pair_deviations(mine, replace(base, period=est), robot_slack, law) if mine
                else np.zeros(0))
         bad = dev > tol
         rows.append(RobotAudit(
