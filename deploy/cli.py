@@ -21,6 +21,7 @@ from protocol.errors import TfaError
 COMMANDS: dict[str, str] = {
     "sim": "run a scenario in the vectorised batch simulator and record it to MCAP",
     "report": "print the metrics of a recording and draw its trajectories",
+    "compare": "run several control laws on the same scenario and seeds and compare them",
     "reproduce": "run the paper's experiments: a PNG per figure and a table of checks",
     "bench": "benchmarks: 'tfa bench sim' (batch simulator), 'tfa bench spawn' (processes)",
     "world": "run the world service (ground truth, sensing, physics) over Zenoh",
@@ -29,7 +30,7 @@ COMMANDS: dict[str, str] = {
     "record": "record every message of a swarm to MCAP",
     "recover": "rebuild an MCAP recording cut off by a crash (keeps every complete record)",
     "replay": "re-publish a recording over Zenoh at the recorded pace",
-    "audit": "recompute every recorded command with the TFA law and flag robots that deviate",
+    "audit": "recompute every recorded command with its law and flag robots that deviate",
     "render": "draw an animation (GIF, or MP4 with ffmpeg) of a recording in the paper's style",
     "bridge": "replace the world by ROS 2 robots over rmw_zenoh: 'tfa bridge ros2 CONFIG'",
     "router": "run a standalone Zenoh router (profiles local, secure or tls; no zenohd needed)",

@@ -13,7 +13,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-
 #: Interaction range of the lattice metrics, in d_u (Olfati-Saber's κ = r/d).
 LATTICE_RANGE = 1.2
 #: Relative tolerance of ``lattice_fraction``.
