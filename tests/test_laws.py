@@ -150,10 +150,12 @@ def test_baselines_are_pure_and_use_the_measured_velocity(law: str,
     assert np.array_equal(first, second)
     assert all(np.array_equal(before[k], s[k]) for k in s)
     c = Controller(law, FLOCK)
-    u = c.acceleration(s["nb"], np.ones(s["nb"].shape[:2], bool), s["ob"],
-                       np.ones(s["ob"].shape[:2], bool), s["tgt"], velocity=s["vel"],
-                       neighbour_velocities=s["rel"])
-    assert np.allclose(first, step_velocity(s["vel"], u, FLOCK.period, FLOCK.v_max))
+    f, damp = c.dynamics(s["nb"], np.ones(s["nb"].shape[:2], bool), s["ob"],
+                         np.ones(s["ob"].shape[:2], bool), s["tgt"], velocity=s["vel"],
+                         neighbour_velocities=s["rel"])
+    assert np.allclose(first, step_velocity(s["vel"], f, FLOCK.period, FLOCK.v_max, damp))
+    assert np.allclose(damp, np.swapaxes(damp, -1, -2))                 # symmetric
+    assert (np.linalg.eigvalsh(damp) >= -1e-9).all()                    # and PSD
 
 
 def test_registry_names_laws_and_refuses_foreign_gains() -> None:

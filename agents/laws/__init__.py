@@ -53,9 +53,10 @@ class Law:
         decide_batch: The law (``LawFn``).
         pair_only: Its decision depends only on the pair it selects (rule 3).
         uses_velocities: It reads ``velocity`` and ``neighbour_velocities``.
-        acceleration: For a double-integrator law, its period-free acceleration u (same
-            arguments, shape ``(n, 2)``, units/s²): ``decide_batch`` is then
-            ``agents.laws.integrator.step_velocity(velocity, u, period, v_max)``. None for TFA.
+        dynamics: For a double-integrator law, its period-free input as ``(f, M)`` (same
+            arguments; shapes ``(n, 2)`` units/s² and ``(n, 2, 2)`` 1/s): ``decide_batch``
+            is then ``agents.laws.integrator.step_velocity(velocity, f, period, v_max, M)``.
+            None for TFA.
         gains: The type of its ``gains``, or None (it takes none).
         source: The paper it comes from.
     """
@@ -66,7 +67,7 @@ class Law:
     uses_velocities: bool
     gains: type | None
     source: str
-    acceleration: Callable[..., NDArray[np.float64]] | None = None
+    dynamics: Callable[..., tuple[NDArray[np.float64], NDArray[np.float64]]] | None = None
 
 
 LAWS: dict[str, Law] = {law.name: law for law in (
@@ -74,10 +75,10 @@ LAWS: dict[str, Law] = {law.name: law for law in (
         source="the TFA paper (agents.controller)"),
     Law("olfati_saber", olfati_saber.decide_batch, pair_only=False, uses_velocities=True,
         gains=OlfatiSaberGains, source="Olfati-Saber 2006, α-lattice with β- and γ-agents",
-        acceleration=olfati_saber.acceleration),
+        dynamics=olfati_saber.dynamics),
     Law("reynolds", reynolds.decide_batch, pair_only=False, uses_velocities=True,
         gains=ReynoldsGains, source="Reynolds 1987/1999, boids with seek",
-        acceleration=reynolds.acceleration),
+        dynamics=reynolds.dynamics),
 )}
 LAW_NAMES: tuple[str, ...] = tuple(LAWS)
 __all__ = ["LAWS", "LAW_NAMES", "Controller", "Gains", "Law", "LawFn", "OlfatiSaberGains",
@@ -133,23 +134,21 @@ class Controller:
                                       neighbour_velocities=neighbour_velocities,
                                       gains=self.gains)
 
-    def acceleration(self, neighbours: ArrayLike, neighbour_valid: ArrayLike,
-                     obstacles: ArrayLike, obstacle_valid: ArrayLike,
-                     target: ArrayLike | None, *, velocity: ArrayLike | None = None,
-                     neighbour_velocities: ArrayLike | None = None) -> NDArray[np.float64]:
-        """A double-integrator law's acceleration u, shape ``(n, 2)``, units/s².
+    def dynamics(self, neighbours: ArrayLike, neighbour_valid: ArrayLike,
+                 obstacles: ArrayLike, obstacle_valid: ArrayLike,
+                 target: ArrayLike | None, *, velocity: ArrayLike | None = None,
+                 neighbour_velocities: ArrayLike | None = None
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """A double-integrator law's ``(f, M)`` (``Law.dynamics``).
 
         Raises:
-            ValueError: for a law without one (TFA).
+            ValueError: for a law without them (TFA).
         """
-        fn = self.spec.acceleration
+        fn = self.spec.dynamics
         if fn is None:
             raise ValueError(f"law {self.law!r} is not a double integrator")
-        out: NDArray[np.float64] = fn(neighbours, neighbour_valid, obstacles, obstacle_valid,
-                                      target, self.params, velocity=velocity,
-                                      neighbour_velocities=neighbour_velocities,
-                                      gains=self.gains)
-        return out
+        return fn(neighbours, neighbour_valid, obstacles, obstacle_valid, target, self.params,
+                  velocity=velocity, neighbour_velocities=neighbour_velocities, gains=self.gains)
 
     def decide(self, observation: Observation) -> NDArray[np.float64]:
         """The law for one robot: shape ``(2,)`` velocity command, units/s, compass frame."""

@@ -3,10 +3,18 @@
 Rules:
 1. Pure, broadcasting numpy: no clock, no RNG, no I/O.
 2. Laws written for point masses (q̇ = p, ṗ = u: Olfati-Saber's agents, Reynolds' boids) run on
-   robots that take velocity commands held for one control period T. The command is one
-   explicit Euler step of ṗ = u from the robot's own measured velocity, then the speed limit:
-   v_cmd = clip(p + T·u, v_max). The measured velocity is the integrator's state, so the law
-   itself keeps none (velocity in, command out).
+   robots that take velocity commands held for one control period T. A law gives its input as
+   u = f − M·p: ``drive`` f (units/s², all that does not scale with the robot's own velocity)
+   and ``damping`` M (1/s, shape (2, 2), the part linear in its own velocity p; zero for
+   Reynolds). The command is one semi-implicit Euler step from the robot's measured velocity,
+   with the damping taken at the end of the step, then the speed limit:
+   v_cmd = clip((I + T·M)⁻¹ (p + T·f), v_max).
+   For M = 0 it is the explicit step p + T·u. With M, the step is stable for every T (M is
+   symmetric and positive semi-definite, so I + T·M is invertible and shrinks p), where the
+   explicit step diverges once T·‖M‖ > 2, e.g. a robot with ten neighbours of Olfati-Saber's
+   consensus term at T = 0.1 s. Both equal the continuous law as T → 0.
+3. The measured velocity is the integrator's state, so the law itself keeps none (velocity in,
+   command out).
 """
 
 from __future__ import annotations
@@ -17,15 +25,16 @@ from numpy.typing import ArrayLike, NDArray
 from agents.controller import clip_speed
 
 
-def step_velocity(velocity: ArrayLike, acceleration: ArrayLike, period: ArrayLike,
-                  v_max: float) -> NDArray[np.float64]:
-    """v_cmd = clip(p + T·u, v_max).
+def step_velocity(velocity: ArrayLike, drive: ArrayLike, period: ArrayLike, v_max: float,
+                  damping: ArrayLike | None = None) -> NDArray[np.float64]:
+    """v_cmd = clip((I + T·M)⁻¹ (p + T·f), v_max) (rule 2).
 
     Args:
         velocity: Shape ``(..., 2)``, the robot's measured velocity p, units/s.
-        acceleration: Shape ``(..., 2)``, the law's u, units/s².
+        drive: Shape ``(..., 2)``, f, units/s².
         period: Scalar or shape ``(...)``, the control period T, s.
         v_max: Top speed, units/s.
+        damping: Shape ``(..., 2, 2)``, M (symmetric, positive semi-definite), 1/s; None: 0.
 
     Returns:
         Shape ``(..., 2)``, units/s.
@@ -33,8 +42,18 @@ def step_velocity(velocity: ArrayLike, acceleration: ArrayLike, period: ArrayLik
     Examples:
         >>> step_velocity([1.0, 0.0], [0.0, 10.0], 0.1, 2.0)
         array([1., 1.])
+        >>> step_velocity([1.0, 0.0], [0.0, 0.0], 0.1, 2.0, 10.0 * np.eye(2))  # halves p
+        array([0.5, 0. ])
     """
     p = np.asarray(velocity, dtype=np.float64)
-    u = np.asarray(acceleration, dtype=np.float64)
+    f = np.asarray(drive, dtype=np.float64)
     t = np.asarray(period, dtype=np.float64)[..., None]
-    return clip_speed(p + t * u, v_max)
+    rhs = p + t * f
+    if damping is None:
+        return clip_speed(rhs, v_max)
+    m = np.asarray(damping, dtype=np.float64) * t[..., None]
+    a, b, c, d = 1.0 + m[..., 0, 0], m[..., 0, 1], m[..., 1, 0], 1.0 + m[..., 1, 1]
+    det = a * d - b * c
+    out = np.stack([d * rhs[..., 0] - b * rhs[..., 1], a * rhs[..., 1] - c * rhs[..., 0]],
+                   axis=-1) / det[..., None]
+    return clip_speed(out, v_max)

@@ -34,10 +34,16 @@ point and p_j − p_i = the sensed relative velocity):
 
 From acceleration to a velocity command. The paper's agents are double integrators
 (q̇ = p, ṗ = u). A robot here takes velocity commands held for one control period T
-(``Params.period``), so the command is one explicit Euler step of ṗ = u from the robot's own
-sensed velocity: v_cmd = clip(p_i + T·u_i, v_max) (``agents.laws.integrator``). The law stays
-pure (velocity in, command out): it keeps no state between ticks, the world's measured
-velocity is the integrator's state.
+(``Params.period``), so the command is one step of ṗ = u from the robot's own sensed velocity
+p_i (``agents.laws.integrator``): u is split into u = f − M·p_i, where M = (c₂^α Σ_j a_ij +
+c₂^γ) I + c₂^β Σ_k b_k a_k a_kᵀ gathers every term linear in the robot's own velocity and f the
+rest (the gradients, and c₂^α Σ_j a_ij p_j with p_j = p_i + (p_j − p_i) as sensed), and
+v_cmd = clip((I + T·M)⁻¹ (p_i + T·f), v_max). Taking the own-velocity terms at the end of the
+step keeps it stable in a crowd: with ten neighbours the consensus gain alone is
+10·c₂^α ≈ 35 /s, and an explicit step at T = 0.1 s diverges (T·35 > 2), leaving robots jittering
+at full speed. As T → 0 both steps are the paper's law. The law stays pure (velocity in,
+command out): it keeps no state between ticks; the world's measured velocity is the
+integrator's state.
 
 Parameters (``OlfatiSaberGains``). From the paper's simulations (section VIII): ε = 0.1,
 a = b = 5 (so c = 0), h = 0.2 for φ_α and a_ij, h = 0.9 for φ_β and b_k, r = κ·d with κ = 1.2,
@@ -154,11 +160,11 @@ def _zeros_like(points: NDArray[np.float64], given: ArrayLike | None) -> NDArray
     return np.broadcast_to(np.asarray(given, dtype=np.float64), points.shape)
 
 
-def acceleration(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
-                 obstacle_valid: ArrayLike, target: ArrayLike | None, params: Params, *,
-                 velocity: ArrayLike | None = None, neighbour_velocities: ArrayLike | None = None,
-                 gains: object | None = None) -> NDArray[np.float64]:
-    """The control input u_i = u^α + u^β (+ u^γ when flocking with a target), units/s².
+def dynamics(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
+             obstacle_valid: ArrayLike, target: ArrayLike | None, params: Params, *,
+             velocity: ArrayLike | None = None, neighbour_velocities: ArrayLike | None = None,
+             gains: object | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The control input u_i = u^α + u^β (+ u^γ when flocking), as u = f − M·p_i.
 
     Args:
         neighbours: Shape ``(n, K, 2)``, sensed robots (padded), units.
@@ -167,12 +173,12 @@ def acceleration(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
         obstacle_valid: Shape ``(n, M)``, bool.
         target: Shape ``(n, 2)``, target relative to each robot, or None.
         params: Gives d_u and the mode (aggregation ignores the target).
-        velocity: Shape ``(n, 2)``, each robot's own velocity, units/s; None: zero.
+        velocity: Shape ``(n, 2)``, each robot's own velocity p_i, units/s; None: zero.
         neighbour_velocities: Shape ``(n, K, 2)``, p_j − p_i, units/s; None: zero.
-        gains: The constants; None: ``OlfatiSaberGains()``.
+        gains: An ``OlfatiSaberGains``; None: the defaults.
 
     Returns:
-        Shape ``(n, 2)``.
+        ``(f, M)``: shape ``(n, 2)`` units/s², and ``(n, 2, 2)`` 1/s (module docstring).
     """
     if gains is not None and not isinstance(gains, OlfatiSaberGains):
         raise TypeError(f"olfati_saber takes OlfatiSaberGains, got {type(gains).__name__}")
@@ -188,8 +194,11 @@ def acceleration(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     near = np.asarray(neighbour_valid, dtype=bool) & (norm(q) < r)
     grad = np.where(near, phi_alpha(s, r_alpha, d_alpha, g), 0.0)
     adj = np.where(near, bump(s / r_alpha, g.h_alpha), 0.0)
-    u = g.c1_alpha * np.einsum("nk,nkd->nd", grad, sigma_grad(q, eps))
-    u = u + 2.0 * np.sqrt(g.c1_alpha) * np.einsum("nk,nkd->nd", adj, p_rel)
+    c2a = 2.0 * np.sqrt(g.c1_alpha)
+    f = g.c1_alpha * np.einsum("nk,nkd->nd", grad, sigma_grad(q, eps))
+    # c₂^α Σ a_ij (p_j − p_i) = c₂^α Σ a_ij (p_i + rel_j) − (c₂^α Σ a_ij) p_i
+    f = f + c2a * np.einsum("nk,nkd->nd", adj, p_rel + p_i[:, None, :])
+    damp = (c2a * adj.sum(axis=1))[:, None, None] * np.eye(2)
 
     ob = np.asarray(obstacles, dtype=np.float64).reshape(n, -1, 2)
     if ob.shape[1]:
@@ -199,15 +208,27 @@ def acceleration(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
         push = np.where(ok, phi_beta(sb, d_beta, g.h_beta), 0.0)
         brake = np.where(ok, bump(sb / d_beta, g.h_beta), 0.0)
         a_k = -ob / np.where(ok, norm(ob), 1.0)[..., None]       # unit normal, disc -> robot
-        toward = np.einsum("nkd,nd->nk", a_k, p_i)[..., None] * a_k  # (a·p_i)a
-        u = u + g.c1_beta * np.einsum("nk,nkd->nd", push, sigma_grad(ob, eps))
-        u = u - 2.0 * np.sqrt(g.c1_beta) * np.einsum("nk,nkd->nd", brake, toward)
+        f = f + g.c1_beta * np.einsum("nk,nkd->nd", push, sigma_grad(ob, eps))
+        # c₂^β b_k (p̂_k − p_i) = −c₂^β b_k a_k a_kᵀ p_i (μ = 1, module docstring)
+        damp = damp + 2.0 * np.sqrt(g.c1_beta) * np.einsum("nk,nkd,nke->nde", brake, a_k, a_k)
 
     if params.mode == "flock" and target is not None:
         tgt = np.asarray(target, dtype=np.float64).reshape(n, 2)
-        u = u + g.c1_gamma * tgt / np.sqrt(1.0 + np.sum(tgt * tgt, axis=-1))[:, None]
-        u = u - 2.0 * np.sqrt(g.c1_gamma) * p_i
-    out: NDArray[np.float64] = u
+        f = f + g.c1_gamma * tgt / np.sqrt(1.0 + np.sum(tgt * tgt, axis=-1))[:, None]
+        damp = damp + 2.0 * np.sqrt(g.c1_gamma) * np.eye(2)
+    return f, damp
+
+
+def acceleration(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
+                 obstacle_valid: ArrayLike, target: ArrayLike | None, params: Params, *,
+                 velocity: ArrayLike | None = None, neighbour_velocities: ArrayLike | None = None,
+                 gains: object | None = None) -> NDArray[np.float64]:
+    """The paper's u_i at the sensed velocity, f − M·p_i, shape ``(n, 2)``, units/s²."""
+    f, damp = dynamics(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params,
+                       velocity=velocity, neighbour_velocities=neighbour_velocities, gains=gains)
+    n = f.shape[0]
+    p_i = np.zeros((n, 2)) if velocity is None else np.asarray(velocity, np.float64).reshape(n, 2)
+    out: NDArray[np.float64] = f - np.einsum("nde,ne->nd", damp, p_i)
     return out
 
 
@@ -216,14 +237,12 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
                  velocity: ArrayLike | None = None,
                  neighbour_velocities: ArrayLike | None = None,
                  gains: object | None = None) -> Decision:
-    """Olfati-Saber's law for n robots: v_cmd = clip(p_i + T·u_i, v_max) (module docstring).
+    """Olfati-Saber's law for n robots: v_cmd = clip((I + T·M)⁻¹(p_i + T·f), v_max).
 
     Args:
         neighbours, neighbour_valid, obstacles, obstacle_valid, target, params: As
             ``agents.controller.decide_batch``.
-        velocity: Shape ``(n, 2)``, own velocities, units/s; None: zero.
-        neighbour_velocities: Shape ``(n, K, 2)``, relative velocities, units/s; None: zero.
-        gains: An ``OlfatiSaberGains``, or None for the defaults.
+        velocity, neighbour_velocities, gains: As ``dynamics``.
 
     Returns:
         The ``Decision``: ``goal`` is v_cmd·T (where the command heads within one period);
@@ -232,8 +251,8 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     q = np.asarray(neighbours, dtype=np.float64)
     n = q.shape[0]
     p_i = np.zeros((n, 2)) if velocity is None else np.asarray(velocity, np.float64).reshape(n, 2)
-    u = acceleration(q, neighbour_valid, obstacles, obstacle_valid, target, params,
-                     velocity=p_i, neighbour_velocities=neighbour_velocities, gains=gains)
-    vel = step_velocity(p_i, u, params.period, params.v_max)
+    f, damp = dynamics(q, neighbour_valid, obstacles, obstacle_valid, target, params,
+                       velocity=p_i, neighbour_velocities=neighbour_velocities, gains=gains)
+    vel = step_velocity(p_i, f, params.period, params.v_max, damp)
     none = np.full(n, -1, dtype=np.intp)
     return Decision(velocity=vel, goal=vel * params.period, i1=none, i2=none.copy())

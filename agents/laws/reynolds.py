@@ -28,8 +28,8 @@ The law, for robot i with velocity v (all sums over sensed robots j, r_j its rel
   Desired = v_max·unit(that). Obstacles beside or behind push straight away.
 * a = Σ_b w_b·steer_b over the behaviours that have something to act on, truncated to a_max;
   the command is one Euler step of the point-mass boid from its own sensed velocity over the
-  control period T: v_cmd = clip(v + T·a, v_max) (``agents.laws.integrator``). Pure: velocity
-  in, command out.
+  control period T: v_cmd = clip(v + T·a, v_max) (``agents.laws.integrator`` with no damping
+  term: a is bounded by a_max, so the explicit step is stable). Pure: velocity in, command out.
 
 Parameters (``ReynoldsGains``). The 1987 paper gives no numbers. Ours follow the classic
 boids reference implementation of D. Shiffman, "The Nature of Code" (2012), ch. 6: weights
@@ -102,6 +102,16 @@ def _avoid(points: NDArray[np.float64], mask: NDArray[np.bool_],
     side = np.where((norm(lateral) > 1e-9 * norm(push))[:, None], lateral, left)
     out: NDArray[np.float64] = unit(np.where(ahead[:, None], side, push))
     return out
+
+
+def dynamics(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,
+             obstacle_valid: ArrayLike, target: ArrayLike | None, params: Params, *,
+             velocity: ArrayLike | None = None, neighbour_velocities: ArrayLike | None = None,
+             gains: object | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``acceleration`` as ``agents.laws.integrator``'s (f, M): (a, 0)."""
+    a = acceleration(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params,
+                     velocity=velocity, neighbour_velocities=neighbour_velocities, gains=gains)
+    return a, np.zeros((*a.shape, 2))
 
 
 def acceleration(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,

@@ -222,8 +222,8 @@ def _baseline_deviations(pairs: list[Pair], controller: Controller,
                          slack: float) -> NDArray[np.float64]:
     """Rule 3 for a double-integrator law: the least deviation over T in [P/slack, P·slack].
 
-    The law's command is ``step_velocity(p, u, T, v_max)`` with u from its own ``acceleration``
-    (period-free), so only the step depends on T.
+    The law's command is ``step_velocity(p, f, T, v_max, M)`` with (f, M) from its own
+    ``dynamics`` (period-free), so only the step depends on T.
     """
     nb, nb_ok = _pad([p.reply.neighbours for p in pairs])
     ob, ob_ok = _pad([p.reply.obstacles for p in pairs])
@@ -234,14 +234,15 @@ def _baseline_deviations(pairs: list[Pair], controller: Controller,
     own = (np.array([p.reply.velocity for p in pairs], dtype=np.float64)
            if pairs[0].reply.velocity is not None else np.zeros((len(pairs), 2)))
     vel = np.stack([p.vel for p in pairs])
-    accel = controller.acceleration(nb, nb_ok, ob, ob_ok, target, velocity=own,
-                                    neighbour_velocities=rel)
+    drive, damp = controller.dynamics(nb, nb_ok, ob, ob_ok, target, velocity=own,
+                                      neighbour_velocities=rel)
     period, v_max = controller.params.period, controller.params.v_max
-    exact = np.hypot(*(vel - step_velocity(own, accel, period, v_max)).T)
+    exact = np.hypot(*(vel - step_velocity(own, drive, period, v_max, damp)).T)
     lo, hi = np.full(len(pairs), period / slack), np.full(len(pairs), period * slack)
     for _round in range(_ROUNDS):
         t = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, _GRID)[None, :]
-        cand = step_velocity(own[:, None, :], accel[:, None, :], t, v_max)
+        cand = step_velocity(own[:, None, :], drive[:, None, :], t, v_max,
+                             damp[:, None, :, :])
         dev = np.hypot(*np.moveaxis(cand - vel[:, None, :], -1, 0))
         best = np.argmin(dev, axis=1)
         step = (hi - lo) / (_GRID - 1)
