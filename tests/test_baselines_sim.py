@@ -18,7 +18,7 @@ from world.batch import BatchSim, simulate
 from world.core import WorldCore
 from world.ensemble import simulate_many
 from world.scenario import load
-from world.sensing import SpatialIndex, candidates, obstacle_points, sensed_sets
+from world.sensing import SpatialIndex, candidates, nearby, obstacle_points
 
 
 def _law(name: str, law: str, *extra: str):
@@ -86,7 +86,7 @@ def test_the_batch_senses_what_the_world_replies_with_velocities() -> None:
     world = WorldCore(scen, "b", seed=2)
     rng = np.random.default_rng(0)
     world.vel = rng.normal(0, 1, world.vel.shape)
-    index, found = sensed_sets(world.pos, np.arange(world.n), scen.swarm.sr)
+    index, found = nearby(world.pos, np.arange(world.n), scen.swarm.sr, scen.swarm.sr)
     for i in range(world.n):
         ok = found.valid[i]
         assert np.array_equal(index[i][ok], SpatialIndex(world.pos).within(i, scen.swarm.sr))

@@ -52,12 +52,13 @@ def test_compare_prints_one_row_per_law_json_and_png(tmp_path: Path,
     assert list(doc["laws"]) == ["tfa", "olfati_saber", "reynolds"] and doc["seeds"] == [0, 1]
     rows = doc["laws"]
     assert all(len(rows[law]["min_pair"]["values"]) == 2 for law in rows)
+    assert all(rows[law]["safety"]["count"] == 2 for law in rows)
     assert rows["tfa"]["final_speed"]["values"] != rows["olfati_saber"]["final_speed"]["values"]
     assert png.stat().st_size > 10_000
     assert main(args) == 0
     table = capsys.readouterr().out
     assert all(law in table for law in ("tfa", "olfati_saber", "reynolds"))
-    assert "collisions" in table  # named among the metrics not yet measured
+    assert all(m in table for m in ("collisions", "safety", "order", "union", "deviation"))
 
 
 def test_compare_refuses_an_unknown_law_with_the_known_ones(

@@ -67,31 +67,6 @@ def candidates(positions: ArrayLike, rows: ArrayLike, index: ArrayLike,
     return Candidates(rel=rel, dist=dist, valid=real & (dist <= sr))
 
 
-def sensed_sets(positions: ArrayLike, rows: ArrayLike, sr: float
-                ) -> tuple[NDArray[np.intp], Candidates]:
-    """Every body within SR of each of ``rows``: what the world's sense reply lists.
-
-    A KD-tree proposes the bodies within a hair more than SR; ``candidates`` decides (rule 5).
-    Bodies come in increasing index, as in a reply; rows are padded with -1.
-
-    Args:
-        positions: Shape ``(n, 2)``, world frame, units.
-        rows: Shape ``(r,)``, the sensing robots.
-        sr: Sensing range, units.
-
-    Returns:
-        ``(index, found)``: shape ``(r, K)`` body indices (-1 padding) and their ``Candidates``.
-    """
-    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    me = np.asarray(rows, dtype=np.intp)
-    near = cKDTree(pos).query_ball_point(pos[me], sr * (1.0 + BALL_SLACK)) if len(me) else []
-    width = max([len(hits) for hits in near] + [1])
-    index = np.full((len(me), width), -1, dtype=np.intp)
-    for k, hits in enumerate(near):
-        index[k, :len(hits)] = np.sort(np.asarray(hits, dtype=np.intp))
-    return index, candidates(pos, me, index, sr)
-
-
 def obstacle_points(positions: ArrayLike, obstacles: ArrayLike,
                     sr: float) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Nearest point of every disc obstacle, relative to every robot.
@@ -157,6 +132,35 @@ def relative_velocities(velocities: ArrayLike, i: int, rows: ArrayLike) -> NDArr
     vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
     out: NDArray[np.float64] = vel[np.asarray(rows, dtype=np.intp)] - vel[i]
     return out
+
+
+def nearby(positions: ArrayLike, rows: ArrayLike, radius: float,
+           sr: float) -> tuple[NDArray[np.intp], Candidates]:
+    """The candidates of robots ``rows`` among the robots within ``radius`` (and SR) of them.
+
+    What the law's safety step needs (``agents.controller.safety_range``): the bodies are
+    proposed by a KD-tree within a hair more than ``min(radius, sr)`` and listed in increasing
+    index, as a world reply lists them; ``candidates`` applies the SR rule.
+
+    Args:
+        positions: Shape ``(n, 2)``, world frame, units.
+        rows: Shape ``(r,)``, the sensing robots.
+        radius: Proposal radius, units.
+        sr: Sensing range, units.
+
+    Returns:
+        ``(index, candidates)``: shape ``(r, K)`` body indices (-1 for padding), and their
+        ``Candidates``, padded to the most bodies any row has.
+    """
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    me = np.asarray(rows, dtype=np.intp).reshape(-1)
+    reach = min(float(radius), float(sr)) * (1.0 + BALL_SLACK)
+    lists = cKDTree(pos).query_ball_point(pos[me], reach) if len(me) else []
+    width = max([len(hits) for hits in lists] + [1])
+    index = np.full((len(me), width), -1, dtype=np.intp)
+    for k, hits in enumerate(lists):
+        index[k, :len(hits)] = np.sort(np.asarray(hits, dtype=np.intp))
+    return index, candidates(pos, me, index, sr)
 
 
 def sense_one(index: SpatialIndex, i: int, sr: float, obstacles: ArrayLike,

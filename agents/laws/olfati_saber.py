@@ -7,7 +7,11 @@ Algorithm 3 (α + β + γ) in flocking.
 Rules:
 1. Pure, broadcasting numpy: no clock, no RNG, no I/O. Same interface as the TFA law
    (``agents.laws.LawFn``); every vector is in the robot's compass frame (robot at the origin).
-2. It needs velocities: the robot's own (``velocity``, measured by the world or the bridge and
+2. Like TFA's ``decide_batch``, the command then passes the law's safety step
+   (``agents.controller.safe_velocity``: unchanged with ``control.safety = "off"``, the
+   paper; a barrier certificate on the sensed positions otherwise), so ``control.safety``
+   means the same for every law.
+3. It needs velocities: the robot's own (``velocity``, measured by the world or the bridge and
    carried by the sense reply) and each sensed robot's velocity relative to it
    (``neighbour_velocities``, p_j − p_i). Missing velocities are read as zero: the consensus
    and damping terms then vanish and the law is the gradient part alone.
@@ -60,7 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.controller import Decision, Params
+from agents.controller import Decision, Params, safe_velocity
 from agents.laws.integrator import step_velocity
 from agents.vec import norm
 
@@ -254,5 +258,7 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     f, damp = dynamics(q, neighbour_valid, obstacles, obstacle_valid, target, params,
                        velocity=p_i, neighbour_velocities=neighbour_velocities, gains=gains)
     vel = step_velocity(p_i, f, params.period, params.v_max, damp)
+    obs = np.asarray(obstacles, dtype=np.float64).reshape(n, -1, 2)
+    vel = safe_velocity(vel, q, neighbour_valid, obs, obstacle_valid, params)
     none = np.full(n, -1, dtype=np.intp)
     return Decision(velocity=vel, goal=vel * params.period, i1=none, i2=none.copy())

@@ -7,7 +7,11 @@ arrival, obstacle avoidance, and the steering = desired velocity − velocity fo
 Rules:
 1. Pure, broadcasting numpy: no clock, no RNG, no I/O. Same interface as the TFA law
    (``agents.laws.LawFn``); vectors in the robot's compass frame (robot at the origin).
-2. It needs the robot's own velocity and the neighbours' relative velocities (alignment), from
+2. Like TFA's ``decide_batch``, the command then passes the law's safety step
+   (``agents.controller.safe_velocity``: unchanged with ``control.safety = "off"``, the
+   paper; a barrier certificate on the sensed positions otherwise), so ``control.safety``
+   means the same for every law.
+3. It needs the robot's own velocity and the neighbours' relative velocities (alignment), from
    sensing (``velocity``, ``neighbour_velocities``); missing ones are read as zero.
 
 The law, for robot i with velocity v (all sums over sensed robots j, r_j its relative position):
@@ -46,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.controller import Decision, Params, clip_speed
+from agents.controller import Decision, Params, clip_speed, safe_velocity
 from agents.laws.integrator import step_velocity
 from agents.vec import norm, unit
 
@@ -190,5 +194,7 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     acc = acceleration(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params,
                        velocity=v, neighbour_velocities=neighbour_velocities, gains=gains)
     vel = step_velocity(v, acc, params.period, params.v_max)
+    vel = safe_velocity(vel, neighbours, neighbour_valid,
+                        np.asarray(obstacles, np.float64).reshape(n, -1, 2), obstacle_valid, params)
     none = np.full(n, -1, dtype=np.intp)
     return Decision(velocity=vel, goal=vel * params.period, i1=none, i2=none.copy())

@@ -18,11 +18,16 @@ Rules:
    ``s`` the law can give with such a period, where ``u`` (direction to p_g), the speed model
    and the repulsion do not depend on the period. The deviation of a pair is the distance
    (units/s) from the command to that set (found by a refined 1-D search on ``s``); the exact
-   law at the estimated period is also computed and can only lower it. A baseline law's
-   command depends on the period as a whole (Olfati-Saber and Reynolds step their velocity by
-   T·u), so for them the deviation is the least distance from the command to the law's
-   commands over periods T in ``[P/slack, P·slack]``, found by the same refined 1-D search
-   on T.
+   law at the estimated period is also computed and can only lower it. With
+   ``control.safety`` on, every candidate then goes through the law's own safety step
+   (``agents.controller.safe_velocity``, which does not depend on the period) on the same
+   reply. ``control.arrival = "settle"`` decides whether to hold from a one-period look-ahead,
+   so its hold/move choice is the one at the estimated period (a robot whose agent ran at a
+   period far enough from the estimate to flip that choice would be named). A baseline law's
+   command depends on the period as a whole (Olfati-Saber and Reynolds step their velocity,
+   ``agents.laws.integrator``), so for them the deviation is the least distance from the
+   command to the law's commands (through the same safety step) over periods T in
+   ``[P/slack, P·slack]``, found by the same refined 1-D search on T.
 4. Verdict. A robot deviates when any of its pairs deviates by more than ``tol`` units/s
    (default 1e-4: honest agents reproduce to ~1e-12, the search resolves ~1e-9). Pure apart
    from ``audit_recording``, which reads the file.
@@ -45,6 +50,7 @@ from agents.controller import (
     cruise_speed,
     decide_batch,
     obstacle_velocity,
+    safe_velocity,
 )
 from agents.laws import Controller
 from agents.laws.integrator import step_velocity
@@ -236,13 +242,20 @@ def _baseline_deviations(pairs: list[Pair], controller: Controller,
     vel = np.stack([p.vel for p in pairs])
     drive, damp = controller.dynamics(nb, nb_ok, ob, ob_ok, target, velocity=own,
                                       neighbour_velocities=rel)
-    period, v_max = controller.params.period, controller.params.v_max
-    exact = np.hypot(*(vel - step_velocity(own, drive, period, v_max, damp)).T)
+    params = controller.params
+    period, v_max = params.period, params.v_max
+    exact = np.hypot(*(vel - safe_velocity(step_velocity(own, drive, period, v_max, damp), nb,
+                                           nb_ok, ob, ob_ok, params)).T)
     lo, hi = np.full(len(pairs), period / slack), np.full(len(pairs), period * slack)
     for _round in range(_ROUNDS):
         t = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, _GRID)[None, :]
         cand = step_velocity(own[:, None, :], drive[:, None, :], t, v_max,
                              damp[:, None, :, :])
+        if params.safety != "off":
+            flat = safe_velocity(cand.reshape(-1, 2), np.repeat(nb, _GRID, axis=0),
+                                 np.repeat(nb_ok, _GRID, axis=0), np.repeat(ob, _GRID, axis=0),
+                                 np.repeat(ob_ok, _GRID, axis=0), params)
+            cand = flat.reshape(cand.shape)
         dev = np.hypot(*np.moveaxis(cand - vel[:, None, :], -1, 0))
         best = np.argmin(dev, axis=1)
         step = (hi - lo) / (_GRID - 1)
@@ -271,6 +284,11 @@ def _deviations(pairs: list[Pair], params: Params, slack: float) -> NDArray[np.f
     for _round in range(_ROUNDS):
         s = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, _GRID)[None, :]
         cand = clip_speed(u[:, None, :] * s[..., None] + rep[:, None, :], params.v_max)
+        if params.safety != "off":
+            flat = safe_velocity(cand.reshape(-1, 2), np.repeat(nb, _GRID, axis=0),
+                                 np.repeat(nb_ok, _GRID, axis=0), np.repeat(ob, _GRID, axis=0),
+                                 np.repeat(ob_ok, _GRID, axis=0), params)
+            cand = flat.reshape(cand.shape)
         dev = np.hypot(*np.moveaxis(cand - vel[:, None, :], -1, 0))
         best = np.argmin(dev, axis=1)
         step = (hi - lo) / (_GRID - 1)

@@ -4,8 +4,11 @@ Rules:
 1. Each law runs the scenario with ``control.law`` set to it (``world.batch.simulate``, the
    law's own run: the TFA run of a seed is never reused under another name), on the same seeds,
    so the laws start from the same positions.
-2. The metrics come from positions only (``world.metrics``, ``world.lattice``), computed the
-   same way for every law (``METRICS``); none uses a law's own neighbour selection.
+2. The metrics come from positions and velocities only (``world.swarm_metrics``: collisions,
+   SwarmLab's safety, order and union, Olfati-Saber's deviation energy; ``world.lattice``;
+   ``world.metrics``), computed the same way for every law as ``tfa report`` computes them
+   (order and union on the SR graph, collisions at 2·body.radius on every tick); none uses a
+   law's own neighbour selection.
 3. Over seeds each metric is summarised by its median, min and max (``Spread``). Pure apart
    from the simulation it calls; it prints nothing (``deploy.commands.compare`` does).
 """
@@ -20,7 +23,7 @@ from numpy.typing import NDArray
 
 from agents.laws import LAW_NAMES
 from protocol.errors import ConfigError
-from world import lattice, metrics
+from world import lattice, metrics, swarm_metrics
 from world.batch import simulate
 from world.scenario import Scenario, load
 
@@ -38,18 +41,30 @@ class RunMetrics:
         min_pair: Smallest distance between two robots over the run, in d_u.
         min_pair_late: The same after the first 10% of the run (the start is the same for
             every law, so this is where laws differ), in d_u.
+        collisions: Collision onsets (pairs closer than 2·body.radius), every tick.
+        collision_time: Seconds with at least one colliding pair.
+        safety: SwarmLab's safety, mean over the run.
+        order: SwarmLab's order, mean over the run (None: never a moving pair).
+        union: SwarmLab's union at the end.
+        deviation_energy: Olfati-Saber's deviation energy E/d_u² at the end.
         lattice_error: Final mean |d − d_u|/d_u over pairs closer than 1.2·d_u.
         lattice_fraction: Final fraction of those pairs within ±10% of d_u.
         final_speed: Mean speed over the last 10% of the run, units/s.
         times: Shape ``(T,)``, s, the curve instants.
         curves: Name -> shape ``(T,)`` values: ``target_distance`` (units), ``min_pair``
-            (d_u), ``lattice_fraction``, ``lattice_error``.
+            (d_u), ``order``, ``deviation_energy``, ``lattice_fraction``, ``lattice_error``.
     """
 
     reached: bool | None
     time_to_target: float | None
     min_pair: float
     min_pair_late: float
+    collisions: int
+    collision_time: float
+    safety: float | None
+    order: float | None
+    union: float
+    deviation_energy: float
     lattice_error: float
     lattice_fraction: float
     final_speed: float
@@ -63,12 +78,16 @@ METRICS: tuple[tuple[str, str, str], ...] = (
     ("time_to_target", "time to target (s)", "{:.1f}"),
     ("min_pair", "min pair distance (d_u)", "{:.3f}"),
     ("min_pair_late", "min pair after 10% of run (d_u)", "{:.3f}"),
+    ("collisions", "collisions", "{:.0f}"),
+    ("collision_time", "collision time (s)", "{:.1f}"),
+    ("safety", "safety (mean)", "{:.4f}"),
+    ("order", "order (mean)", "{:.2f}"),
+    ("union", "union (final)", "{:.2f}"),
+    ("deviation_energy", "deviation energy (final, /d_u²)", "{:.3f}"),
     ("lattice_error", "final lattice error", "{:.1%}"),
     ("lattice_fraction", "final pairs within ±10% d_u", "{:.0%}"),
     ("final_speed", "mean speed, last 10% (units/s)", "{:.3f}"),
 )
-#: Metrics of issue 11 (bodies and safety) that ``tfa compare`` does not have yet.
-MISSING = ("collisions", "safety", "order", "union", "deviation energy")
 
 
 def run_metrics(scenario: Scenario, times: NDArray[np.float64],
@@ -89,7 +108,13 @@ def run_metrics(scenario: Scenario, times: NDArray[np.float64],
     dist = (np.full(len(times), np.nan) if geo.target is None else
             np.hypot(*(positions.mean(axis=1) - geo.target).T))
     near = np.array([metrics.min_pairwise_distance(p) for p in positions]) / d_u
+    radius = float(scenario.body.radius)
+    count, seconds = swarm_metrics.collisions(times, positions, radius)
+    swarm = swarm_metrics.swarm_curves(times[frames], positions[frames], velocities[frames],
+                                       radius, float(scenario.swarm.sr), d_u)
+    figures = swarm_metrics.summary(swarm, count, seconds)
     curves = {"target_distance": dist[frames], "min_pair": near[frames],
+              "order": swarm.order, "deviation_energy": swarm.deviation_energy,
               "lattice_fraction": np.array([lattice.lattice_fraction(positions[k], d_u)
                                             for k in frames]),
               "lattice_error": np.array([lattice.lattice_error(positions[k], d_u)
@@ -102,10 +127,18 @@ def run_metrics(scenario: Scenario, times: NDArray[np.float64],
     tail = velocities[int(0.9 * len(times)):]
     return RunMetrics(reached=reached, time_to_target=time_to, min_pair=float(np.min(near)),
                       min_pair_late=float(np.min(near[len(times) // 10:])),
+                      collisions=count, collision_time=seconds,
+                      safety=_float(figures["safety_mean"]), order=_float(figures["order_mean"]),
+                      union=float(swarm.union[-1]),
+                      deviation_energy=float(swarm.deviation_energy[-1]),
                       lattice_error=lattice.lattice_error(positions[-1], d_u),
                       lattice_fraction=lattice.lattice_fraction(positions[-1], d_u),
                       final_speed=float(np.mean(np.hypot(*np.moveaxis(tail, -1, 0)))),
                       times=times[frames], curves=curves)
+
+
+def _float(value: float | int | None) -> float | None:
+    return None if value is None else float(value)
 
 
 @dataclass(frozen=True)

@@ -60,11 +60,11 @@ def _cell(result: Any, key: str, fmt: str) -> str:
 def _doc(results: list[Any]) -> dict[str, Any]:
     from dataclasses import asdict
 
-    from deploy.analysis.compare import METRICS, MISSING
+    from deploy.analysis.compare import METRICS
 
     first = results[0]
     return {"scenario": first.scenario.name, "seeds": list(first.seeds),
-            "missing_metrics": list(MISSING),
+            "body_radius": first.scenario.body.radius,
             "laws": {r.law: {key: {**asdict(r.spread(key)),
                                    "values": [getattr(run, key) for run in r.runs]}
                              for key, _, _ in METRICS} for r in results}}
@@ -74,20 +74,22 @@ def _table(results: list[Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from deploy.analysis.compare import METRICS, MISSING
+    from deploy.analysis.compare import METRICS
 
     first = results[0]
     table = Table(title=f"tfa compare {first.scenario.name}: {len(first.seeds)} seeds "
                         f"({first.seeds[0]}..{first.seeds[-1]}), median (min–max)")
-    table.add_column("law", style="bold")
-    for _, label, _ in METRICS:
-        table.add_column(label, justify="right")
+    table.add_column("metric", style="bold")
     for r in results:
-        table.add_row(r.law, *[_cell(r, key, fmt) for key, _, fmt in METRICS])
-    console = Console(width=200)
+        table.add_column(r.law, justify="right")
+    for key, label, fmt in METRICS:
+        table.add_row(label, *[_cell(r, key, fmt) for r in results])
+    console = Console(width=160)
     console.print(table)
-    console.print("pairs: robots closer than 1.2·d_u (Olfati-Saber's κ), for every law alike; "
-                  f"not yet measured (issue 11): {', '.join(MISSING)}.", style="dim")
+    console.print(f"body radius {first.scenario.body.radius:g} (collisions: pairs closer than "
+                  "2·radius, every tick); safety, order, union, deviation energy as tfa report "
+                  "(world.swarm_metrics); lattice: pairs closer than 1.2·d_u, for every law "
+                  "alike.", style="dim")
 
 
 def run(args: argparse.Namespace) -> int:
