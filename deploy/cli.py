@@ -27,7 +27,7 @@ COMMANDS: dict[str, str] = {
     "reproduce": "run the paper's experiments: a PNG per figure and a table of checks",
     "bench": "benchmarks: 'tfa bench sim' (batch simulator), 'tfa bench spawn' (processes)",
     "world": "run the world service (ground truth, sensing, physics) over Zenoh",
-    "agent": "run one robot as its own process: sense, decide (TFA), command",
+    "agent": "run one robot as its own process: sense, decide (the scenario's law), command",
     "spawn": "start a world, N agents and a recorder from a scenario (the main job)",
     "record": "record every message of a swarm to MCAP",
     "recover": "rebuild an MCAP recording cut off by a crash (keeps every complete record)",

@@ -16,7 +16,7 @@ from pathlib import Path
 from deploy.cli_args import add_swarm_argument
 from deploy.zenoh.config import add_zenoh_arguments, config_from_args
 
-HELP = "run one robot as its own process: sense, decide (TFA), command"
+HELP = "run one robot as its own process: sense, decide (the scenario's law), command"
 EXAMPLE = ("  tfa agent --id 3 --swarm default --connect tcp/127.0.0.1:7447\n"
            "  tfa agent --id 0 --scenario flock20 --seed 7 --timing agent0.json")
 

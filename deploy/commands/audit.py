@@ -1,4 +1,4 @@
-"""``tfa audit run.mcap``: recompute every recorded command with the TFA law and flag deviations.
+"""``tfa audit run.mcap``: recompute every recorded command with its law and flag deviations.
 
 Exit status: 0 when every robot follows the law, 1 when one deviates, 2 for a user error.
 """
@@ -15,7 +15,7 @@ from rich.table import Table
 from deploy.analysis.audit import DEFAULT_SLACK, DEFAULT_TOL, AuditResult, audit_recording
 from deploy.recording.output import write_text
 
-HELP = "recompute every recorded command with the TFA law and flag robots that deviate"
+HELP = "recompute every recorded command with its law and flag robots that deviate"
 EXAMPLE = ("  tfa spawn flock20 --duration 20 --record run.mcap\n"
            "  tfa audit run.mcap                 # exit 1 if a robot deviates\n"
            "  tfa audit run.mcap --tol 1e-3 --json audit.json")
