@@ -1,9 +1,10 @@
 """``control.law`` in scenarios, ``tfa compare``, and ``tfa audit`` on a baseline.
 
-The last test starts real processes: ``tfa world flock20 --set control.law=olfati_saber``,
-``tfa record`` and three ``tfa agent`` (which read the law from the world's scenario and ask
-for version-2 replies); agent 2 runs Reynolds instead (``--scenario``), and the audit of the
-recording names it alone.
+The last two tests start real processes: ``tfa world flock20 --set
+control.law=olfati_saber``, ``tfa record`` and three ``tfa agent`` (which read the law from the
+world's scenario and ask for version-2 replies), agent 2 on Reynolds instead (``--scenario``),
+whose audit names robot 2 alone; and ``tfa spawn`` of a scenario file whose ``control.law`` is
+Olfati-Saber (spawn takes no ``--set`` yet), whose audit passes.
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ from deploy.cli import main
 from deploy.recording.mcap_io import iter_messages
 from protocol.errors import ConfigError
 from protocol.messages import SenseExchange
-from tests.procs import Proc, start_world
-from tests.swarm_helpers import Watch
+from tests.procs import Proc, free_port, start_world
+from tests.swarm_helpers import Watch, leftovers
 from world.scenario import load
 
 SWARM = "lawcmp"
@@ -108,3 +109,17 @@ def test_real_swarm_runs_olfati_saber_and_the_audit_catches_a_reynolds_agent(
     assert max(r.worst for r in result.robots if r.robot != 2) < 1e-6
     assert main(["audit", str(out)]) == 1
     assert "1 robot(s) deviate: 2" in capsys.readouterr().out
+
+
+def test_spawn_runs_a_baseline_and_the_audit_passes_it(tmp_path: Path) -> None:
+    scen = tmp_path / "os.toml"
+    scen.write_text(load("flock20", ['control.law="olfati_saber"']).to_toml())
+    out, port = tmp_path / "spawn.mcap", free_port()
+    with Proc(["spawn", str(scen), "--n", "3", "--duration", "8", "--record", str(out),
+               "--port", str(port)]) as spawn:
+        spawn.wait_for(r"READY spawn n=3", timeout=60)
+        assert spawn.wait(90) == 0, spawn.output
+    assert "all exited with code 0" in spawn.output
+    assert leftovers(f"127.0.0.1:{port}") == []
+    result = audit_recording(str(out))
+    assert result.ok and len(result.robots) == 3 and all(r.pairs >= 20 for r in result.robots)
