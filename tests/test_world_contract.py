@@ -79,7 +79,8 @@ class BatchPort:
     def sense(self, req: SenseRequest) -> SenseReply:
         if not 0 <= req.id < self.sim.n:
             raise ProtocolError("unknown-robot", f"robot {req.id} is not simulated")
-        return dataclasses.replace(self.sim.sense(req.id), seq=req.seq)
+        return dataclasses.replace(self.sim.sense(req.id, velocities=req.velocities),
+                                   seq=req.seq)
 
     def command(self, cmd: Command) -> None:
         if 0 <= cmd.id < self.sim.n:

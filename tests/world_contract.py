@@ -244,6 +244,38 @@ def check_sense_frame_is_compass(port: WorldPort) -> None:
     assert has(after.neighbours, rel0 + shift), f"{rel0 + shift} not in {after.neighbours}"
 
 
+def check_sense_velocities(port: WorldPort) -> None:
+    """Protocol version 2: a request with ``velocities`` gets the measured velocities (the
+    robot's own, and each neighbour's minus it, one row per neighbour); a version-1 request
+    still gets a version-1 reply (old agents keep working)."""
+    state = settle(port)
+    info, tol = port.info(), port.tolerance
+    pairs = [(a, b) for a in info.ids for b in info.ids if a != b and
+             np.hypot(*(state.pos[row_of(state, a)] - state.pos[row_of(state, b)]))
+             < 0.5 * info.sr]
+    assert pairs, "the scenario has no two robots within SR/2 of each other"
+    mover, watcher = pairs[0]
+    old = port.sense(SenseRequest(id=watcher, seq=1, t=0.0))
+    assert old.version() == 1 and old.velocity is None and old.neighbour_velocities is None
+    vel = np.array([0.4, -0.3]) * info.speed_limit
+    port.command(Command(id=mover, seq=1, t=0.0, vel=(float(vel[0]), float(vel[1]))))
+    wait_applied(port, mover, vel, tol)
+    port.advance(3 * info.tick)
+    own = port.sense(SenseRequest(id=mover, seq=2, t=0.0, velocities=True))
+    seen = port.sense(SenseRequest(id=watcher, seq=3, t=0.0, velocities=True))
+    slack = max(tol / info.tick, 1e-9)  # a bridge measures velocity from its pose stream
+    for reply in (own, seen):
+        assert reply.version() == 2 and reply.velocity is not None
+        assert reply.neighbour_velocities is not None
+        assert reply.neighbour_velocities.shape == reply.neighbours.shape
+    assert own.velocity is not None and seen.velocity is not None
+    assert seen.neighbour_velocities is not None
+    np.testing.assert_allclose(own.velocity, vel, atol=slack, rtol=0)
+    np.testing.assert_allclose(seen.velocity, [0.0, 0.0], atol=slack, rtol=0)
+    fastest = int(np.argmax(np.hypot(*seen.neighbour_velocities.T)))
+    np.testing.assert_allclose(seen.neighbour_velocities[fastest], vel, atol=2 * slack, rtol=0)
+
+
 def check_unknown_robot_rejected(port: WorldPort) -> None:
     """A sense query for a robot the world does not have is rejected as unknown-robot, and a
     command for one moves nothing."""
@@ -267,7 +299,7 @@ CHECKS: dict[str, Callable[[WorldPort], object]] = {
         check_info_describes_world, check_state_lists_every_robot,
         check_sense_matches_ground_truth, check_command_moves_body_zero_order_hold,
         check_speed_limit, check_watchdog_stops_body, check_sense_frame_is_compass,
-        check_unknown_robot_rejected)
+        check_sense_velocities, check_unknown_robot_rejected)
 }
 
 

@@ -47,7 +47,13 @@ from protocol.messages import SenseReply, WorldState
 from world.neighbour_search import NeighbourCache, SearchStats
 from world.physics import advance, clamp_speed
 from world.placement import box_positions, check_positions
-from world.sensing import SpatialIndex, nearby, obstacle_points, sense_one
+from world.sensing import (
+    SpatialIndex,
+    nearby,
+    obstacle_points,
+    relative_velocities,
+    sense_one,
+)
 
 if TYPE_CHECKING:
     from world.scenario import Scenario
@@ -131,16 +137,22 @@ class BatchSim:
 
     # -- sensing -------------------------------------------------------------------------------
 
-    def sense(self, i: int) -> SenseReply:
-        """What robot ``i`` senses now (``world.sensing.sense_one``), as a reply with seq = tick."""
+    def sense(self, i: int, velocities: bool = False) -> SenseReply:
+        """What robot ``i`` senses now (``world.sensing.sense_one``), as a reply with seq = tick;
+        with ``velocities`` the version-2 reply, as ``world.core`` gives it."""
         # The index is rebuilt whenever the positions differ from those it was built on (also
         # after a caller edits ``positions`` in place).
         if self._index is None or not np.array_equal(self._index[0], self.positions):
             self._index = (self.positions.copy(), SpatialIndex(self.positions.copy()))
         nb, ob, tg = sense_one(self._index[1], int(i), self.sr, self.obstacles, self.target)
+        own = rel = None
+        if velocities:
+            rel = relative_velocities(self.velocities, int(i), self._index[1].within(i, self.sr))
+            own = (float(self.velocities[i, 0]), float(self.velocities[i, 1]))
         return SenseReply(id=int(self.ids[i]), seq=self.tick, t=self.t, neighbours=nb,
                           obstacles=ob,
-                          target=None if tg is None else (float(tg[0]), float(tg[1])))
+                          target=None if tg is None else (float(tg[0]), float(tg[1])),
+                          velocity=own, neighbour_velocities=rel)
 
     # -- the law -------------------------------------------------------------------------------
 
