@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "report": "print the metrics of a recording and draw its trajectories",
     "compare": "run several control laws on the same scenario and seeds and compare them",
     "reproduce": "run the paper's experiments: a PNG per figure and a table of checks",
+    "sweep": "run the batch simulator over a grid of scenario values times seeds, in parallel",
     "bench": "benchmarks: 'tfa bench sim' (batch simulator), 'tfa bench spawn' (processes)",
     "world": "run the world service (ground truth, sensing, physics) over Zenoh",
     "agent": "run one robot as its own process: sense, decide (the scenario's law), command",

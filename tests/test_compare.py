@@ -43,6 +43,16 @@ def test_control_law_defaults_to_tfa_and_bad_values_name_the_file_and_key() -> N
     assert "[olfati_saber]" in text and 'law = "olfati_saber"' in text
 
 
+def test_a_baseline_is_refused_where_the_batch_simulator_runs_tfa_only() -> None:
+    from world.batch import simulate
+
+    for extra in ("sensor.noise_std=0.1", 'batch.timing="processes"'):
+        scen = load("fig5", ['control.law="reynolds"', extra])
+        with pytest.raises(ConfigError, match=r"control.law = 'reynolds' cannot be applied by "
+                                              r"the batch simulator"):
+            simulate(scen, 0, duration=1.0)
+
+
 def test_compare_prints_one_row_per_law_json_and_png(tmp_path: Path,
                                                      capsys: pytest.CaptureFixture[str]) -> None:
     png = tmp_path / "laws.png"
