@@ -59,6 +59,15 @@ def is_exactly(value: Any, expected: int | str) -> bool:
     return type(value) is type(expected) and value == expected
 
 
+def as_version(value: Any, known: tuple[int, ...]) -> int:
+    """Checks a message's ``v``: exactly one of the integers ``known`` (``True``, ``1.0`` are not
+    ``1``)."""
+    if not any(is_exactly(value, k) for k in known):
+        raise ProtocolError("bad-version", f"version {shown(value)}, this side speaks the "
+                                           f"integers {known}")
+    return int(value)
+
+
 def as_int(value: Any, field: str, lo: int = 0, hi: int = 2**63 - 1) -> int:
     """Checks an integer field: exactly ``int``, within ``[lo, hi]``."""
     if type(value) is not int:

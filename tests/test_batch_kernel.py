@@ -102,3 +102,13 @@ def test_flock20s_safety_and_settle_run_on_numpy() -> None:
     assert sim.kernel == "numpy" and "Params." in sim.kernel_note
     with pytest.raises(ConfigError, match="compiled"):
         BatchSim(load("flock20", ["batch.kernel=compiled"]), 0)
+
+
+@pytest.mark.parametrize("sets", [['control.law="olfati_saber"'], ["sensor.noise_std=0.1"],
+                                  ['batch.timing="processes"']])
+def test_runs_the_kernel_does_not_compute_take_numpy_or_are_refused(sets: list[str]) -> None:
+    # A baseline law, a sensor model and the process twin are not the kernel's vectorised TFA.
+    sim = BatchSim(load("fig5", sets), 0)
+    assert sim.kernel == "numpy" and sim.kernel_note
+    with pytest.raises(ConfigError, match="compiled"):
+        BatchSim(load("fig5", [*sets, "batch.kernel=compiled"]), 0)

@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from protocol import ProtocolError
 from protocol.keys import MAX_ROBOT_ID
-from protocol.messages import MESSAGE_TYPES, Message
+from protocol.messages import MESSAGE_TYPES, VERSIONS, Message
 from protocol.validate import MAX_ABS_COORD, MAX_ABS_SPEED
 from tests.test_protocol import EXAMPLES
 from world.counters import decode_stats, encode_stats
@@ -41,7 +41,9 @@ class Float(float):
 Small = enum.IntEnum("Small", {"ONE": 1, "THREE": 3, "FORTY_TWO": 42})
 
 #: Kind of each number field: (lo, hi) of an int field, or the limit of a float field.
-INT_KINDS = {"id": (0, MAX_ROBOT_ID), "seq": (0, 2**63 - 1), "version": (1, 1)}
+#: A message's version is one of the integers protocol/README.md lists (1, and 2 for v2 fields).
+INT_KINDS = {"id": (0, MAX_ROBOT_ID), "seq": (0, 2**63 - 1),
+             "version": (min(VERSIONS), max(VERSIONS))}
 FLOAT_KINDS = {"time": 1e12, "coord": MAX_ABS_COORD, "speed": MAX_ABS_SPEED}
 
 #: Every field of every message, as a path into its map, and its kind. Kinds that are not

@@ -4,27 +4,26 @@ Rules:
 1. It owns the ground truth of a batch run (positions, velocities, time). Kinematics are the
    world service's (``world.physics``): p += v·dt, v held for the tick (zero-order hold),
    clamped to control.v_max.
-2. The law is ``agents.controller.decide_batch`` with ``scenario.params()`` (period = dt), the
-   very code the agent processes run, in its two steps: ``nominal_batch`` on the pair that
-   ``world.neighbour_search`` selects (exact, SR-limited), then ``safe_velocity`` on the robots
-   within the law's ``safety_range`` (``world.sensing.nearby``). A law that
-   ``needs_all_neighbours`` (``arrival = "settle"``) gets every robot within SR instead, as a
-   world reply lists them. Obstacles and target come from ``world.sensing``, so a robot here
-   senses what the world service would tell it. With a ``[sensor]`` model, each robot senses
-   through the world's own path instead (``world.sensed``: ``sense_one``,
-   ``SensorModel.apply``, ``decide``), drawing from the world's sensor stream for the seed.
-   ``batch.timing = "processes"`` runs ``world.twin.TwinSim`` instead: each robot on its
-   agent's clock. ``batch.kernel`` picks how the paper's law (safety off, arrival paper, point
-   bodies) is computed for the whole swarm at once: the numpy law, or its compiled
-   transcription ``world.kernel`` (proven equal to it, bit for bit), which ``"auto"`` takes
-   whenever it implements the scenario's law and the run is vectorised (no sensor model, no
-   process timing); ``BatchSim.kernel`` says which.
-3. Every random draw (start box, which robots re-decide under ``batch.update_fraction``) comes
+2. The law is the scenario's ``control.law`` (``Scenario.controller()``, period = dt), the very
+   code the agent processes run. TFA (``agents.controller.decide_batch``) runs in its two
+   steps: ``nominal_batch`` on the pair that ``world.neighbour_search`` selects (exact,
+   SR-limited), then ``safe_velocity`` on the robots within the law's ``safety_range``
+   (``world.sensing.nearby``); with ``needs_all_neighbours`` (``arrival = "settle"``) it gets
+   every robot within SR, as a world reply lists them. A law that is not ``pair_only`` (the
+   baselines of ``agents.laws``) gets every robot within SR and, as the world's version-2
+   reply gives, its own velocity and the relative velocities v_j − v_i (those applied in the
+   last tick). Obstacles and target come from ``world.sensing``, so a robot here senses what
+   the world service would tell it.
+3. Other paths. A ``[sensor]`` model senses robot by robot through the world's own path
+   (``world.sensed``) and sensor stream; ``batch.timing = "processes"`` is ``world.twin``'s
+   ``TwinSim``, each robot on its agent's clock; both run TFA only (``world.runners``).
+   ``batch.kernel``: the compiled copy of the paper's law (``world.kernel``, equal to it bit
+   for bit) where ``world.runners.pick_kernel`` allows; ``BatchSim.kernel`` says which ran.
+4. Every random draw (start box, which robots re-decide under ``batch.update_fraction``) comes
    from ``np.random.default_rng(seed)`` (sensor noise from ``world.sensed.sensor_rng(seed)``):
-   same scenario and seed, same run, bit for bit. It reads
-   no clock (except the benchmark timer the caller may hand in) and does no I/O but the optional
-   progress bar of ``simulate``.
-4. It does not know Zenoh, MCAP or the command line.
+   same scenario and seed, same run, bit for bit. It reads no clock (but the benchmark timer
+   a caller may hand in) and does no I/O but the optional progress bar of ``simulate``.
+5. It does not know Zenoh, MCAP or the command line.
 """
 
 from __future__ import annotations
@@ -48,37 +47,26 @@ from agents.controller import (
     safe_velocity,
     safety_range,
 )
+from agents.laws import Controller
 from protocol.errors import ConfigError, SimulationError
 from protocol.messages import SenseReply, WorldState
 from world.neighbour_search import NeighbourCache, SearchStats
 from world.physics import advance, clamp_speed
 from world.placement import start_positions
+from world.runners import pick_kernel
 from world.sensed import sensed_velocities, sensor_rng
-from world.sensing import SpatialIndex, nearby, obstacle_points, sense_one
+from world.sensing import (
+    SpatialIndex,
+    nearby,
+    obstacle_points,
+    relative_velocities,
+    sense_one,
+)
 from world.sensor_model import SensorModel
 
 if TYPE_CHECKING:
     from world.kernel import CompiledLaw
     from world.scenario import Scenario
-
-
-def _pick_kernel(scenario: Scenario, params: Params) -> tuple[str, str]:
-    """``(kernel, note)`` for ``batch.kernel``: the path taken and why auto chose numpy."""
-    wanted = scenario.batch.kernel
-    if wanted == "numpy":
-        return "numpy", ""
-    from world.kernel import unsupported
-
-    reason = unsupported(params)
-    if scenario.batch.timing != "sync":
-        reason = "the process twin (batch.timing) decides robot by robot with the numpy law"
-    elif not SensorModel(**dataclasses.asdict(scenario.sensor)).ideal:
-        reason = "a [sensor] model senses robot by robot through the world's own path"
-    if reason is None:
-        return "compiled", ""
-    if wanted == "compiled":
-        raise ConfigError(f"{scenario.source}: batch.kernel = 'compiled', but {reason}")
-    return "numpy", reason
 
 
 class BatchSim:
@@ -119,6 +107,7 @@ class BatchSim:
         self.scenario = scenario
         self.seed = int(seed)
         self.params: Params = scenario.params()
+        self.controller: Controller = scenario.controller()
         self.dt = float(scenario.scenario.dt)
         self.sr = float(scenario.swarm.sr)
         self.v_max = float(scenario.control.v_max)
@@ -140,7 +129,7 @@ class BatchSim:
         #: The ``[sensor]`` model and its generator: the Zenoh world's stream for this seed.
         self.sensor = SensorModel(**dataclasses.asdict(scenario.sensor))
         self.sensor_rng = sensor_rng(self.seed)
-        self.kernel, self.kernel_note = _pick_kernel(scenario, self.params)
+        self.kernel, self.kernel_note = pick_kernel(scenario, self.params)
         self._compiled: CompiledLaw | None = None
         if self.kernel == "compiled":
             from world.kernel import CompiledLaw
@@ -153,16 +142,22 @@ class BatchSim:
 
     # -- sensing -------------------------------------------------------------------------------
 
-    def sense(self, i: int) -> SenseReply:
-        """What robot ``i`` senses now (``world.sensing.sense_one``), as a reply with seq = tick."""
+    def sense(self, i: int, velocities: bool = False) -> SenseReply:
+        """What robot ``i`` senses now (``world.sensing.sense_one``), as a reply with seq = tick;
+        with ``velocities`` the version-2 reply, as ``world.core`` gives it."""
         # The index is rebuilt whenever the positions differ from those it was built on (also
         # after a caller edits ``positions`` in place).
         if self._index is None or not np.array_equal(self._index[0], self.positions):
             self._index = (self.positions.copy(), SpatialIndex(self.positions.copy()))
         nb, ob, tg = sense_one(self._index[1], int(i), self.sr, self.obstacles, self.target)
+        own = rel = None
+        if velocities:
+            rel = relative_velocities(self.velocities, int(i), self._index[1].within(i, self.sr))
+            own = (float(self.velocities[i, 0]), float(self.velocities[i, 1]))
         return SenseReply(id=int(self.ids[i]), seq=self.tick, t=self.t, neighbours=nb,
                           obstacles=ob,
-                          target=None if tg is None else (float(tg[0]), float(tg[1])))
+                          target=None if tg is None else (float(tg[0]), float(tg[1])),
+                          velocity=own, neighbour_velocities=rel)
 
     # -- the law -------------------------------------------------------------------------------
 
@@ -182,6 +177,8 @@ class BatchSim:
         else:
             obs_pts, obs_ok = np.zeros((len(pos), 0, 2)), np.zeros((len(pos), 0), bool)
         rel_target = None if self.target is None else self.target[None, :] - pos
+        if not self.controller.spec.pair_only:
+            return self._decide_sensed(rows, obs_pts, obs_ok, rel_target)
 
         def decide(sub: NDArray[np.intp], rel: NDArray[np.float64],
                    valid: NDArray[np.bool_]) -> Decision:
@@ -216,6 +213,20 @@ class BatchSim:
                             self.params)
         dec = Decision(velocity=vel, goal=out[0].goal, i1=out[0].i1, i2=out[0].i2)
         return dec, out[1], out[2]
+
+    def _decide_sensed(self, rows: NDArray[np.intp], obs_pts: NDArray[np.float64],
+                       obs_ok: NDArray[np.bool_], rel_target: NDArray[np.float64] | None
+                       ) -> tuple[Decision, NDArray[np.intp], NDArray[np.intp]]:
+        """A law that is not ``pair_only``, on every robot within SR (rule 2)."""
+        index, found = nearby(self.positions, rows, self.sr, self.sr)
+        vel = self.velocities
+        rel_vel = np.where(found.valid[..., None], vel[np.maximum(index, 0)]
+                           - vel[rows][:, None, :], 0.0)
+        tgt = None if rel_target is None else rel_target[rows]
+        dec = self.controller.decide_batch(found.rel, found.valid, obs_pts[rows], obs_ok[rows],
+                                           tgt, velocity=vel[rows], neighbour_velocities=rel_vel)
+        none = np.full(len(rows), -1, dtype=np.intp)
+        return dec, none, none.copy()
 
     def _law(self, rows: NDArray[np.intp]) -> NDArray[np.float64]:
         """Commands of ``rows``, shape ``(r, 2)``: with a ``[sensor]`` model, robot by robot

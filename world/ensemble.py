@@ -101,14 +101,15 @@ def simulate_many(scenario: Scenario, seeds: Sequence[int], *, n: int | None = N
     """Independent runs of one scenario for many seeds, as one vectorised ensemble.
 
     Equal, bit for bit, to ``world.batch.simulate(scenario, seed, n=n, duration=duration)`` for
-    each seed (checked on the first seed; on a mismatch, or with ``batch.update_fraction`` < 1,
-    it loops over ``simulate`` instead).
+    each seed (checked on the first seed; on a mismatch, with ``batch.update_fraction`` < 1, or
+    for a law other than TFA, it loops over ``simulate`` instead).
     """
     if not seeds:
         raise ConfigError("simulate_many needs at least one seed")
     check_runner(scenario, "batch")
     vectorised = (scenario.batch.update_fraction >= 1.0 and scenario.batch.timing == "sync"
-                  and SensorModel(**dataclasses.asdict(scenario.sensor)).ideal)
+                  and SensorModel(**dataclasses.asdict(scenario.sensor)).ideal
+                  and scenario.controller().spec.pair_only)  # the baselines need velocities
     if vectorised:
         times, pos = ensemble_runs(scenario, seeds, n, duration)
         ref = simulate(scenario, int(seeds[0]), n=n, duration=duration)

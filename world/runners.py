@@ -16,21 +16,29 @@ Rules:
      the asynchrony; the two models do not compose).
    * batch, always: ``runtime.state_rate_hz`` (a batch run records every ``--record-every``
      tick) and ``runtime.dead_body`` (no agent dies in a batch run).
+   * batch, with a ``[sensor]`` model or ``batch.timing = "processes"``: a ``control.law``
+     other than TFA (those paths, ``world.sensed`` and ``world.twin``, run TFA's ``decide``;
+     a baseline runs there as processes, ``tfa spawn``).
    * world: every ``[batch]`` key (the processes have their own clocks, ``[runtime]``).
 
    ``[sensor]`` is applied by both (``world.sensor_model``, the same code and the same seeded
    stream); so are the other tables.
-4. Pure: no I/O.
+4. ``pick_kernel`` says how the batch simulator computes the law (``batch.kernel``): the
+   compiled kernel only where it implements the law and the run is vectorised.
+5. Pure: no I/O.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import TYPE_CHECKING, Literal
 
 from protocol.errors import ConfigError
 from world.scenario.schema import SECTIONS, schema
+from world.sensor_model import SensorModel
 
 if TYPE_CHECKING:
+    from agents.controller import Params
     from world.scenario import Scenario
 
 Runner = Literal["batch", "world"]
@@ -58,6 +66,12 @@ def _refused(scenario: Scenario, runner: Runner) -> list[tuple[str, str, str]]:
         out.append(("batch", "update_fraction",
                     "batch.timing = \"processes\" already models the asynchrony (the agents' "
                     "clocks); the two models do not compose"))
+    ideal = not any((scenario.sensor.noise_std, scenario.sensor.dropout,
+                     scenario.sensor.compass_bias_deg))
+    if scenario.batch.timing != "sync" or not ideal:
+        out.append(("control", "law", "with a [sensor] model or batch.timing = \"processes\" "
+                    "the batch simulator runs TFA only; run a baseline as processes "
+                    "(tfa spawn) or with an ideal sensor and batch.timing = \"sync\""))
     out.append(("runtime", "state_rate_hz",
                 "a batch run records every --record-every tick"))
     out.append(("runtime", "dead_body", "no agent dies in a batch run"))
@@ -76,3 +90,29 @@ def check_runner(scenario: Scenario, runner: Runner) -> None:
         if value != default:
             raise ConfigError(f"{scenario.source}: {section}.{name} = {value!r} cannot be "
                               f"applied by {LABELS[runner]}: {why}")
+
+
+def pick_kernel(scenario: Scenario, params: Params) -> tuple[str, str]:
+    """``(kernel, note)`` for the batch simulator's ``batch.kernel``: the path it takes, and why
+    ``"auto"`` took numpy (a law the kernel lacks, or a run that decides robot by robot).
+
+    Raises:
+        ConfigError: ``"compiled"`` asked for where the kernel cannot run.
+    """
+    wanted = scenario.batch.kernel
+    if wanted == "numpy":
+        return "numpy", ""
+    from world.kernel import unsupported
+
+    reason = unsupported(params)
+    if scenario.control.law != "tfa":
+        reason = f"the compiled kernel is TFA's law, not control.law = {scenario.control.law!r}"
+    elif scenario.batch.timing != "sync":
+        reason = "the process twin (batch.timing) decides robot by robot with the numpy law"
+    elif not SensorModel(**dataclasses.asdict(scenario.sensor)).ideal:
+        reason = "a [sensor] model senses robot by robot through the world's own path"
+    if reason is None:
+        return "compiled", ""
+    if wanted == "compiled":
+        raise ConfigError(f"{scenario.source}: batch.kernel = 'compiled', but {reason}")
+    return "numpy", reason

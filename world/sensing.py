@@ -120,6 +120,20 @@ class SpatialIndex:
         return within
 
 
+def relative_velocities(velocities: ArrayLike, i: int, rows: ArrayLike) -> NDArray[np.float64]:
+    """What body ``i`` measures of the bodies ``rows``: v_j − v_i, shape ``(k, 2)``, units/s.
+
+    Args:
+        velocities: Shape ``(n, 2)``, every body's velocity (the one applied in the last tick),
+            world frame = compass frame, units/s.
+        i: The sensing body.
+        rows: Shape ``(k,)``, the bodies it senses (``SpatialIndex.within``).
+    """
+    vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
+    out: NDArray[np.float64] = vel[np.asarray(rows, dtype=np.intp)] - vel[i]
+    return out
+
+
 def nearby(positions: ArrayLike, rows: ArrayLike, radius: float,
            sr: float) -> tuple[NDArray[np.intp], Candidates]:
     """The candidates of robots ``rows`` among the robots within ``radius`` (and SR) of them.

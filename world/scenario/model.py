@@ -9,13 +9,14 @@ Rules:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from agents.controller import Params
+from agents.laws import Controller, OlfatiSaberGains, ReynoldsGains
 from agents.robot import RobotConfig
 from protocol.errors import ConfigError
 from world.scenario.schema import (
@@ -23,6 +24,8 @@ from world.scenario.schema import (
     BodySection,
     ControlSection,
     Obstacle,
+    OlfatiSaberSection,
+    ReynoldsSection,
     RuntimeSection,
     ScenarioSection,
     SensorSection,
@@ -56,6 +59,7 @@ class Scenario:
         scenario, swarm, control, batch, runtime, sensor, body: Validated sections.
         target: The ``[target]`` section, or None when the file has none.
         obstacles: Disc obstacles.
+        olfati_saber, reynolds: The baseline laws' tables (their defaults when absent).
     """
 
     source: str
@@ -69,6 +73,8 @@ class Scenario:
     target: TargetSection | None
     obstacles: tuple[Obstacle, ...]
     body: BodySection = field(default_factory=BodySection)
+    olfati_saber: OlfatiSaberSection = field(default_factory=OlfatiSaberSection)
+    reynolds: ReynoldsSection = field(default_factory=ReynoldsSection)
 
     @property
     def name(self) -> str:
@@ -89,11 +95,23 @@ class Scenario:
                       safety_margin=c.safety_margin, arrival=c.arrival,
                       rest_tolerance=c.rest_tolerance)
 
+    def controller(self, period: float | None = None) -> Controller:
+        """The scenario's law (``control.law``) with its parameters and gains."""
+        law = self.control.law
+        gains: OlfatiSaberGains | ReynoldsGains | None = None
+        if law == "olfati_saber":
+            gains = OlfatiSaberGains(**asdict(self.olfati_saber))
+        elif law == "reynolds":
+            gains = ReynoldsGains(**asdict(self.reynolds))
+        return Controller(law=law, params=self.params(period), gains=gains)
+
     def robot_config(self) -> RobotConfig:
         """What one robot process takes from this scenario (``agents.process.RobotConfig``)."""
         rt = self.runtime
-        return RobotConfig(params=self.params(), rate_hz=rt.agent_rate_hz,
-                           rate_spread=rt.rate_spread, jitter=rt.jitter)
+        ctl = self.controller()
+        return RobotConfig(params=ctl.params, rate_hz=rt.agent_rate_hz,
+                           rate_spread=rt.rate_spread, jitter=rt.jitter, law=ctl.law,
+                           gains=ctl.gains)
 
     def geometry(self) -> Geometry:
         """The obstacles and the target as read-only arrays (``Geometry``)."""
