@@ -125,7 +125,7 @@ def _huge_array(rng: np.random.Generator, base: dict[str, Any], rid: int) -> byt
 
 
 def _unknown_version(rng: np.random.Generator, base: dict[str, Any], rid: int) -> bytes:
-    version = int(rng.choice([0, 2, 3, 255, -1, 2**40]))
+    version = int(rng.choice([0, 3, 7, 255, -1, 2**40]))  # the protocol speaks 1 and 2
     return _pack({**base, "v": version})
 
 
