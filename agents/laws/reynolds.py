@@ -54,6 +54,10 @@ from agents.controller import Decision, Params, clip_speed, safe_velocity
 from agents.laws.integrator import step_velocity
 from agents.vec import norm, unit
 
+#: Points nearer than this (units) have no usable direction: they push nothing, so 1/d and
+#: 1/d² stay finite (a coincident point is a sensing fault, not a neighbour to flee).
+MIN_DISTANCE = 1e-9
+
 
 @dataclass(frozen=True)
 class ReynoldsGains:
@@ -86,9 +90,9 @@ def _mean(values: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[np.fl
 
 
 def _push(points: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[np.float64]:
-    """Σ −r/‖r‖² over the masked points (zero-length points count for nothing)."""
+    """Σ −r/‖r‖² over the masked points (points within ``MIN_DISTANCE`` count for nothing)."""
     d2 = np.sum(points * points, axis=-1)
-    use = mask & (d2 > 0)
+    use = mask & (d2 > MIN_DISTANCE * MIN_DISTANCE)
     out: NDArray[np.float64] = -np.einsum("nk,nkd->nd",
                                           np.where(use, 1.0 / np.where(use, d2, 1.0), 0.0),
                                           points)
@@ -156,8 +160,9 @@ def acceleration(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     sep = ok & (dist < r_sep)
     nb = ok & (dist < r_nb)
     has_nb = np.asarray(nb.any(axis=1), dtype=np.bool_)
-    safe = np.where(sep & (dist > 0), dist, 1.0)
-    crowd = np.where(sep & (dist > 0), r_sep / safe - 1.0, 0.0)
+    near = sep & (dist > MIN_DISTANCE)
+    safe = np.where(near, dist, 1.0)
+    crowd = np.where(near, r_sep / safe - 1.0, 0.0)
     away = -np.einsum("nk,nkd->nd", crowd / safe, q)
     acc: NDArray[np.float64] = g.w_separation * a_max * clip_speed(away, 1.0)
     acc = acc + g.w_alignment * steer(v + _mean(p_rel, nb), has_nb)
