@@ -39,7 +39,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections import defaultdict
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -251,21 +251,11 @@ def _baseline_deviations(pairs: list[Pair], controller: Controller,
     exact = np.hypot(*(vel - safe_velocity(step_velocity(own, drive, period, v_max, damp), nb,
                                            nb_ok, ob, ob_ok, params)).T)
     lo, hi = np.full(len(pairs), period / slack), np.full(len(pairs), period * slack)
-    for _round in range(_ROUNDS):
-        t = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, _GRID)[None, :]
-        cand = step_velocity(own[:, None, :], drive[:, None, :], t, v_max,
-                             damp[:, None, :, :])
-        if params.safety != "off":
-            flat = safe_velocity(cand.reshape(-1, 2), np.repeat(nb, _GRID, axis=0),
-                                 np.repeat(nb_ok, _GRID, axis=0), np.repeat(ob, _GRID, axis=0),
-                                 np.repeat(ob_ok, _GRID, axis=0), params)
-            cand = flat.reshape(cand.shape)
-        dev = np.hypot(*np.moveaxis(cand - vel[:, None, :], -1, 0))
-        best = np.argmin(dev, axis=1)
-        step = (hi - lo) / (_GRID - 1)
-        centre = lo + best * step
-        lo, hi = np.maximum(lo, centre - step), np.minimum(hi, centre + step)
-    free = dev[np.arange(len(pairs)), best]
+
+    def commands(t: NDArray[np.float64]) -> NDArray[np.float64]:
+        return step_velocity(own[:, None, :], drive[:, None, :], t, v_max, damp[:, None, :, :])
+
+    free = _refined_deviation(commands, lo, hi, vel, nb, nb_ok, ob, ob_ok, params)
     return np.minimum(free, exact)
 
 
@@ -311,9 +301,25 @@ def _speed_search(vel: NDArray[np.float64], goal: NDArray[np.float64],
     base = cruise_speed(gdist, params)
     lo = np.minimum(base, goal_speed_cap(gdist, replace(params, period=params.period * slack)))
     hi = np.minimum(base, goal_speed_cap(gdist, replace(params, period=params.period / slack)))
+
+    def commands(speed: NDArray[np.float64]) -> NDArray[np.float64]:
+        return clip_speed(u[:, None, :] * speed[..., None] + rep[:, None, :], params.v_max)
+
+    return _refined_deviation(commands, lo, hi, vel, nb, nb_ok, ob, ob_ok, params)
+
+
+def _refined_deviation(commands: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+                       lo: NDArray[np.float64], hi: NDArray[np.float64],
+                       vel: NDArray[np.float64], nb: NDArray[np.float64],
+                       nb_ok: NDArray[np.bool_], ob: NDArray[np.float64],
+                       ob_ok: NDArray[np.bool_], params: Params) -> NDArray[np.float64]:
+    """The least distance (units/s) from each recorded command ``vel`` (r, 2) to the law's
+    commands over a free parameter in ``[lo, hi]`` (r,): ``commands`` maps a grid (r, G) of
+    the parameter to commands (r, G, 2) before the safety step; a grid refined ``_ROUNDS``
+    times around its best point (rule 3)."""
     for _round in range(_ROUNDS):
-        s = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, _GRID)[None, :]
-        cand = clip_speed(u[:, None, :] * s[..., None] + rep[:, None, :], params.v_max)
+        grid = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, _GRID)[None, :]
+        cand = commands(grid)
         if params.safety != "off":
             flat = safe_velocity(cand.reshape(-1, 2), np.repeat(nb, _GRID, axis=0),
                                  np.repeat(nb_ok, _GRID, axis=0), np.repeat(ob, _GRID, axis=0),
@@ -323,9 +329,7 @@ def _speed_search(vel: NDArray[np.float64], goal: NDArray[np.float64],
         best = np.argmin(dev, axis=1)
         step = (hi - lo) / (_GRID - 1)
         centre = lo + best * step
-        lo_new = np.maximum(lo, centre - step)
-        hi = np.minimum(hi, centre + step)
-        lo = lo_new
+        lo, hi = np.maximum(lo, centre - step), np.minimum(hi, centre + step)
     out: NDArray[np.float64] = dev[np.arange(len(vel)), best]
     return out
 
