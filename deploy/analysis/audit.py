@@ -2,10 +2,9 @@
 
 Rules:
 1. Pairs. A ``command`` (topic ``tfa/<swarm>/cmd/<id>``) is paired with the latest recorded
-   ``sense_exchange`` of the same swarm, robot id and seq before it in log time. Commands
-   without one (the world did not answer, so the agent held still) are counted, not judged.
-   Any recording with those two channels can be audited (``tfa spawn --record`` or
-   ``tfa record``); a ``tfa sim`` recording has none.
+   ``sense_exchange`` of the same swarm, robot id and seq before it in log time; commands
+   without one (unanswered, so the agent held still) are counted, not judged. Any recording
+   with both channels (``tfa spawn --record``, ``tfa record``; not ``tfa sim``) can be audited.
 2. The law. Each pair's command is recomputed with the scenario's law (``control.law`` of the
    recording's ``scenario`` metadata, through ``agents.laws``: the very code the agent ran) on
    the reply's neighbours, obstacles, target and, for a law that uses them, the reply's
@@ -16,19 +15,17 @@ Rules:
    command), and, since an estimate is never exact, the check leaves the period free within
    ``[P/slack, P·slack]``: the command must equal ``clip(u·s + v_max·repulsion)`` for some speed
    ``s`` the law can give with such a period, where ``u`` (direction to p_g), the speed model
-   and the repulsion do not depend on the period. The deviation of a pair is the distance
-   (units/s) from the command to that set (found by a refined 1-D search on ``s``); the exact
-   law at the estimated period is also computed and can only lower it. With
-   ``control.safety`` on, every candidate then goes through the law's own safety step
-   (``agents.controller.safe_velocity``, which does not depend on the period) on the same
-   reply. ``control.arrival = "settle"`` decides whether to hold from a one-period look-ahead,
-   which depends on the period: the law is run at ``_SETTLE_PERIODS`` periods spread over the
-   same range, and the command may be the moving one (searched as above) if the law moves at
-   one of them, or the held one (goal 0: the obstacle term, then safety) if it holds at one.
-   A baseline law's command depends on the period as a whole (Olfati-Saber and Reynolds step
-   their velocity, ``agents.laws.integrator``), so for them the deviation is the least
-   distance from the command to the law's commands (through the same safety step) over
-   periods T in ``[P/slack, P·slack]``, found by the same refined 1-D search on T.
+   and the repulsion do not depend on the period. A pair's deviation is the distance (units/s)
+   from the command to that set (a refined 1-D search on ``s``), or to the exact law at the
+   estimated period if nearer. With ``control.safety`` on, every candidate goes through the
+   law's own period-free safety step (``agents.controller.safe_velocity``) on the same reply.
+   ``control.arrival = "settle"`` holds on a one-period look-ahead, so the law is run at
+   ``_SETTLE_PERIODS`` periods over the same range: the command may be the moving one (searched
+   as above) if the law moves at one, or the held one (goal 0: obstacle term, then safety) if
+   it holds at one. A baseline law's command depends on the period as a whole (Olfati-Saber and
+   Reynolds step their velocity, ``agents.laws.integrator``): its deviation is the least
+   distance to the law's commands (through the same safety step) over periods T in
+   ``[P/slack, P·slack]``, by the same refined 1-D search on T.
 4. Verdict. A robot deviates when any of its pairs deviates by more than ``tol`` units/s
    (default 1e-4: honest agents reproduce to ~1e-12, the search resolves ~1e-9). Pure apart
    from ``audit_recording``, which reads the file.
@@ -392,8 +389,7 @@ def audit_recording(path: str, tol: float = DEFAULT_TOL, slack: float = DEFAULT_
         RecordingError: for a missing or foreign file, a recording without scenario metadata,
             or one without any sense-exchange/command pair.
     """
-    scenario = read_scenario(path, why="the audit needs the control parameters the agents "
-                                       "ran with")
+    scenario = read_scenario(path, why="the audit needs the control parameters the agents ran")
     pairs, unpaired, times = collect_pairs(
         iter_messages(path, types=("sense_exchange", "command")))
     if not pairs:
