@@ -7,7 +7,9 @@ process its own identity (``deploy.security.credentials``: fresh passwords, or c
 Agent loss is normal (``deploy.launch.supervise``): ``--on-agent-exit continue`` (default) runs
 on without an agent that exits, ``restart`` starts it again with the same id after a bounded
 backoff, ``stop`` stops everything. The world's exit stops everything unless ``--snapshot FILE``
-lets spawn restart it from its snapshot. Each event is a line; the status line counts them.
+lets spawn restart it from its snapshot. A router that spawn started (``secure``, ``tls``, or
+``--router`` under ``local``) and that exits is started again, the same way, after the agents'
+backoff; its clients reconnect. Each event is a line; the status line counts them.
 Exit status: 0 when every process running at the end stopped with code 0 (agents that exited
 during the run under ``continue``/``restart`` do not count), 1 otherwise (and when a part's exit
 stopped the swarm), 2 when start-up failed.
@@ -58,6 +60,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="local (default: the world is the router), secure (a router "
                              "with passwords and access rules) or tls (the same with mutual "
                              "TLS); see deploy/README.md")
+    parser.add_argument("--router", action="store_true",
+                        help="local: start a standalone tfa router on --port and make the "
+                             "world its client, as secure and tls do, so that a router exit "
+                             "is survived: spawn starts it again and every client reconnects")
     parser.add_argument("--secrets", type=Path, default=None, metavar="DIR",
                         help="secure/tls: write the users file, passwords or certificates "
                              "in DIR (mode 0700) and keep them (default: a temporary folder, "
@@ -136,12 +142,13 @@ def run(args: argparse.Namespace) -> int:
                      swarm=args.swarm, record=args.record, live=args.live, log_dir=args.logs,
                      startup_timeout=args.startup_timeout, agent_nice=args.agent_nice,
                      profile=args.profile, secrets=args.secrets, certs=args.certs,
-                     overrides=tuple(args.overrides), snapshot=args.snapshot)
+                     overrides=tuple(args.overrides), snapshot=args.snapshot,
+                     router=args.router)
     launcher = Launcher(spec)  # checks the scenario and the profile; starts nothing
     signal.signal(signal.SIGTERM, _interrupt)
     tty = sys.stdout.isatty()
     duration = float(args.duration or launcher.scenario.scenario.duration)
-    where = (f"world on {spec.endpoint}" if spec.profile == "local" else
+    where = (f"world on {spec.endpoint}" if spec.profile == "local" and not spec.router else
              f"profile {spec.profile}, router on {spec.endpoint}, world")
     print(f"spawn: starting {launcher.scenario.name}: {where}, "
           f"{launcher.n} agents" + (f", recording to {args.record}" if args.record else ""),

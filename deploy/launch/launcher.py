@@ -1,5 +1,6 @@
 """Starts and stops the processes of one swarm: a world, an optional recorder, N agents, and
-under the ``secure`` and ``tls`` profiles the router they all connect to.
+under the ``secure`` and ``tls`` profiles (or ``local`` with ``SwarmSpec.router``) the router
+they all connect to.
 
 Rules:
 1. Each part is its own OS process in its own process group (``start_new_session``), started
@@ -16,7 +17,8 @@ Rules:
    sees the tokens vanish, then the router), a bounded wait, SIGKILL as the fallback; every exit
    code is kept.
 5. Under ``secure`` and ``tls`` (``deploy.security.credentials``) the world is a client of a
-   ``tfa router`` started first, and every part, the launcher's own session too, has its own
+   ``tfa router`` started first (so is it under ``local`` with ``SwarmSpec.router``, without
+   identities), and every part, the launcher's own session too, has its own
    identity: the world ``world``, the recorder ``recorder``, agent i ``robot-<i>``. The
    launcher's session uses ``recorder``, the least-privileged identity its liveliness and
    status subscribers pass (``deploy.security.acl``: it may subscribe, query ``world/info``,
@@ -25,7 +27,9 @@ Rules:
 6. Knows nothing of the control law; it only starts, watches and stops processes. What a part's
    exit during the run means is ``deploy.launch.supervise``'s: it ``retire``s exited agents
    (their exit is not the swarm's failure), and starts agents (``spawn_agent``) or the world
-   (``restart_world``, from ``SwarmSpec.snapshot``) again.
+   (``restart_world``, from ``SwarmSpec.snapshot``) or the router (``restart_router``: the same
+   command line, so the same endpoint and credentials) again. It counts the liveliness tokens
+   that arrive (``token_arrivals``), so supervision can tell when the clients are back.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -90,6 +95,7 @@ class Launcher:
         self._where: list[str] = []
         self.alive: set[int] = set()
         self.world_alive = False
+        self._arrivals: Counter[int | str] = Counter()  # robot id or "world" -> token PUTs
         self._cond = threading.Condition()
         self._held: list[Any] = []
         self._own_logs = spec.log_dir is None
@@ -158,11 +164,9 @@ class Launcher:
         deadline = self._deadline()
         ep, creds, users = spec.endpoint, self.creds, self.creds.users
         where = ["--listen", ep]
-        if creds.needed:
+        if creds.needed or spec.router:
             creds.create()
-            router = self._spawn("router", ["router", *creds.router_args(), "--swarm",
-                                            spec.swarm, "--n", str(self.n), "--listen", ep])
-            router.wait_line("READY router", deadline)
+            self._spawn("router", self._router_args()).wait_line("READY router", deadline)
             where = ["--mode", "client", "--connect", ep, *creds.client_args(users.world)]
         self._where = where
         self._spawn_world(spec.scenario).wait_line("READY world", deadline)
@@ -215,6 +219,30 @@ class Launcher:
             raise LaunchError(f"cannot restart the world: no snapshot file {snap}")
         self._spawn_world(str(snap)).wait_line("READY world", time.monotonic() + timeout)
 
+    def _router_args(self) -> list[str]:
+        return ["router", *self.creds.router_args(), "--swarm", self.spec.swarm, "--n",
+                str(self.n), "--listen", self.spec.endpoint]
+
+    def restart_router(self, timeout: float = 60.0) -> None:
+        """Starts the router again, as it was first started, and waits for its ``READY``.
+
+        Raises:
+            LaunchError: when it is not ready in time; it is then stopped and retired.
+        """
+        part = self._spawn("router", self._router_args())
+        try:
+            part.wait_line("READY router", time.monotonic() + timeout)
+        except LaunchError:
+            _killpg(part.popen.pid, signal.SIGKILL)
+            self.retire(part)
+            raise
+
+    def token_arrivals(self) -> tuple[dict[int | str, int], set[int | str]]:
+        """How many times each agent's token (by id) and the world's (``"world"``) arrived,
+        and which of them are present now."""
+        with self._cond:
+            return dict(self._arrivals), {*self.alive, *(["world"] if self.world_alive else [])}
+
     def retire(self, part: Part) -> int:
         """Takes a part that exited out of ``parts`` (its exit is not the swarm's failure);
         returns its exit code."""
@@ -249,6 +277,7 @@ class Launcher:
         with self._cond:
             if sample.kind == zenoh.SampleKind.PUT:
                 self.alive.add(rid)
+                self._arrivals[rid] += 1
             else:
                 self.alive.discard(rid)
             self._cond.notify_all()
@@ -256,6 +285,7 @@ class Launcher:
     def _on_world(self, sample: zenoh.Sample) -> None:
         with self._cond:
             self.world_alive = sample.kind == zenoh.SampleKind.PUT
+            self._arrivals["world"] += self.world_alive
             self._cond.notify_all()
 
     def _check_exits(self) -> None:

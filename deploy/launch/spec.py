@@ -42,6 +42,9 @@ class SwarmSpec:
             and ``seed``; the world gets them too, and the agents read the result from it.
         snapshot: A file the world snapshots its bodies and time to every second; a world
             that exits is then started again from it (``deploy.launch.supervise``).
+        router: ``local`` only: start a standalone ``tfa router`` on ``port`` (no identities)
+            and make the world its client, as ``secure`` and ``tls`` always do; a router that
+            exits is then started again (``deploy.launch.supervise``).
     """
 
     scenario: str = "flock20"
@@ -64,6 +67,7 @@ class SwarmSpec:
     certs: Path | None = None
     overrides: tuple[str, ...] = ()
     snapshot: Path | None = None
+    router: bool = False
 
     @property
     def endpoint(self) -> str:

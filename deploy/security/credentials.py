@@ -173,7 +173,10 @@ class Credentials:
         return folder
 
     def router_args(self) -> list[str]:
-        """The credential flags of ``tfa router`` (its own identity and the dictionary)."""
+        """The credential flags of ``tfa router`` (its own identity and the dictionary; none
+        under ``local``)."""
+        if self.profile == "local":
+            return []
         if self.profile == "secure":
             return ["--profile", "secure", "--users", str(self.handed(ROUTER) / USERS_FILE)]
         return ["--profile", "tls", "--certs", str(self.handed(ROUTER))]
