@@ -1,22 +1,28 @@
 """A chaos soak over ``tfa spawn``: seeded faults, then invariants checked on the recording.
 
-``python -m tests.chaos --minutes M [--seed S] [--n N]`` runs a recorded ``tfa spawn fig5``
-with ``--on-agent-exit restart --snapshot`` for M minutes and injects, at seeded random times,
-one fault per slot of ``GAP`` seconds after a warm-up:
+``python -m tests.chaos --minutes M [--seed S] [--n N]`` runs a recorded ``tfa spawn fig5
+--profile secure`` (a ``tfa router`` with passwords and access rules, every other part its
+client) with ``--on-agent-exit restart --snapshot`` for M minutes and injects, at seeded random
+times, one fault per slot of ``GAP`` seconds after a warm-up:
 
 * ``agent-kill``: SIGKILL a random agent (spawn restarts it, same id);
 * ``agent-stop``: SIGSTOP a random agent for ``STOP_S`` s, past the world's watchdog, then
   SIGCONT;
 * ``world-kill``: SIGKILL the world (spawn restarts it from its snapshot, agents resume);
-* ``drop``: under root with iptables, drop 5% of the swarm port's loopback packets for
-  ``DROP_S`` s (else skipped, and the reason printed);
-* the router is not exercised: spawn's ``local`` profile has none (the world is the router).
+* ``router-kill``: SIGKILL the router (spawn restarts it on the same endpoint with the same
+  credentials; the world, the recorder, the agents and spawn's own session reconnect);
+* ``drop``: under root with iptables, drop 5% of the swarm port's loopback packets (the
+  clients' traffic to the router) for ``DROP_S`` s (else skipped, and the reason printed).
 
-Invariants, checked and printed: spawn exits 0 and the world never stops but for our world
-kills; after each fault the swarm re-forms (edges within ±5% of d_u, ``frame_metrics``, at least
-``FORM`` of them, all robots alive) within ``REFORM_S`` s of the fault's end; the recording
-(recovered with ``tfa recover`` if it was not finished) has no gap between world states longer
-than 1 s but the world's own downtime after a world kill; no process of the swarm is left.
+Invariants, checked and printed: spawn exits 0 and the world and the router never stop but
+for our kills; after each router restart spawn sees the world's and every agent's liveliness
+token arrive again; after each fault the swarm re-forms (edges within ±5% of d_u,
+``frame_metrics``, at least ``FORM`` of them, all robots alive) within ``REFORM_S`` s of the
+fault's end (a router kill's end: the new router's ``READY``); the recording (recovered with
+``tfa recover`` if it was not finished) has no gap between world states longer than 1 s but
+the world's own downtime after a world kill and the router's after a router kill (the recorder
+is the router's client: while it is gone nothing reaches the recorder, though the world ticks
+on); no process of the swarm is left.
 ``tests/test_chaos.py`` runs a short version (each fault once) in the default test run.
 """
 
@@ -27,6 +33,7 @@ import contextlib
 import itertools
 import os
 import random
+import re
 import shutil
 import signal
 import subprocess
@@ -50,7 +57,8 @@ STOP_S = 1.5      # s an agent is frozen (the watchdog is 0.5 s)
 DROP_S = 4.0      # s of 5% packet loss
 REFORM_S = 8.0    # s within which the survivors must re-form after a fault's end
 FORM = 0.8        # fraction of edges within ±5% of d_u that counts as formed
-KINDS = ("agent-kill", "agent-stop", "world-kill", "drop")
+KINDS = ("agent-kill", "agent-stop", "world-kill", "router-kill", "drop")
+KILLS = ("world-kill", "router-kill")  # faults whose downtime is a gap in the recording
 
 
 @dataclass
@@ -147,6 +155,19 @@ def inject(kind: str, spawn: Proc, marker: str, port: int, n: int, rng: random.R
         mark = spawn.mark()
         os.kill(_pid(marker, "deploy.child world "), signal.SIGKILL)
         spawn.wait_for(r"^spawn: world restarted from ", 60, since=mark)
+    elif kind == "router-kill":
+        fault = Fault(kind, "router", time.time())
+        mark = spawn.mark()
+        os.kill(_pid(marker, "deploy.child router "), signal.SIGKILL)
+        spawn.wait_for(r"^spawn: router restarted on ", 60, since=mark)
+        fault.end = time.time()
+        try:
+            back = spawn.wait_for(r"^spawn: router: the world and \d+ agents are back, "
+                                  r"([\d.]+) s", REFORM_S, since=mark)
+            fault.note = f"clients back {back.group(1)} s after the restart"
+        except AssertionError:
+            fault.note = f"clients not back within {REFORM_S:g} s"
+        return fault
     else:
         fault = Fault(kind, f"port {port}", time.time())
         subprocess.run(_drop_rule("-I", port), check=True)
@@ -173,20 +194,31 @@ def readable(out: Path) -> Path:
 def check(result: Result, out: Path, code: int, spawn: Proc, marker: str, n: int) -> None:
     """Adds the invariants' verdicts to ``result``."""
     checks = result.checks
-    kills = [f for f in result.faults if f.kind == "world-kill"]
-    exits = spawn.output.count("spawn: world exited")
-    checks.append(("spawn exits 0, the world stops only when we kill it",
-                   code == 0 and exits == len(kills) and "stopping everything" not in
-                   spawn.output, f"exit {code}; world exits {exits}, world kills {len(kills)}"))
+    kills = {kind: [f for f in result.faults if f.kind == kind] for kind in KILLS}
+    exits = {kind: spawn.output.count(f"spawn: {kind.split('-')[0]} exited") for kind in KILLS}
+    checks.append(("spawn exits 0, the world and the router stop only when we kill them",
+                   code == 0 and all(exits[k] == len(kills[k]) for k in KILLS)
+                   and "stopping everything" not in spawn.output,
+                   f"exit {code}; " + ", ".join(f"{k.split('-')[0]} exits {exits[k]}, kills "
+                                                f"{len(kills[k])}" for k in KILLS)))
+    backs = re.findall(r"^spawn: router: the world and (\d+) agents are back, ([\d.]+) s",
+                       spawn.output, re.MULTILINE)
+    checks.append(("after each router restart the world and every agent are back",
+                   len(backs) == len(kills["router-kill"]) and all(int(k) == n for k, _ in backs),
+                   f"{len(backs)} of {len(kills['router-kill'])} restarts: tokens back after "
+                   + (", ".join(f"{t} s" for _, t in backs) or "-")))
     path = readable(out)
     states = [(m.log_time / 1e9, WorldState.decode(m.data))
               for m in iter_messages(path, ["world_state"])]
     gaps = [(a, b) for (a, _), (b, _) in itertools.pairwise(states) if b - a > 1.0]
-    own = [(a, b) for a, b in gaps if any(k.start - 1.0 <= a <= k.end for k in kills)]
-    others = [g for g in gaps if g not in own]
-    checks.append(("no gap > 1 s in the recording but the world's own downtime", not others,
-                   f"{len(states)} states in {path.name}; world downtime "
-                   + (", ".join(f"{b - a:.2f} s" for a, b in own) or "none")
+    own = {kind: [(a, b) for a, b in gaps if any(k.start - 1.0 <= a <= k.end
+                                                 for k in kills[kind])] for kind in KILLS}
+    others = [g for g in gaps if not any(g in own[kind] for kind in KILLS)]
+    checks.append(("no gap > 1 s in the recording but the world's or the router's own downtime",
+                   not others, f"{len(states)} states in {path.name}; "
+                   + "; ".join(f"{kind.split('-')[0]} downtime "
+                               + (", ".join(f"{b - a:.2f} s" for a, b in own[kind]) or "none")
+                               for kind in KILLS)
                    + (f"; other gaps {[(round(a, 2), round(b - a, 2)) for a, b in others]}"
                       if others else "")))
     scen = load("fig5")
@@ -218,6 +250,7 @@ def run(seconds: float, seed: int = 1, n: int = 5, every_kind: bool = False,
     rng = random.Random(seed + 1)
     plan = schedule(seconds, seed, not why_not, every_kind)
     args = ["spawn", "fig5", "--n", str(n), "--seed", str(seed), "--port", str(port),
+            "--profile", "secure",
             "--duration", str(seconds + 60), "--on-agent-exit", "restart",
             "--snapshot", str(snap), "--record", str(out)]
     with Proc(args) as spawn:
@@ -231,13 +264,12 @@ def run(seconds: float, seed: int = 1, n: int = 5, every_kind: bool = False,
                 time.sleep(wait)  # the seeded schedule, not a readiness wait
             result.faults.append(inject(kind, spawn, marker, port, n, rng, world_kills))
             world_kills += kind == "world-kill"
-        time.sleep(max(0.0, began + seconds - time.monotonic()))  # the last re-form window
+        # the last re-form window: to the soak's end, and at least REFORM_S after a late fault
+        time.sleep(max(REFORM_S, began + seconds - time.monotonic()))
         code = spawn.stop(timeout=60)
     if why_not:
         result.faults.append(Fault("drop", "-", time.time(), time.time(),
                                    f"skipped: {why_not}"))
-    result.faults.append(Fault("router", "-", time.time(), time.time(),
-                               "skipped: the local profile has no router"))
     real = [f for f in result.faults if not f.note.startswith("skipped")]
     result.faults, skipped = real, [f for f in result.faults if f not in real]
     check(result, out, code, spawn, marker, n)

@@ -16,5 +16,5 @@ def test_a_short_chaos_soak_keeps_every_invariant(tmp_path: Path) -> None:
     print(result.report())
     assert result.ok, result.report()
     done = {f.kind for f in result.faults if not f.note.startswith("skipped")}
-    assert {"agent-kill", "agent-stop", "world-kill"} <= done, result.report()
-    assert len(result.checks) == 4
+    assert {"agent-kill", "agent-stop", "world-kill", "router-kill"} <= done, result.report()
+    assert len(result.checks) == 5
