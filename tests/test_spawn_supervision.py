@@ -1,4 +1,6 @@
-"""``tfa spawn`` outlives its robots: agents that die are normal, a world with a snapshot returns.
+"""``tfa spawn`` outlives its robots: agents that die are normal, a world with a snapshot returns,
+and so does a router spawn started (here ``--router`` under ``local``; ``secure`` in
+``tests/test_chaos.py``).
 
 Real ``tfa spawn`` processes on free loopback ports; faults are SIGKILLs of the real children
 (found in /proc by the test's unique endpoint); readiness is spawn's own lines.
@@ -172,3 +174,30 @@ def test_with_a_snapshot_a_killed_world_is_restarted_and_the_agents_resume(
     # the restarted world goes on from its snapshot (a second back at most), never from 0
     per_second = round(1 / load("fig5").scenario.dt)
     assert len(drops) <= 1 and all(a - b <= per_second + 1 and b > 0 for a, b in drops), drops
+
+
+def test_with_router_a_killed_router_is_restarted_and_every_client_is_back(
+        tmp_path: Path) -> None:
+    port, out = free_port(), tmp_path / "router.mcap"
+    marker = f"127.0.0.1:{port}"
+    with spawn(port, 2, "--duration", "40", "--router", "--record", str(out)) as proc:
+        proc.wait_for(rf"router on tcp/127.0.0.1:{port}, world", timeout=60)
+        proc.wait_for(r"alive=2/2", timeout=60)
+        first = pid_of(marker, "deploy.child router ")
+        os.kill(first, signal.SIGKILL)
+        proc.wait_for(r"spawn: router exited \(code -9\); restarting it on the same endpoint "
+                      r"with the same credentials in 0\.5 s")
+        proc.wait_for(rf"spawn: router restarted on tcp/127\.0\.0\.1:{port} ", timeout=60)
+        proc.wait_for(r"spawn: router: the world and 2 agents are back", timeout=30)
+        mark = proc.mark()
+        proc.wait_for(r"alive=2/2 .* router_restarts=1$", since=mark)
+        assert pid_of(marker, "deploy.child router ") != first
+        proc.signal(signal.SIGINT)
+        assert proc.wait(60) == 0, proc.output
+    assert "stopped 5 processes; all exited with code 0" in proc.output  # router too
+    assert "during the run 1 processes exited (router code -9)" in proc.output
+    assert leftovers(marker) == []
+    kinds = [e.kind for e in (LivelinessEvent.decode(m.data)
+                              for m in iter_messages(out, ["liveliness"]))
+             if e.key.endswith("/alive/0")]
+    assert kinds[:3] == ["put", "delete", "put"], kinds  # the recorder reconnected too

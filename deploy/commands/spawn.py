@@ -11,7 +11,8 @@ lets spawn restart it from its snapshot. A router that spawn started (``secure``
 ``--router`` under ``local``) and that exits is started again, the same way, after the agents'
 backoff; its clients reconnect. Each event is a line; the status line counts them.
 Exit status: 0 when every process running at the end stopped with code 0 (agents that exited
-during the run under ``continue``/``restart`` do not count), 1 otherwise (and when a part's exit
+during the run under ``continue``/``restart``, and a world or router that exited and was
+started again, do not count), 1 otherwise (and when a part's exit
 stopped the swarm), 2 when start-up failed.
 """
 
@@ -40,7 +41,8 @@ EXAMPLE = ("  tfa spawn                                  # flock20: 20 robots, o
            "  tfa spawn fig5 --n 5 --live 8765             # watch in Foxglove\n"
            "  tfa spawn fig5 --n 10 --set control.v_max=0.5 --set swarm.d_u=4\n"
            "  tfa spawn fig5 --n 3 --profile secure       # router, ACL, a password each\n"
-           "  tfa spawn fig5 --n 3 --profile tls          # router, ACL, mutual TLS")
+           "  tfa spawn fig5 --n 3 --profile tls          # router, ACL, mutual TLS\n"
+           "  tfa spawn fig5 --n 3 --router               # local, with a router spawn restarts")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -13,7 +13,9 @@ Rules:
    delay. Its clients (world, recorder, agents, the launcher's own session) reconnect and
    re-declare their tokens, subscribers and queryables by themselves (Zenoh's connect retry,
    ``deploy/zenoh/*.json5``); ``watch`` notes when the world's and every running agent's token
-   has arrived again since the exit, the proof that they did.
+   has arrived again since the exit, the proof that they did. A world that exits while the
+   router is down is restarted (rule 2) once the router is back: a client cannot open a
+   session without one.
 4. ``Backoff`` and ``Supervisor`` are pure: time comes in as arguments, they decide and count.
    ``watch`` is the loop that applies their decisions to a ``Launcher`` and reports each event
    through ``note`` (it prints nothing itself).
@@ -202,6 +204,7 @@ def watch(launcher: Launcher, until: float, tick: Callable[[], None], supervisor
     for i in range(launcher.n):
         supervisor.agent_started(i, time.monotonic())
     base: dict[int | str, int] = {}  # the token arrivals when the router last exited
+    world_due = False  # the world exited; it restarts once a router is there to connect to
     while (now := time.monotonic()) < until:
         time.sleep(min(period, max(0.0, until - now)))
         now = time.monotonic()
@@ -212,9 +215,7 @@ def watch(launcher: Launcher, until: float, tick: Callable[[], None], supervisor
             elif part.name == "world" and launcher.spec.snapshot is not None:
                 code = launcher.retire(part)
                 note(f"world exited (code {code}); restarting it from {launcher.spec.snapshot}")
-                launcher.restart_world()
-                supervisor.world_restarts += 1
-                note(f"world restarted from {launcher.spec.snapshot}; agents resume")
+                world_due = True
             elif part.name == ROUTER:  # no token can arrive again before the restart
                 base = launcher.token_arrivals()[0]
                 note(supervisor.router_exited(launcher.retire(part), now))
@@ -222,6 +223,11 @@ def watch(launcher: Launcher, until: float, tick: Callable[[], None], supervisor
                 return [part.name]
         if supervisor.router_due(now):
             _restart_router(launcher, supervisor, note)
+        if world_due and not supervisor.router_down:
+            launcher.restart_world()
+            supervisor.world_restarts += 1
+            world_due = False
+            note(f"world restarted from {launcher.spec.snapshot}; agents resume")
         for robot_id in supervisor.due(now):
             launcher.spawn_agent(robot_id, restart=True)
             supervisor.agent_started(robot_id, now)
