@@ -17,7 +17,7 @@ Rules:
    sees the tokens vanish, then the router), a bounded wait, SIGKILL as the fallback; every exit
    code is kept.
 5. Under ``secure`` and ``tls`` (``deploy.security.credentials``) the world is a client of a
-   ``tfa router`` started first (so is it under ``local`` with ``SwarmSpec.router``, without
+   ``tfa router`` started first (also under ``local`` with ``SwarmSpec.router``, there without
    identities), and every part, the launcher's own session too, has its own
    identity: the world ``world``, the recorder ``recorder``, agent i ``robot-<i>``. The
    launcher's session uses ``recorder``, the least-privileged identity its liveliness and
