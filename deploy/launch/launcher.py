@@ -2,9 +2,12 @@
 under the ``secure`` and ``tls`` profiles the router they all connect to.
 
 Rules:
-1. Each part is its own OS process in its own process group (``start_new_session``), started
-   as ``python -m deploy.child <command> ...`` (``tfa <command>`` that gets SIGTERM if the
-   launcher dies, even by SIGKILL) with the launcher's interpreter.
+1. Each part is its own OS process in its own process group and session, running
+   ``python -m deploy.child <command> ...`` (``tfa <command>`` that gets SIGTERM if the
+   launcher dies, even by SIGKILL) with the launcher's interpreter. The router, the world and
+   the recorder are started as such (``start_new_session``); agents are forked, with that same
+   command line, from one interpreter that has imported them once (``deploy.launch.forked``),
+   so that N agents do not import numpy and zenoh N times.
 2. Readiness comes from signals, never sleeps: the router's ``READY router`` line (secure,
    tls), the world's ``READY world`` line, then the launcher's own Zenoh client sees the world's
    liveliness token, the recorder's ``READY record`` line, and one ``Keys.alive(id)`` token per
@@ -46,6 +49,7 @@ from typing import Any
 import zenoh
 
 from deploy.launch import PARENT_ENV, capacity
+from deploy.launch.forked import AgentForker
 from deploy.launch.part import Part, port_free
 from deploy.launch.spec import SwarmSpec
 from deploy.security.credentials import Credentials
@@ -95,6 +99,7 @@ class Launcher:
         self._own_logs = spec.log_dir is None
         self.log_dir = Path(spec.log_dir) if spec.log_dir is not None else Path()
         self.exit_codes: dict[str, int] = {}
+        self._forker = AgentForker()
 
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> Launcher:
@@ -156,6 +161,7 @@ class Launcher:
         if self._own_logs:
             self.log_dir = Path(tempfile.mkdtemp(prefix="tfa-spawn-"))
         deadline = self._deadline()
+        self._forker.warm()  # its imports overlap the router's and the world's start-up
         ep, creds, users = spec.endpoint, self.creds, self.creds.users
         where = ["--listen", ep]
         if creds.needed:
@@ -201,8 +207,12 @@ class Launcher:
                 *self.creds.client_args(self.creds.users.robot(robot_id)), *spec.agent_args]
         if spec.timing_dir is not None:
             args += ["--timing", str(Path(spec.timing_dir) / f"agent-{robot_id}.json")]
-        return self._spawn(f"agent {robot_id}", args, log=self.log_dir / f"agent-{robot_id}.log",
-                           nice=spec.agent_nice, append=restart)
+        log = self.log_dir / f"agent-{robot_id}.log"
+        env = {"PYTHONUNBUFFERED": "1", **dict(spec.env)}
+        child = self._forker.start(args, log, append=restart, env=env, nice=spec.agent_nice)
+        part = Part(f"agent {robot_id}", child, log=log)
+        self.parts.append(part)
+        return part
 
     def restart_world(self, timeout: float = 60.0) -> None:
         """Starts the world again from ``spec.snapshot`` and waits for its ``READY`` line.
@@ -344,5 +354,10 @@ class Launcher:
 
 
 def _killpg(pgid: int, sig: int) -> None:
+    """Signals process group ``pgid``, or process ``pgid`` when it has no group yet (a forked
+    agent between its fork and its ``os.setsid``)."""
     with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(pgid, sig)
+        try:
+            os.killpg(pgid, sig)
+        except ProcessLookupError:
+            os.kill(pgid, sig)

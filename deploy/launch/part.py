@@ -1,8 +1,9 @@
 """One launched process of a swarm and the checks around it (``deploy.launch.launcher`` runs them).
 
 Rules:
-1. A ``Part`` holds a process started in its own process group, its exit code, and its last
-   lines of output: read from its pipe by a thread (``start_reader``), or from its log file.
+1. A ``Part`` holds a process started in its own process group (a ``subprocess.Popen``, or an
+   agent forked by ``deploy.launch.forked``: any ``Child``), its exit code, and its last lines
+   of output: read from its pipe by a thread (``start_reader``), or from its log file.
 2. Readiness is a ``READY`` line it prints (``wait_line``), awaited until a deadline; an early
    exit or the deadline is a ``LaunchError`` quoting its last output.
 3. Knows nothing of which command the process runs.
@@ -11,17 +12,29 @@ Rules:
 from __future__ import annotations
 
 import socket
-import subprocess
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import IO, Protocol
 
 from protocol.errors import LaunchError
 
 #: Lines of output kept per process for error messages.
 TAIL = 40
+
+
+class Child(Protocol):
+    """What a part's process offers: the part of ``subprocess.Popen`` the launcher uses."""
+
+    pid: int
+    returncode: int | None
+    stdout: IO[str] | None
+
+    def poll(self) -> int | None: ...
+
+    def wait(self, timeout: float | None = None) -> int: ...
 
 
 @dataclass
@@ -30,14 +43,14 @@ class Part:
 
     Attributes:
         name: ``router``, ``world``, ``recorder`` or ``agent <id>``.
-        popen: The process.
+        popen: The process (``subprocess.Popen``, or a forked agent).
         log: The file its output goes to (agents), or None when read through a pipe.
         tail: Its last lines (pipe-read parts).
         exit_code: Set once it has exited; -9 when it had to be killed.
     """
 
     name: str
-    popen: subprocess.Popen[str]
+    popen: Child
     log: Path | None = None
     tail: deque[str] = field(default_factory=lambda: deque(maxlen=TAIL))
     exit_code: int | None = None
