@@ -124,6 +124,32 @@ def sense_replies(session: zenoh.Session, keys: Keys, rid: int, seq: int = 1) ->
                                                          timeout=3.0) if r.ok is not None]
 
 
+def _status(entry: Path) -> tuple[str, int, str] | None:
+    """(state, parent pid, command line with spaces) of a /proc entry; None once it is gone."""
+    try:
+        cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return fields[0], int(fields[1]), cmdline
+
+
+def alive(pid: int) -> bool:
+    """True while process ``pid`` exists and is not a zombie."""
+    status = _status(Path(f"/proc/{pid}"))
+    return status is not None and status[0] != "Z"
+
+
+def children(pid: int) -> list[tuple[int, str]]:
+    """(pid, command line) of the live children of process ``pid``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        status = _status(entry) if entry.name.isdigit() else None
+        if status is not None and status[1] == pid and status[0] != "Z":
+            found.append((int(entry.name), status[2]))
+    return found
+
+
 def leftovers(marker: str) -> list[str]:
     """Command lines of live processes (not zombies) that contain ``marker``."""
     found = []

@@ -6,6 +6,7 @@ start-up failures must leave nothing running (checked in /proc by the test's uni
 
 from __future__ import annotations
 
+import os
 import re
 import signal
 import socket
@@ -22,7 +23,7 @@ from deploy.recording.mcap_io import iter_messages, read_metadata
 from protocol import WorldState
 from protocol.errors import ConfigError, LaunchError
 from tests.procs import Proc, free_port
-from tests.swarm_helpers import leftovers
+from tests.swarm_helpers import alive, children, leftovers
 from world.metrics import frame_metrics
 from world.scenario import parse
 
@@ -102,12 +103,14 @@ def test_a_sigkilled_spawn_leaves_no_orphans(tmp_path: Path) -> None:
         spawn.wait_for(r"READY spawn n=3", timeout=60)
         spawn.wait_for(r"alive=3/3")
         assert len(leftovers(marker)) == 5  # world, recorder, 3 agents
-        spawn.signal(signal.SIGKILL)
+        server = [pid for pid, cmd in children(spawn.popen.pid) if "forkserver" in cmd]
+        assert len(server) == 1  # the agents' forkserver
+        os.kill(spawn.popen.pid, signal.SIGKILL)  # the launcher alone: its forkserver lives on
         assert spawn.wait(10) == -signal.SIGKILL
     deadline = time.monotonic() + 20  # each part stops as on SIGTERM: a bounded, clean exit
-    while leftovers(marker) and time.monotonic() < deadline:
+    while (leftovers(marker) or alive(server[0])) and time.monotonic() < deadline:
         time.sleep(0.1)  # polling /proc for absence; there is no signal to wait on
-    assert leftovers(marker) == []
+    assert leftovers(marker) == [] and not alive(server[0])  # nor is the forkserver left
     kinds = {m.tfa_type for m in iter_messages(out)}  # the recorder finalised on SIGTERM
     assert {"world_state", "command", "liveliness"} <= kinds
     assert read_metadata(out)["scenario"]["name"] == "fig5"
