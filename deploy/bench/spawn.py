@@ -15,6 +15,8 @@ Rules:
    * world queries/s: the world's own ``served`` counter (``Keys.stats``) over the window;
    * RSS, PSS and USS per agent: ``/proc/<pid>/status`` and ``smaps_rollup`` mid-window
      (RSS counts shared library pages in every process; PSS shares them out; USS is private);
+   * start-up: from the launch until every agent's liveliness token, s (printed per N as soon
+     as that swarm is measured, and in the table);
    * CPU: utime + stime from ``/proc/<pid>/stat`` over the window, world and all agents;
    * bare loop: the platform's timer jitter in the same window, from a separate process running
      only a 10 Hz loop of timed waits (``BASELINE``): what no agent can beat on this machine.
@@ -244,6 +246,9 @@ def run(args: argparse.Namespace) -> int:
                 print(f"bench spawn: N={n}: launching, warm-up {args.warmup:g} s, "
                       f"window {args.duration:g} s", flush=True)
             results.append(bench_one(n, args, Path(tmp)))
+            if not args.json:
+                print(f"bench spawn: N={n}: start-up {results[-1]['startup_s']:.2f} s "
+                      f"(launch until all {n} agents' liveliness tokens)", flush=True)
     if args.json:
         print(json.dumps(results, indent=2))
     else:

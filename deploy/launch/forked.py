@@ -13,7 +13,9 @@ Rules:
    to its log file, the launcher's extra environment, its command line as ``/proc/<pid>/cmdline``
    and ``ps`` show it (the same argv), then ``deploy.child`` run as ``__main__`` (``runpy``).
    Its credentials are read by the agent's own code, from the files its argv names, after the
-   fork: no child ever holds another robot's key or password.
+   fork: no child ever holds another robot's key or password. It first freezes the objects it
+   inherited (``gc.freeze``): the collector would otherwise walk them all and so copy every
+   page of the shared heap into each child (about 20 ms of CPU each time).
 3. It dies with its launcher, even one killed by SIGKILL: a thread waits on the launcher's
    sentinel (``multiprocessing.parent_process()``: a pipe only the launcher holds open) and
    sends the child SIGTERM, on which ``tfa agent`` exits cleanly. ``deploy.child``'s
@@ -32,6 +34,7 @@ Rules:
 from __future__ import annotations
 
 import ctypes
+import gc
 import io
 import multiprocessing
 import multiprocessing.connection
@@ -135,6 +138,7 @@ class AgentForker:
 
 def run_child(argv: list[str], log: str, append: bool, env: dict[str, str], nice: int) -> None:
     """The body of a forked child (rule 2); raises ``SystemExit`` with the command's status."""
+    gc.freeze()  # what came from the forkserver is never collected here, so never copied for it
     os.setsid()
     _die_with_launcher()
     if nice:
