@@ -50,6 +50,7 @@ from multiprocessing.process import BaseProcess
 from pathlib import Path
 
 from deploy.launch import PARENT_ENV
+from protocol.errors import LaunchError
 
 #: What the forkserver imports once, before any fork: everything ``tfa agent`` imports up to its
 #: first session, so a child starts with them in memory (shared, copy-on-write). ``__main__``
@@ -127,12 +128,19 @@ class AgentForker:
 
         Returns:
             The running child.
+
+        Raises:
+            LaunchError: when the forkserver could not be reached or could not fork.
         """
         argv = [sys.executable, "-m", CHILD_MODULE, *args]
         process = self._context.Process(
             target=run_child, args=(argv, str(log), append, dict(env or {}), nice),
             name=" ".join(args[:3]), daemon=True)
-        process.start()
+        try:
+            process.start()
+        except (OSError, EOFError) as exc:  # no forkserver, or it could not fork (EAGAIN)
+            raise LaunchError(f"cannot start {' '.join(args[:3])}: the forkserver did not "
+                              f"fork it ({type(exc).__name__}: {exc})") from None
         return ForkedProcess(process, argv)
 
 
@@ -140,9 +148,9 @@ def run_child(argv: list[str], log: str, append: bool, env: dict[str, str], nice
     """The body of a forked child (rule 2); raises ``SystemExit`` with the command's status."""
     gc.freeze()  # what came from the forkserver is never collected here, so never copied for it
     os.setsid()
-    _die_with_launcher()
-    if nice:
+    if nice:  # before any thread of ours: Linux keeps a niceness per thread, inherited
         os.nice(nice)
+    _die_with_launcher()
     _redirect_output(log, append)
     os.environ.update(env)
     os.environ[PARENT_ENV] = str(IMPORTED_BY if os.getpid() != IMPORTED_BY else os.getppid())

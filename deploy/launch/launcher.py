@@ -128,23 +128,14 @@ class Launcher:
         return {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid()),
                 **dict(self.spec.env)}
 
-    def _spawn(self, name: str, args: list[str], log: Path | None = None,
-               nice: int = 0, append: bool = False) -> Part:
+    def _spawn(self, name: str, args: list[str]) -> Part:
+        """Starts a part that is not an agent (``spawn_agent`` forks those), read by a pipe."""
         cmd = [sys.executable, "-m", "deploy.child", *args]  # deploy.cli that dies with us
-        if nice:  # nice(1) execs the interpreter: same pid, every later thread inherits it
-            cmd = ["nice", "-n", str(nice), *cmd]
-        if log is None:
-            popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, text=True, bufsize=1,
-                                     start_new_session=True, env=self._env())
-            part = Part(name, popen)
-            part.start_reader()
-        else:
-            with open(log, "a" if append else "w", encoding="utf-8") as out:
-                popen = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
-                                         stdin=subprocess.DEVNULL, text=True,
-                                         start_new_session=True, env=self._env())
-            part = Part(name, popen, log=log)
+        popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 stdin=subprocess.DEVNULL, text=True, bufsize=1,
+                                 start_new_session=True, env=self._env())
+        part = Part(name, popen)
+        part.start_reader()
         self.parts.append(part)
         return part
 

@@ -30,7 +30,9 @@ class SwarmSpec:
         wave: Agents are started in waves of this many, each wave's tokens awaited before the
             next, so that hundreds of interpreters starting at once do not starve the sessions
             already up (their leases expire under such a load spike).
-        env: Extra environment of every process.
+        env: Extra environment of every process. Agents, forked from an interpreter that
+            has already imported their modules, get it after the fork: a variable read at
+            import time reaches them only from the launcher's own environment.
         agent_nice: Niceness added to every agent (0: none). With more agents than the cores
             can run, a positive value keeps the world (which serves them all) responsive.
         profile: ``local`` (the world is the router), ``secure`` or ``tls`` (a ``tfa router``
