@@ -10,7 +10,9 @@ Rules:
    status line shows it.
 3. The figures are measured (``tfa agent`` on this 2-core machine: PSS 30 MiB, RSS 50 MiB,
    8 threads), with room kept for the world, the recorder and the launcher (``RESERVED_MIB``,
-   ``RESERVED_THREADS``).
+   ``RESERVED_THREADS``). Agents forked by ``deploy.launch.forked`` measure about 10 MiB of
+   PSS, but what they share with the forkserver becomes their own as they write it, so the
+   unshared figure is kept.
 """
 
 from __future__ import annotations
