@@ -2,10 +2,13 @@
 
 Rules:
 1. The launcher (``deploy.launch.launcher``) starts every part of a swarm through this module with
-   ``TFA_PARENT_PID`` set to its own pid. Before anything else, the child asks Linux to send it
-   SIGTERM when that parent dies (``prctl(PR_SET_PDEATHSIG)``), then checks the parent is still
-   the one named (it may have died before the request), so a launcher killed with SIGKILL leaves
-   no orphans: each part stops as on SIGTERM (cleanly, exit 0).
+   ``TFA_PARENT_PID`` set to the pid of the part's parent: its own, or for an agent, forked by
+   ``deploy.launch.forked`` and run here as ``__main__``, the forkserver's. Before anything
+   else, the child asks Linux to send it SIGTERM when that parent dies
+   (``prctl(PR_SET_PDEATHSIG)``), then checks the parent is still the one named (it may have
+   died before the request), so a launcher killed with SIGKILL leaves no orphans: each part
+   stops as on SIGTERM (cleanly, exit 0). A forked agent also watches the launcher itself
+   (``deploy.launch.forked``, rule 3).
 2. Then it is exactly ``deploy.cli.main``. Without ``TFA_PARENT_PID`` (or off Linux) it is only
    ``deploy.cli.main``.
 """
