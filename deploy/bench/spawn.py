@@ -17,7 +17,11 @@ Rules:
      (RSS counts shared library pages in every process; PSS shares them out; USS is private);
    * CPU: utime + stime from ``/proc/<pid>/stat`` over the window, world and all agents;
    * bare loop: the platform's timer jitter in the same window, from a separate process running
-     only a 10 Hz loop of timed waits (``BASELINE``): what no agent can beat on this machine.
+     only a 10 Hz loop of timed waits (``BASELINE``): what no agent can beat on this machine;
+   * CPU per tick: that CPU over the ticks answered in the window, beside the bare
+     zenoh-python floor measured right after the swarm stops, with the same N, rate and window
+     (``deploy.bench.floor``: a router replying fixed bytes of the mean reply size, and N
+     client processes doing get + put), and their ratio ours/floor.
 """
 
 from __future__ import annotations
@@ -36,8 +40,10 @@ from typing import Any
 import numpy as np
 
 from agents.timing import ON_TIME_FRACTION, on_time_fraction, percentiles
+from deploy.bench.floor import cpu_seconds, measure_floor
 from deploy.launch.launcher import Launcher, SwarmSpec, port_free
 from protocol.errors import ConfigError
+from protocol.messages import Command, SenseRequest
 from world.scenario import load
 
 HELP = "latency, ticks on time, world queries/s and memory of N agent processes"
@@ -58,7 +64,6 @@ ms = lambda q: 1e3 * late[min(len(late) - 1, int(q * len(late)))]
 print(json.dumps({"lateness_ms": {"p50": ms(0.5), "p99": ms(0.99), "max": 1e3 * late[-1]},
                   "on_time": sum(x <= limit for x in late) / len(late)}))
 """
-CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -103,15 +108,6 @@ def memory_kib(pid: int) -> dict[str, float]:
     return out
 
 
-def cpu_seconds(pid: int) -> float:
-    """utime + stime of a process, s (NaN when it is gone)."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / CLK_TCK
-    except (OSError, ValueError, IndexError):
-        return math.nan
-
-
 def _world_served(launcher: Launcher) -> float:
     from world.counters import decode_stats
 
@@ -120,6 +116,20 @@ def _world_served(launcher: Launcher) -> float:
         if reply.ok is not None:
             return float(decode_stats(reply.ok.payload.to_bytes())["traffic"].get("served", 0))
     return math.nan
+
+
+def _reply_bytes(launcher: Launcher, n: int) -> int:
+    """The mean size of the world's sense replies now, over up to 20 robots, bytes."""
+    assert launcher.session is not None
+    sizes = []
+    for i in range(min(n, 20)):
+        request = SenseRequest(id=i, seq=1, t=0.0).encode()
+        for reply in launcher.session.get(launcher.keys.sense(i), payload=request, timeout=2.0):
+            if reply.ok is not None:
+                sizes.append(len(reply.ok.payload.to_bytes()))
+    if not sizes:
+        raise ConfigError("bench spawn: the world answered no sense query")
+    return round(sum(sizes) / len(sizes))
 
 
 def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]:
@@ -163,6 +173,12 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
         load1 = os.getloadavg()[0]
         early = [p.name for p in launcher.exited()]
         base_out, _ = baseline.communicate(timeout=args.duration + 30)
+        reply_bytes = _reply_bytes(launcher, n)
+    floor_port = _free_port()
+    rate = float(scen.runtime.agent_rate_hz)
+    floor = measure_floor(n, rate, args.duration, args.warmup, floor_port,
+                          len(SenseRequest(id=n - 1, seq=1 << 20, t=1e4).encode()), reply_bytes,
+                          len(Command(id=n - 1, seq=1 << 20, t=1e4, vel=(0.5, 0.5)).encode()))
     base = json.loads(base_out)
     window = until - since
     lateness, latency, periods = [], [], []
@@ -184,11 +200,13 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
     pss = np.array([m["pss"] for m in mem]) / 1024
     uss = np.array([m["uss"] for m in mem]) / 1024
     codes = launcher.exit_codes
+    answered = int(np.isfinite(lat_all).sum())
+    ours_ms = 1e3 * float(np.nansum(cpu)) / max(answered, 1)
     return {
         "n": n, "rate_hz": float(scen.runtime.agent_rate_hz), "agent_nice": args.agent_nice,
         "window_s": window,
         "startup_s": startup,
-        "ticks": len(lat_all), "answered": int(np.isfinite(lat_all).sum()),
+        "ticks": len(lat_all), "answered": answered,
         "latency_ms": percentiles(lat_all[np.isfinite(lat_all)] * 1e3),
         "lateness_ms": percentiles(late_all[np.isfinite(late_all)] * 1e3),
         "on_time": on_time_fraction(late_all, lat_all, per_all),
@@ -201,6 +219,10 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
         "cpu_world_pct": float(100 * cpu[0] / window),
         "cpu_agents_pct": float(100 * np.nansum(cpu[1:]) / window),
         "cpu_per_agent_pct": float(100 * np.nanmean(cpu[1:]) / window),
+        "cpu_per_tick_ms": ours_ms,
+        "cpu_per_tick_world_ms": 1e3 * float(cpu[0]) / max(answered, 1),
+        "cpu_per_tick_agent_ms": 1e3 * float(np.nansum(cpu[1:])) / max(answered, 1),
+        "floor": floor, "floor_ratio": ours_ms / floor["cpu_per_tick_ms"],
         "baseline_lateness_ms": base["lateness_ms"], "baseline_on_time": base["on_time"],
         "loadavg_1min": load1, "cores": os.cpu_count(),
         "exited_early": early,
@@ -210,7 +232,8 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
 
 COLUMNS = ("N", "Hz", "lat p50 ms", "lat p99 ms", "late p99 ms", "on time", "queries/s",
            "RSS MiB", "PSS MiB", "USS MiB", "CPU world", "CPU agents", "start s",
-           "bare loop late p99", "bare on time")
+           "bare loop late p99", "bare on time", "CPU/tick ms (world+agents)", "floor ms",
+           "ours/floor")
 
 
 def table(results: list[dict[str, Any]]) -> str:
@@ -224,7 +247,10 @@ def table(results: list[dict[str, Any]]) -> str:
                      f"{r['uss_mib']['mean']:.1f}", f"{r['cpu_world_pct']:.0f}%",
                      f"{r['cpu_agents_pct']:.0f}%", f"{r['startup_s']:.1f}",
                      f"{r['baseline_lateness_ms']['p99']:.2f}",
-                     f"{100 * r['baseline_on_time']:.2f}%"))
+                     f"{100 * r['baseline_on_time']:.2f}%",
+                     f"{r['cpu_per_tick_ms']:.3f} ({r['cpu_per_tick_world_ms']:.3f}"
+                     f"+{r['cpu_per_tick_agent_ms']:.3f})",
+                     f"{r['floor']['cpu_per_tick_ms']:.3f}", f"{r['floor_ratio']:.2f}"))
     widths = [max(len(row[i]) for row in rows) for i in range(len(COLUMNS))]
     lines = ["  ".join(cell.rjust(w) for cell, w in zip(row, widths, strict=True))
              for row in rows]
@@ -251,6 +277,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"on time: command out within {ON_TIME_FRACTION:g} of a period of the due time; "
               f"RSS counts shared libraries in each process, PSS shares them, USS is private; "
               f"bare loop: a process doing nothing but 10 Hz timed waits, same window.")
+        print("CPU/tick: utime+stime of the world and all agents over the window, per "
+              "answered tick; floor: after the swarm, a bare zenoh-python router process "
+              "replying fixed bytes of the mean reply size and N client processes doing "
+              "get + put at the agents' rate, same window length, per answered get "
+              "(deploy.bench.floor).")
         for r in results:
             if r["exited_early"] or r["nonzero_exits"]:
                 print(f"N={r['n']}: exited early {r['exited_early']}, "
