@@ -7,7 +7,11 @@ Rules:
    checked here: a bad message raises ``ProtocolError`` (reason as in ``protocol/README.md``)
    and changes nothing. Nothing here raises anything else on input.
 3. The spatial index is rebuilt once per physics tick, never per query; a sense query reads the
-   snapshot of the last tick (``SenseReply.t`` is that tick's world time).
+   snapshot of the last tick (``SenseReply.t`` is that tick's world time). With an exact
+   sensor, a version-1 query is answered from the tick's ``world.replies.TickReplies`` (built
+   on the first such query after the tick, every robot at once, served as encoded bytes);
+   a sensor model that draws noise or dropout (in query order, from the run's generator) and
+   a velocity request take the per-query path. Both give the same bytes for an exact sensor.
 4. Time comes in as arguments (``now``: the caller's monotonic seconds); no clock, no I/O here.
    The sensor model's generator is seeded from the run's seed.
 5. Liveliness: a robot is ``waiting`` until its token is first seen, ``alive`` while it is
@@ -25,7 +29,6 @@ import threading
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.vec import norm
 from protocol.errors import ProtocolError
 from protocol.keys import Keys
 from protocol.messages import (
@@ -39,6 +42,7 @@ from protocol.messages import (
 )
 from world import physics
 from world.batch import BatchSim
+from world.replies import TickReplies, exchange_bytes, nearest_rows
 from world.runners import check_runner
 from world.scenario import Scenario
 from world.sensing import SpatialIndex, relative_velocities, sense_one
@@ -57,22 +61,6 @@ def start_positions(scenario: Scenario, seed: int, n: int) -> NDArray[np.float64
         Shape ``(n, 2)``, world frame, units.
     """
     return np.array(BatchSim(scenario, seed, n).positions, dtype=np.float64).reshape(n, 2)
-
-
-def nearest_rows(points: NDArray[np.float64], limit: int) -> NDArray[np.float64]:
-    """The ``limit`` rows nearest the origin, in their original order (all when fewer).
-
-    A reply may hold at most ``MAX_SENSED`` neighbours and ``MAX_OBSTACLES`` obstacle points;
-    in a denser crowd the world keeps the nearest rather than send an invalid message.
-
-    Args:
-        points: Shape ``(k, 2)``, compass frame.
-        limit: Largest number of rows to keep.
-    """
-    if len(points) <= limit:
-        return points
-    keep = np.sort(np.argsort(norm(points), kind="stable")[:limit])
-    return points[keep]
 
 
 class WorldCore:
@@ -112,6 +100,7 @@ class WorldCore:
         self.tick = int(scenario.runtime.start_tick)  # 0, or a snapshot's tick
         self._info = self._make_info().encode()
         self._index = self._make_index()
+        self._replies: TickReplies | None = None  # this tick's, built on its first query
 
     # ----------------------------------------------------------------------------- queries
     @property
@@ -127,6 +116,7 @@ class WorldCore:
         return np.ones(self.n, dtype=bool)
 
     def _make_index(self) -> SpatialIndex:
+        self._replies = None  # the index changes: so do the replies
         return SpatialIndex(self.pos.copy(), self.present())
 
     def _make_info(self) -> WorldInfo:
@@ -177,17 +167,44 @@ class WorldCore:
             self.cmd_at[i] = now
         return cmd
 
-    def handle_sense(self, key: str, payload: bytes | None) -> tuple[SenseRequest, SenseReply]:
-        """Answers a sense query on ``tfa/<swarm>/sense/<id>``.
-
-        Raises:
-            ProtocolError: bad-key, any decode reason, id-mismatch or unknown-robot.
-        """
+    def _request(self, key: str, payload: bytes | None) -> tuple[SenseRequest, int]:
         key_id = self.keys.robot_id_of(key, "sense")
         req = SenseRequest.decode(payload if payload is not None else b"")
         if req.id != key_id:
             raise ProtocolError("id-mismatch", f"sense request of robot {req.id} on key {key}")
-        i = self._known(key_id)
+        return req, self._known(key_id)
+
+    def handle_sense(self, key: str, payload: bytes | None) -> tuple[SenseRequest, SenseReply]:
+        """Answers a sense query on ``tfa/<swarm>/sense/<id>`` (the per-query path).
+
+        Raises:
+            ProtocolError: bad-key, any decode reason, id-mismatch or unknown-robot.
+        """
+        req, i = self._request(key, payload)
+        return req, self._sense(req, i)
+
+    def answer_sense(self, key: str, payload: bytes | None) -> tuple[SenseRequest, bytes]:
+        """``handle_sense`` with the reply encoded: ``(request, reply bytes)`` (rule 3).
+
+        Raises:
+            ProtocolError: as ``handle_sense``.
+        """
+        req, i = self._request(key, payload)
+        if req.velocities or not self.sensor.ideal:
+            return req, self._sense(req, i).encode()
+        with self.lock:
+            replies = self._replies
+            if replies is None:
+                replies = self._replies = TickReplies(self._index, self.t, self.sr,
+                                                      self.obstacles, self.target)
+            return req, replies.reply(i, req.seq)
+
+    @staticmethod
+    def exchange(req: SenseRequest, reply: bytes) -> bytes:
+        """The encoded ``SenseExchange`` of a request and the reply bytes sent for it."""
+        return exchange_bytes(req.encode(), reply, 2 if req.velocities else 1)
+
+    def _sense(self, req: SenseRequest, i: int) -> SenseReply:
         with self.lock:
             index, t = self._index, self.t
             nb, ob, tg = sense_one(index, i, self.sr, self.obstacles, self.target)
@@ -203,10 +220,9 @@ class WorldCore:
             rel = rel[keep[:, 2].astype(np.intp)]
         nb, ob = nearest_rows(nb, MAX_SENSED), nearest_rows(ob, MAX_OBSTACLES)
         target = None if tg is None else (float(tg[0]), float(tg[1]))
-        return req, SenseReply(id=i, seq=req.seq, t=t, neighbours=nb, obstacles=ob,
-                               target=target,
-                               velocity=None if own is None else (float(own[0]), float(own[1])),
-                               neighbour_velocities=rel)
+        return SenseReply(id=i, seq=req.seq, t=t, neighbours=nb, obstacles=ob, target=target,
+                          velocity=None if own is None else (float(own[0]), float(own[1])),
+                          neighbour_velocities=rel)
 
     def set_liveliness(self, key: str, present: bool) -> int:
         """Marks a robot alive (its token appeared) or gone (it vanished); returns its id.

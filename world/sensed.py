@@ -4,7 +4,7 @@ Rules:
 1. One robot's decision is computed exactly as a ``tfa spawn`` run computes it: the world's
    ``world.sensing.sense_one`` on the positions of the last physics tick, the world's
    ``world.sensor_model.SensorModel.apply`` drawing from the sensor generator, the world's
-   reply limits (``world.core.nearest_rows``), then the agent's ``agents.controller.decide``
+   reply limits (``world.replies.nearest_rows``), then the agent's ``agents.controller.decide``
    with the robot's own ``Params``.
 2. Robots are served in the order given (the order the world would receive their queries), so
    the sensor generator is advanced in that order: same order, same draws, same bytes.
@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from agents.controller import Observation, Params, decide
 from protocol.messages import MAX_OBSTACLES, MAX_SENSED
+from world.replies import nearest_rows
 from world.sensing import SpatialIndex, sense_one
 from world.sensor_model import SensorModel
 
@@ -53,7 +54,6 @@ def sensed_velocities(index: SpatialIndex, rows: Sequence[int] | NDArray[np.intp
         the robot's view, so its command (in its compass frame) is applied unrotated, as the
         world applies the command a biased agent sends.
     """
-    from world.core import nearest_rows  # world.core imports world.batch, which imports us
 
     out = np.zeros((len(rows), 2))
     for k, i in enumerate(rows):

@@ -17,6 +17,7 @@ Rules:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,14 +111,42 @@ class SpatialIndex:
     def within(self, i: int, sr: float) -> NDArray[np.intp]:
         """Indices of the present bodies other than ``i`` within ``sr`` of body ``i``, sorted
         (the tree proposes within a hair more than SR; ``candidates`` decides)."""
-        if self._tree is None:
-            return np.zeros(0, dtype=np.intp)
-        near = self._tree.query_ball_point(self.positions[i], sr * (1.0 + BALL_SLACK))
-        hits = self._rows[np.asarray(near, dtype=np.intp)]
-        hits.sort()
-        keep = candidates(self.positions, [i], hits[None, :], sr).valid[0]
-        within: NDArray[np.intp] = hits[keep]
+        index, cand = self.within_all(sr, [i])
+        within: NDArray[np.intp] = index[0][cand.valid[0]]
         return within
+
+    def within_all(self, sr: float, rows: ArrayLike | None = None
+                   ) -> tuple[NDArray[np.intp], Candidates]:
+        """``within`` for many robots at once: one tree query, one ``candidates`` call.
+
+        Args:
+            sr: Sensing range, units.
+            rows: Shape ``(r,)``, the sensing bodies (present or not); None means all.
+
+        Returns:
+            ``(index, candidates)``: shape ``(r, K)`` proposed body indices in increasing
+            order (-1 for padding) and their ``Candidates``; row k's bodies within SR are
+            ``index[k][candidates.valid[k]]``, their relative positions
+            ``candidates.rel[k][candidates.valid[k]]``.
+        """
+        me = (np.arange(len(self.positions)) if rows is None
+              else np.asarray(rows, dtype=np.intp).reshape(-1))
+        if self._tree is None or not len(me):
+            lists: list[NDArray[np.intp]] = [np.zeros(0, np.intp)] * len(me)
+        else:
+            near = self._tree.query_ball_point(self.positions[me], sr * (1.0 + BALL_SLACK))
+            lists = [self._rows[np.asarray(hits, dtype=np.intp)] for hits in near]
+        index = _padded(lists)
+        return index, candidates(self.positions, me, index, sr)
+
+
+def _padded(lists: Sequence[Sequence[int] | NDArray[np.intp]]) -> NDArray[np.intp]:
+    """Proposed body lists as one array, each row in increasing index, -1 for padding."""
+    width = max([len(hits) for hits in lists] + [1])
+    index = np.full((len(lists), width), -1, dtype=np.intp)
+    for k, hits in enumerate(lists):
+        index[k, :len(hits)] = np.sort(np.asarray(hits, dtype=np.intp))
+    return index
 
 
 def relative_velocities(velocities: ArrayLike, i: int, rows: ArrayLike) -> NDArray[np.float64]:
@@ -156,10 +185,7 @@ def nearby(positions: ArrayLike, rows: ArrayLike, radius: float,
     me = np.asarray(rows, dtype=np.intp).reshape(-1)
     reach = min(float(radius), float(sr)) * (1.0 + BALL_SLACK)
     lists = cKDTree(pos).query_ball_point(pos[me], reach) if len(me) else []
-    width = max([len(hits) for hits in lists] + [1])
-    index = np.full((len(me), width), -1, dtype=np.intp)
-    for k, hits in enumerate(lists):
-        index[k, :len(hits)] = np.sort(np.asarray(hits, dtype=np.intp))
+    index = _padded(list(lists))
     return index, candidates(pos, me, index, sr)
 
 

@@ -32,7 +32,6 @@ from typing import Any, TextIO
 import zenoh
 
 from protocol.errors import LaunchError, ProtocolError
-from protocol.messages import SenseExchange
 from world.core import WorldCore
 from world.counters import Counters, encode_stats
 from world.scenario import Scenario
@@ -178,17 +177,18 @@ class WorldService:
         key = str(query.key_expr)
         payload = query.payload
         try:
-            req, reply = self.core.handle_sense(key, None if payload is None
+            req, reply = self.core.answer_sense(key, None if payload is None
                                                 else payload.to_bytes())
         except ProtocolError as exc:
             self.counters.reject("sense", exc, key)
             query.reply_err(str(exc).encode())
             return
-        query.reply(self.keys.sense(reply.id), reply.encode())
+        # The core checked that the key is the concrete tfa/<swarm>/sense/<id> of req.id, so the
+        # query's own key expression is the reply's key (no string to parse again).
+        query.reply(query.key_expr, reply)
         self.counters.count("served")
         if self._recorded and self._session is not None:
-            self._session.put(self.keys.served(reply.id),
-                              SenseExchange(request=req, reply=reply).encode())
+            self._session.put(self.keys.served(req.id), self.core.exchange(req, reply))
             self.counters.count("exchanges_published")
 
     def _plain(self, channel: str, query: zenoh.Query) -> bool:

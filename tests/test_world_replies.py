@@ -1,0 +1,104 @@
+"""The world's per-tick encoded replies give the bytes of its per-query path (world.replies)."""
+
+from __future__ import annotations
+
+import msgpack
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from protocol import SenseReply, SenseRequest
+from protocol.messages import SenseExchange
+from world.core import WorldCore
+from world.replies import exchange_bytes, split_at_seq
+from world.scenario import parse
+
+SCEN = """
+[scenario]
+name = "replies"
+mode = "{mode}"
+n = {n}
+duration = 1.0
+dt = 0.1
+[swarm]
+sr = 5.0
+d_u = 2.0
+start = "positions"
+box_size = [0.0, 0.0]
+positions = {positions}
+{target}
+[runtime]
+dead_body = "{dead}"
+[sensor]
+noise_std = {noise}
+"""
+
+# Coordinates on a 0.5 grid put many bodies at exactly SR (5.0) and at equal distances.
+coord = st.one_of(st.integers(-16, 16).map(lambda k: 0.5 * k), st.floats(-9.0, 9.0))
+point = st.tuples(coord, coord)
+
+
+def _core(positions: list[tuple[float, float]], target: bool, dead: str,
+          noise: float = 0.0) -> WorldCore:
+    text = SCEN.format(mode="flock" if target else "aggregate", n=len(positions),
+                       positions=[list(p) for p in positions], dead=dead, noise=noise,
+                       target="[target]\nposition = [30.0, -4.0]\n[[obstacles]]\ncenter = "
+                              "[4.0, 1.0]\nradius = 1.5\n" if target else "")
+    return WorldCore(parse(text), "s", 7)
+
+
+@settings(max_examples=40, deadline=None)
+@given(positions=st.lists(point, min_size=1, max_size=12), target=st.booleans(),
+       dead=st.sampled_from(["stay", "remove"]), gone=st.sets(st.integers(0, 11)),
+       seqs=st.lists(st.integers(0, 2**63 - 1), min_size=1, max_size=3), steps=st.integers(0, 2))
+def test_tick_replies_are_the_per_query_bytes(positions: list, target: bool, dead: str,
+                                              gone: set, seqs: list, steps: int) -> None:
+    core = _core(positions, target, dead)
+    n = len(positions)
+    for i in sorted(gone):
+        if i < n:
+            core.set_liveliness(f"tfa/s/alive/{i}", False)
+    for k in range(steps):  # a tick in between: the replies follow the new positions
+        for i in range(n):
+            core.cmd_vel[i] = (0.5 * (i % 3) - 0.5, 0.25 * k)
+            core.cmd_at[i] = 0.0
+        core.step(0.1 * k)
+    for i in range(n):
+        for seq in seqs:
+            payload = SenseRequest(id=i, seq=seq, t=1.5).encode()
+            req, fast = core.answer_sense(f"tfa/s/sense/{i}", payload)
+            _, slow = core.handle_sense(f"tfa/s/sense/{i}", payload)
+            assert fast == slow.encode()
+            back = SenseReply.decode(fast)
+            assert back.seq == seq and back.id == i
+            np.testing.assert_array_equal(back.neighbours, slow.neighbours)
+            assert core.exchange(req, fast) == SenseExchange(request=req, reply=slow).encode()
+
+
+def test_velocity_requests_and_noisy_sensors_take_the_per_query_path() -> None:
+    positions = [(0.0, 0.0), (3.0, 0.0), (0.0, 4.0)]
+    noisy, twin = _core(positions, True, "stay", 0.5), _core(positions, True, "stay", 0.5)
+    for i in (0, 1, 2, 0):  # same query order, same generator: the same draws, so equal bytes
+        payload = SenseRequest(id=i, seq=9, t=0.0).encode()
+        assert noisy.answer_sense(f"tfa/s/sense/{i}", payload)[1] == \
+            twin.handle_sense(f"tfa/s/sense/{i}", payload)[1].encode()
+    exact = _core(positions, True, "stay")
+    payload = SenseRequest(id=1, seq=3, t=0.0, velocities=True).encode()
+    req, fast = exact.answer_sense("tfa/s/sense/1", payload)
+    _, slow = exact.handle_sense("tfa/s/sense/1", payload)
+    assert fast == slow.encode() and SenseReply.decode(fast).velocity == (0.0, 0.0)
+    assert exact.exchange(req, fast) == SenseExchange(request=req, reply=slow).encode()
+
+
+@given(robot_id=st.integers(0, 999_999_999), seq=st.integers(0, 2**63 - 1),
+       velocities=st.booleans())
+def test_splices_are_the_encoders_bytes(robot_id: int, seq: int, velocities: bool) -> None:
+    reply = SenseReply(id=robot_id, seq=0, t=2.5, neighbours=np.array([[1.0, -2.0]]),
+                       target=(3.0, 4.0))
+    head, tail = split_at_seq(reply.encode(), robot_id)
+    again = SenseReply(id=robot_id, seq=seq, t=2.5, neighbours=np.array([[1.0, -2.0]]),
+                       target=(3.0, 4.0))
+    assert head + msgpack.packb(seq) + tail == again.encode()
+    req = SenseRequest(id=robot_id, seq=seq, t=1.0, velocities=velocities)
+    ex = SenseExchange(request=req, reply=again)
+    assert exchange_bytes(req.encode(), again.encode(), ex.version()) == ex.encode()
