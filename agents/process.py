@@ -28,6 +28,7 @@ from types import TracebackType
 import numpy as np
 import zenoh
 
+from agents import fast
 from agents.controller import Observation, Params
 from agents.laws import Controller
 from agents.robot import ConfigReader, RobotConfig
@@ -85,6 +86,26 @@ def observation_of(reply: SenseReply) -> Observation:
     velocity = None if reply.velocity is None else np.asarray(reply.velocity, dtype=np.float64)
     return Observation(neighbours=reply.neighbours, obstacles=reply.obstacles, target=target,
                        velocity=velocity, neighbour_velocities=reply.neighbour_velocities)
+
+
+def law_of_reply(law: Controller) -> Callable[[SenseReply], tuple[float, float]]:
+    """The robot's law as the loop runs it: a validated reply in, ``(vx, vy)`` out (units/s).
+
+    TFA runs its one-robot path ``agents.fast.decide`` (proven equal to the numpy law, which
+    stays the definition); every other law runs its numpy ``Controller.decide``.
+    """
+    if law.law == "tfa":
+        params = law.params
+
+        def tfa(reply: SenseReply) -> tuple[float, float]:
+            return fast.decide(reply.neighbours.tolist(), reply.obstacles.tolist(),
+                               reply.target, params)
+        return tfa
+
+    def numpy_law(reply: SenseReply) -> tuple[float, float]:
+        out = law.decide(observation_of(reply))
+        return float(out[0]), float(out[1])
+    return numpy_law
 
 
 class Agent:
@@ -227,6 +248,7 @@ class Agent:
         self.params = dataclasses.replace(config.params, period=sched.period)
         self.controller = law = config.controller(sched.period)
         moving = law.spec.uses_velocities
+        decide = law_of_reply(law)
         self.log = log = TickLog(period=sched.period)
         timeout = opts.sense_timeout or DEFAULT_TIMEOUT_FRACTION * sched.period
         self._timeout = timeout
@@ -243,11 +265,7 @@ class Agent:
                 seq += 1
                 started = time.monotonic()
                 sensed = self._sense(querier, seq, started, moving)
-                if sensed is None:
-                    vel = (0.0, 0.0)
-                else:
-                    out = law.decide(observation_of(sensed))
-                    vel = (float(out[0]), float(out[1]))
+                vel = (0.0, 0.0) if sensed is None else decide(sensed)
                 with contextlib.suppress(Exception):  # no router: the command is lost
                     publisher.put(Command(id=opts.robot_id, seq=seq, t=time.monotonic(),
                                           vel=vel).encode())

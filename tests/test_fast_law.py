@@ -1,0 +1,63 @@
+"""agents.fast: the one-robot TFA law in Python floats equals the numpy law (the definition)."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+
+from agents import fast
+from agents.controller import Observation, Params, decide
+
+# Half-unit grid points give ties, collinear triples, the robot on a segment's line and sides of
+# exactly 2·d_u (d_u in {1, 2, 2.5}); the floats give generic cases and near-zero lengths.
+grid = st.integers(-12, 12).map(lambda k: 0.5 * k)
+tiny = st.sampled_from([0.0, 1e-160, -1e-160, 1e-9])
+coord = st.one_of(grid, st.floats(-20.0, 20.0), tiny)
+point = st.tuples(coord, coord)
+near = st.tuples(st.one_of(tiny, st.floats(-2.0, 2.0)), st.one_of(tiny, st.floats(-2.0, 2.0)))
+points = st.lists(st.one_of(point, near), max_size=7)
+params = st.builds(
+    Params, d_u=st.sampled_from([1.0, 2.0, 2.5, 3.7]),
+    mode=st.sampled_from(["aggregate", "flock"]),
+    speed_model=st.sampled_from(["constant", "proportional"]),
+    v_max=st.sampled_from([0.5, 1.0, 2.0]), gain=st.sampled_from([0.5, 1.0, 3.0]),
+    period=st.sampled_from([0.05, 0.1, 0.37]), margin=st.sampled_from([1.0, 3.0]),
+    virtual_distance=st.sampled_from([None, 2.0, 4.0]),
+    irregular_rule=st.sampled_from(["any_side", "neighbour_side"]),
+    radius=st.sampled_from([0.0, 0.25, 0.5]), safety=st.sampled_from(["off", "barrier"]),
+    safety_gain=st.sampled_from([2.0, 5.0, 10.0]), safety_margin=st.sampled_from([0.0, 0.1]),
+    arrival=st.sampled_from(["paper", "settle"]), rest_tolerance=st.sampled_from([0.0, 0.04]))
+
+
+def _both(nb: list, ob: list, target: tuple | None, p: Params) -> tuple[np.ndarray, tuple]:
+    obs = Observation(neighbours=np.array(nb, dtype=np.float64).reshape(-1, 2),
+                      obstacles=np.array(ob, dtype=np.float64).reshape(-1, 2),
+                      target=None if target is None else np.array(target, dtype=np.float64))
+    return decide(obs, p), fast.decide(nb, ob, target, p)
+
+
+@settings(max_examples=200)
+@given(nb=points, ob=st.lists(st.one_of(point, near), max_size=3),
+       target=st.one_of(st.none(), point), p=params)
+@example(nb=[], ob=[], target=None, p=Params(d_u=2.0))
+@example(nb=[(4.0, 0.0)], ob=[], target=(10.0, 0.0), p=Params(d_u=2.0, mode="flock"))
+@example(nb=[(2.0, 0.0), (-2.0, 0.0)], ob=[], target=None, p=Params(d_u=2.0))  # collinear
+@example(nb=[(2.0, 0.0), (0.0, 2.0), (-2.0, 0.0)], ob=[(0.0, 0.0)], target=(0.0, 0.0),
+         p=Params(d_u=1.0, mode="flock", safety="barrier", radius=0.5, arrival="settle"))
+def test_fast_law_is_the_numpy_law(nb: list, ob: list, target: tuple | None,
+                                   p: Params) -> None:
+    slow, quick = _both(nb, ob, target, p)
+    np.testing.assert_allclose(quick, slow, rtol=0, atol=1e-12)
+
+
+@settings(max_examples=100)
+@given(nb=st.lists(st.tuples(st.floats(-1.2, 1.2), st.floats(-1.2, 1.2)), min_size=2,
+                   max_size=6),
+       ob=st.lists(st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)), max_size=2),
+       target=st.one_of(st.none(), point), p=params)
+def test_fast_law_with_bodies_in_contact(nb: list, ob: list, target: tuple | None,
+                                         p: Params) -> None:
+    # Crowded bodies: several barrier constraints active at once, infeasible sets included.
+    slow, quick = _both(nb, ob, target, p)
+    np.testing.assert_allclose(quick, slow, rtol=0, atol=1e-12)
