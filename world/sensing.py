@@ -17,6 +17,7 @@ Rules:
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -132,20 +133,23 @@ class SpatialIndex:
         me = (np.arange(len(self.positions)) if rows is None
               else np.asarray(rows, dtype=np.intp).reshape(-1))
         if self._tree is None or not len(me):
-            lists: list[NDArray[np.intp]] = [np.zeros(0, np.intp)] * len(me)
-        else:
-            near = self._tree.query_ball_point(self.positions[me], sr * (1.0 + BALL_SLACK))
-            lists = [self._rows[np.asarray(hits, dtype=np.intp)] for hits in near]
-        index = _padded(lists)
+            index = np.full((len(me), 1), -1, dtype=np.intp)
+        else:  # sorted tree rows map to sorted bodies: self._rows increases
+            near = self._tree.query_ball_point(self.positions[me], sr * (1.0 + BALL_SLACK),
+                                               return_sorted=True)
+            index = _padded(near, self._rows)
         return index, candidates(self.positions, me, index, sr)
 
 
-def _padded(lists: Sequence[Sequence[int] | NDArray[np.intp]]) -> NDArray[np.intp]:
-    """Proposed body lists as one array, each row in increasing index, -1 for padding."""
-    width = max([len(hits) for hits in lists] + [1])
-    index = np.full((len(lists), width), -1, dtype=np.intp)
-    for k, hits in enumerate(lists):
-        index[k, :len(hits)] = np.sort(np.asarray(hits, dtype=np.intp))
+def _padded(lists: Sequence[Sequence[int]], rows: NDArray[np.intp] | None = None
+            ) -> NDArray[np.intp]:
+    """Sorted proposed body lists (a tree's ``return_sorted`` answer) as one array, -1 for
+    padding; ``rows`` maps tree rows to bodies (increasing), None for the identity."""
+    counts = np.fromiter((len(hits) for hits in lists), dtype=np.intp, count=len(lists))
+    flat = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.intp,
+                       count=int(counts.sum()))
+    index = np.full((len(lists), max(int(counts.max(initial=0)), 1)), -1, dtype=np.intp)
+    index[np.arange(index.shape[1]) < counts[:, None]] = flat if rows is None else rows[flat]
     return index
 
 
@@ -184,8 +188,8 @@ def nearby(positions: ArrayLike, rows: ArrayLike, radius: float,
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     me = np.asarray(rows, dtype=np.intp).reshape(-1)
     reach = min(float(radius), float(sr)) * (1.0 + BALL_SLACK)
-    lists = cKDTree(pos).query_ball_point(pos[me], reach) if len(me) else []
-    index = _padded(list(lists))
+    lists = cKDTree(pos).query_ball_point(pos[me], reach, return_sorted=True) if len(me) else []
+    index = _padded(lists)
     return index, candidates(pos, me, index, sr)
 
 
