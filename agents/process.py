@@ -3,7 +3,8 @@
 Rules:
 1. Owns the loop of one robot: ask the world what the robot senses (a query on
    ``Keys.sense(id)``), run the pure law (the scenario's ``control.law`` from ``agents.laws``:
-   TFA's ``agents.controller.decide`` or a baseline), publish a ``Command`` with the same seq.
+   TFA through its one-robot path ``agents.fast.decide``, equal to ``agents.controller.decide``,
+   or a baseline's numpy law), publish a ``Command`` with the same seq.
    A law that uses velocities asks for them (a version-2 ``SenseRequest``); TFA sends version
    1. The laws live in ``agents/``; this module only moves data.
 2. Its rate, phase and jitter are its own (``agents.timing.Schedule`` seeded with (seed, id));
