@@ -61,3 +61,19 @@ def test_fast_law_with_bodies_in_contact(nb: list, ob: list, target: tuple | Non
     # Crowded bodies: several barrier constraints active at once, infeasible sets included.
     slow, quick = _both(nb, ob, target, p)
     np.testing.assert_allclose(quick, slow, rtol=0, atol=1e-12)
+
+
+def test_agent_runs_tfa_fast_and_other_laws_by_numpy() -> None:
+    from agents.laws import Controller
+    from agents.process import law_of_reply, observation_of
+    from protocol import SenseReply
+
+    reply = SenseReply(id=1, seq=2, t=0.5, neighbours=np.array([[3.0, 1.0], [-1.0, 2.5]]),
+                       obstacles=np.array([[0.5, -0.5]]), target=(20.0, 3.0))
+    p = Params(d_u=2.0, mode="flock", radius=0.25, safety="barrier", arrival="settle")
+    for name in ("tfa", "reynolds", "olfati_saber"):
+        law = Controller(law=name, params=p)
+        got = law_of_reply(law)(reply)
+        assert isinstance(got[0], float) and isinstance(got[1], float)
+        np.testing.assert_allclose(got, law.decide(observation_of(reply)), rtol=0, atol=1e-12)
+    assert law_of_reply(Controller(law="tfa", params=p)).__name__ == "tfa"
