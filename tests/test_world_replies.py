@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import msgpack
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol import SenseReply, SenseRequest
 from protocol.messages import SenseExchange
+from world import replies
 from world.core import WorldCore
 from world.replies import exchange_bytes, split_at_seq
 from world.scenario import parse
@@ -102,3 +104,14 @@ def test_splices_are_the_encoders_bytes(robot_id: int, seq: int, velocities: boo
     req = SenseRequest(id=robot_id, seq=seq, t=1.0, velocities=velocities)
     ex = SenseExchange(request=req, reply=again)
     assert exchange_bytes(req.encode(), again.encode(), ex.version()) == ex.encode()
+
+
+def test_blocks_of_robots_give_the_same_bytes(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(replies, "BLOCK", 3)  # 11 robots: blocks of 3, the last one short
+    positions = [(0.5 * (k % 4) * 3.0, 1.5 * (k // 4)) for k in range(11)]
+    core = _core(positions, True, "remove")
+    core.set_liveliness("tfa/s/alive/4", False)
+    for i in (10, 0, 5, 4, 9, 3):
+        payload = SenseRequest(id=i, seq=i, t=0.0).encode()
+        assert core.answer_sense(f"tfa/s/sense/{i}", payload)[1] == \
+            core.handle_sense(f"tfa/s/sense/{i}", payload)[1].encode()

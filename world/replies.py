@@ -1,11 +1,12 @@
 """Sense replies computed once per physics tick and served from their encoded bytes.
 
 Rules:
-1. The world's state changes only on its physics tick, so what every robot senses is computed
-   once per tick, for all robots at once: one tree query (``SpatialIndex.within_all``, so the
-   one candidates pipeline of ``world.sensing`` and its SR rule), one ``obstacle_points`` call,
-   one subtraction for the target. Each robot's reply is encoded on its first query of the
-   tick and kept as bytes.
+1. The world's state changes only on its physics tick, so what the robots sense is computed
+   once per tick, vectorised over blocks of ``BLOCK`` robots (all of a swarm of up to BLOCK):
+   one tree query (``SpatialIndex.within_all``, so the one candidates pipeline of
+   ``world.sensing`` and its SR rule), one ``obstacle_points`` call, one subtraction for the
+   target, on the first query of the tick that needs the block. Each robot's reply is encoded
+   on its first query of the tick and kept as bytes.
 2. Only the ``seq`` differs between two queries of one robot within a tick. A reply map is
    written ``type, v, id, seq, t, ...`` (``protocol/README.md`` section 3), so its bytes are
    kept as the part before seq's value (``reply_head``, cut once per robot from
@@ -22,6 +23,7 @@ Rules:
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import msgpack
 import numpy as np
@@ -116,6 +118,19 @@ def nearest_rows(points: NDArray[np.float64], limit: int) -> NDArray[np.float64]
     return points[keep]
 
 
+@dataclass(frozen=True)
+class _Block:
+    """What the robots of one block sense (``TickReplies._block``); row j is robot
+    ``block * BLOCK + j``, neighbours ``neighbours[offsets[j]:offsets[j + 1]]`` (rows in
+    increasing body index), units, compass frames."""
+
+    neighbours: NDArray[np.float64]
+    offsets: list[int]
+    obs: NDArray[np.float64]
+    obs_valid: NDArray[np.bool_]
+    target: NDArray[np.float64] | None
+
+
 class TickReplies:
     """Every robot's exact version-1 reply for one physics tick (rules 1 and 2).
 
@@ -130,27 +145,36 @@ class TickReplies:
     def __init__(self, index: SpatialIndex, t: float, sr: float,
                  obstacles: NDArray[np.float64], target: NDArray[np.float64] | None) -> None:
         self.t = t
-        pos = index.positions
-        n = len(pos)
-        flat, counts = [], []
-        for start in range(0, n, BLOCK):  # in blocks: a dense crowd's (rows, K, 2) stays small
-            _, cand = index.within_all(sr, np.arange(start, min(n, start + BLOCK)))
-            flat.append(cand.rel[cand.valid])  # row by row, each in increasing body index
-            counts.append(cand.valid.sum(axis=1))
-        self._nb = np.concatenate(flat) if flat else np.zeros((0, 2))
-        self._offsets = np.concatenate([[0], np.cumsum(np.concatenate(counts))]).tolist() \
-            if counts else [0]
-        self._obs, self._obs_valid = obstacle_points(pos, obstacles, sr)
-        self._target = None if target is None else np.asarray(target, np.float64) - pos
+        self._index, self._sr, self._discs = index, sr, obstacles
+        n = len(index.positions)
+        self._target = None if target is None else np.asarray(target, np.float64)
+        self._blocks: dict[int, _Block] = {}
         self._tails: list[bytes | None] = [None] * n
         self._t_field = _T_KEY + msgpack.packb(float(t))
+
+    def _block(self, i: int) -> _Block:
+        """The sensing of robot ``i``'s block of ``BLOCK`` robots, computed on its first use:
+        a tick costs what its queries need (a large world queried by few robots stays cheap),
+        and a dense crowd's padded (rows, K, 2) arrays stay small."""
+        k = i // BLOCK
+        block = self._blocks.get(k)
+        if block is None:
+            pos = self._index.positions
+            rows = np.arange(k * BLOCK, min(len(pos), (k + 1) * BLOCK))
+            _, cand = self._index.within_all(self._sr, rows)
+            offsets = np.concatenate([[0], np.cumsum(cand.valid.sum(axis=1))]).tolist()
+            obs, obs_valid = obstacle_points(pos[rows], self._discs, self._sr)
+            target = None if self._target is None else self._target - pos[rows]
+            block = self._blocks[k] = _Block(cand.rel[cand.valid], offsets, obs, obs_valid,
+                                             target)
+        return block
 
     def sensed(self, i: int) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                       NDArray[np.float64] | None]:
         """What robot ``i`` senses: as ``world.sensing.sense_one`` on the tick's index."""
-        target = None if self._target is None else self._target[i]
-        rows = self._nb[self._offsets[i]:self._offsets[i + 1]]
-        return rows, self._obs[i][self._obs_valid[i]], target
+        b, j = self._block(i), i % BLOCK
+        target = None if b.target is None else b.target[j]
+        return b.neighbours[b.offsets[j]:b.offsets[j + 1]], b.obs[j][b.obs_valid[j]], target
 
     def reply(self, i: int, seq: int) -> bytes:
         """The encoded reply of robot ``i`` to a query of ``seq``."""
