@@ -17,6 +17,8 @@ Rules:
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,14 +112,45 @@ class SpatialIndex:
     def within(self, i: int, sr: float) -> NDArray[np.intp]:
         """Indices of the present bodies other than ``i`` within ``sr`` of body ``i``, sorted
         (the tree proposes within a hair more than SR; ``candidates`` decides)."""
-        if self._tree is None:
-            return np.zeros(0, dtype=np.intp)
-        near = self._tree.query_ball_point(self.positions[i], sr * (1.0 + BALL_SLACK))
-        hits = self._rows[np.asarray(near, dtype=np.intp)]
-        hits.sort()
-        keep = candidates(self.positions, [i], hits[None, :], sr).valid[0]
-        within: NDArray[np.intp] = hits[keep]
+        index, cand = self.within_all(sr, [i])
+        within: NDArray[np.intp] = index[0][cand.valid[0]]
         return within
+
+    def within_all(self, sr: float, rows: ArrayLike | None = None
+                   ) -> tuple[NDArray[np.intp], Candidates]:
+        """``within`` for many robots at once: one tree query, one ``candidates`` call.
+
+        Args:
+            sr: Sensing range, units.
+            rows: Shape ``(r,)``, the sensing bodies (present or not); None means all.
+
+        Returns:
+            ``(index, candidates)``: shape ``(r, K)`` proposed body indices in increasing
+            order (-1 for padding) and their ``Candidates``; row k's bodies within SR are
+            ``index[k][candidates.valid[k]]``, their relative positions
+            ``candidates.rel[k][candidates.valid[k]]``.
+        """
+        me = (np.arange(len(self.positions)) if rows is None
+              else np.asarray(rows, dtype=np.intp).reshape(-1))
+        if self._tree is None or not len(me):
+            index = np.full((len(me), 1), -1, dtype=np.intp)
+        else:  # sorted tree rows map to sorted bodies: self._rows increases
+            near = self._tree.query_ball_point(self.positions[me], sr * (1.0 + BALL_SLACK),
+                                               return_sorted=True)
+            index = _padded(near, self._rows)
+        return index, candidates(self.positions, me, index, sr)
+
+
+def _padded(lists: Sequence[Sequence[int]], rows: NDArray[np.intp] | None = None
+            ) -> NDArray[np.intp]:
+    """Sorted proposed body lists (a tree's ``return_sorted`` answer) as one array, -1 for
+    padding; ``rows`` maps tree rows to bodies (increasing), None for the identity."""
+    counts = np.fromiter((len(hits) for hits in lists), dtype=np.intp, count=len(lists))
+    flat = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.intp,
+                       count=int(counts.sum()))
+    index = np.full((len(lists), max(int(counts.max(initial=0)), 1)), -1, dtype=np.intp)
+    index[np.arange(index.shape[1]) < counts[:, None]] = flat if rows is None else rows[flat]
+    return index
 
 
 def relative_velocities(velocities: ArrayLike, i: int, rows: ArrayLike) -> NDArray[np.float64]:
@@ -155,11 +188,8 @@ def nearby(positions: ArrayLike, rows: ArrayLike, radius: float,
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     me = np.asarray(rows, dtype=np.intp).reshape(-1)
     reach = min(float(radius), float(sr)) * (1.0 + BALL_SLACK)
-    lists = cKDTree(pos).query_ball_point(pos[me], reach) if len(me) else []
-    width = max([len(hits) for hits in lists] + [1])
-    index = np.full((len(me), width), -1, dtype=np.intp)
-    for k, hits in enumerate(lists):
-        index[k, :len(hits)] = np.sort(np.asarray(hits, dtype=np.intp))
+    lists = cKDTree(pos).query_ball_point(pos[me], reach, return_sorted=True) if len(me) else []
+    index = _padded(lists)
     return index, candidates(pos, me, index, sr)
 
 
