@@ -15,6 +15,9 @@ Rules:
    consensus term at T = 0.1 s. Both equal the continuous law as T → 0.
 3. The measured velocity is the integrator's state, so the law itself keeps none (velocity in,
    command out).
+4. ``stepped_decision`` is a baseline's whole decision after its input: the step, then the
+   law's safety step (``agents.controller.safe_velocity``) on the same sensed points, and a
+   ``Decision`` whose goal is where the command heads within one period (no pair selected).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.controller import clip_speed
+from agents.controller import Decision, Params, clip_speed, safe_velocity
 
 
 def step_velocity(velocity: ArrayLike, drive: ArrayLike, period: ArrayLike, v_max: float,
@@ -57,3 +60,28 @@ def step_velocity(velocity: ArrayLike, drive: ArrayLike, period: ArrayLike, v_ma
     out = np.stack([d * rhs[..., 0] - b * rhs[..., 1], a * rhs[..., 1] - c * rhs[..., 0]],
                    axis=-1) / det[..., None]
     return clip_speed(out, v_max)
+
+
+def stepped_decision(velocity: ArrayLike, drive: ArrayLike, neighbours: ArrayLike,
+                     neighbour_valid: ArrayLike, obstacles: ArrayLike, obstacle_valid: ArrayLike,
+                     params: Params, damping: ArrayLike | None = None) -> Decision:
+    """A baseline's decision for n robots from its input (rule 4).
+
+    Args:
+        velocity: Shape ``(n, 2)``, each robot's measured velocity, units/s.
+        drive: Shape ``(n, 2)``, f, units/s².
+        neighbours, neighbour_valid, obstacles, obstacle_valid: As
+            ``agents.controller.decide_batch`` (obstacles of any shape holding n rows of points).
+        params: The control parameters (period T, v_max, safety).
+        damping: Shape ``(n, 2, 2)``, M, 1/s; None: 0.
+
+    Returns:
+        The ``Decision``: ``goal`` is v_cmd·T; ``i1``/``i2`` are -1.
+    """
+    p = np.asarray(velocity, dtype=np.float64)
+    n = p.shape[0]
+    vel = step_velocity(p, drive, params.period, params.v_max, damping)
+    obs = np.asarray(obstacles, dtype=np.float64).reshape(n, -1, 2)
+    vel = safe_velocity(vel, neighbours, neighbour_valid, obs, obstacle_valid, params)
+    none = np.full(n, -1, dtype=np.intp)
+    return Decision(velocity=vel, goal=vel * params.period, i1=none, i2=none.copy())

@@ -64,8 +64,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.controller import Decision, Params, safe_velocity
-from agents.laws.integrator import step_velocity
+from agents.controller import Decision, Params
+from agents.laws.integrator import stepped_decision
 from agents.vec import norm
 
 
@@ -257,8 +257,4 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     p_i = np.zeros((n, 2)) if velocity is None else np.asarray(velocity, np.float64).reshape(n, 2)
     f, damp = dynamics(q, neighbour_valid, obstacles, obstacle_valid, target, params,
                        velocity=p_i, neighbour_velocities=neighbour_velocities, gains=gains)
-    vel = step_velocity(p_i, f, params.period, params.v_max, damp)
-    obs = np.asarray(obstacles, dtype=np.float64).reshape(n, -1, 2)
-    vel = safe_velocity(vel, q, neighbour_valid, obs, obstacle_valid, params)
-    none = np.full(n, -1, dtype=np.intp)
-    return Decision(velocity=vel, goal=vel * params.period, i1=none, i2=none.copy())
+    return stepped_decision(p_i, f, q, neighbour_valid, obstacles, obstacle_valid, params, damp)

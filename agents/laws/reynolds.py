@@ -50,8 +50,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.controller import Decision, Params, clip_speed, safe_velocity
-from agents.laws.integrator import step_velocity
+from agents.controller import Decision, Params, clip_speed
+from agents.laws.integrator import stepped_decision
 from agents.vec import norm, unit
 
 #: Points nearer than this (units) have no usable direction: they push nothing, so 1/d and
@@ -198,8 +198,4 @@ def decide_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: A
     v = np.zeros((n, 2)) if velocity is None else np.asarray(velocity, np.float64).reshape(n, 2)
     acc = acceleration(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params,
                        velocity=v, neighbour_velocities=neighbour_velocities, gains=gains)
-    vel = step_velocity(v, acc, params.period, params.v_max)
-    vel = safe_velocity(vel, neighbours, neighbour_valid,
-                        np.asarray(obstacles, np.float64).reshape(n, -1, 2), obstacle_valid, params)
-    none = np.full(n, -1, dtype=np.intp)
-    return Decision(velocity=vel, goal=vel * params.period, i1=none, i2=none.copy())
+    return stepped_decision(v, acc, neighbours, neighbour_valid, obstacles, obstacle_valid, params)
