@@ -7,13 +7,12 @@ Progress goes to stderr: a bar on a terminal, else a line every ``PROGRESS_EVERY
 from __future__ import annotations
 
 import argparse
-import sys
-import time
 from pathlib import Path
 
 from rich.console import Console
 from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn
 
+from deploy.commands.progress import throttled_lines
 from deploy.recording.recover import recover
 
 #: Wall seconds between progress lines when stderr is not a terminal.
@@ -42,16 +41,14 @@ def run(args: argparse.Namespace) -> int:
     with Progress(TextColumn("recovering"), BarColumn(), DownloadColumn(), console=err,
                   transient=True, disable=not err.is_terminal) as bar:
         task = bar.add_task("recover", total=None)
-        started = time.monotonic()
-        next_line = started + PROGRESS_EVERY
+        lines = None if err.is_terminal else throttled_lines(
+            lambda read, _wall: f"tfa recover: {read[0]}/{read[1]} bytes read "
+                                f"({100 * read[0] / max(read[1], 1):.0f}%)", PROGRESS_EVERY)
 
         def tick(done: int, total: int) -> None:
-            nonlocal next_line
             bar.update(task, completed=done, total=total)
-            if not err.is_terminal and time.monotonic() >= next_line:
-                print(f"tfa recover: {done}/{total} bytes read ({100 * done / max(total, 1):.0f}"
-                      f"%)", file=sys.stderr, flush=True)
-                next_line = time.monotonic() + PROGRESS_EVERY
+            if lines is not None:
+                lines((done, total))
 
         result = recover(args.broken, args.fixed, progress=tick)
     state = "was complete" if result.complete else "was cut off"

@@ -7,14 +7,12 @@ Outputs replace existing files atomically once finished (``deploy.recording.outp
 from __future__ import annotations
 
 import argparse
-import sys
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+from deploy.commands.progress import throttled_lines
 from protocol.errors import ConfigError
 
 #: Wall seconds between progress lines when stderr is not a terminal.
@@ -60,22 +58,6 @@ def _check(args: argparse.Namespace) -> None:
             raise ConfigError(f"{path}: folder {path.parent} does not exist")
 
 
-def _progress_lines(total: int) -> Callable[[int], None]:
-    """A frames-done callback printing one line per ``PROGRESS_EVERY`` wall seconds."""
-    started = time.monotonic()
-    next_line = started + PROGRESS_EVERY
-
-    def tick(done: int) -> None:
-        nonlocal next_line
-        now = time.monotonic()
-        if now >= next_line:
-            print(f"tfa render: frame {done}/{total} ({100 * done / total:.0f}%), "
-                  f"wall {now - started:.0f} s", file=sys.stderr, flush=True)
-            next_line = now + PROGRESS_EVERY
-
-    return tick
-
-
 def run(args: argparse.Namespace) -> int:
     from deploy.view.render import (
         Renderer,
@@ -103,7 +85,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"tfa render: {track.times[-1] - track.times[0]:.1f} s of run at --speed "
               f"{args.speed:g} would need more than {args.max_frames} frames: speed {speed:.3g}")
     err = Console(stderr=True)
-    lines = None if err.is_terminal else _progress_lines(len(frames))
+    total = len(frames)
+    lines = None if err.is_terminal else throttled_lines(
+        lambda done, wall: f"tfa render: frame {done}/{total} ({100 * done / total:.0f}%), "
+                           f"wall {wall:.0f} s", PROGRESS_EVERY)
     with Progress(TextColumn("render"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                   console=err, transient=True, disable=not err.is_terminal) as bar:
         task = bar.add_task("render", total=len(frames))

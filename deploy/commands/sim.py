@@ -17,12 +17,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Callable
 from datetime import UTC, datetime
 
 import numpy as np
 
 from deploy.cli_args import add_overrides_argument
+from deploy.commands.progress import throttled_lines
 from deploy.view.live import add_live_argument, add_live_wait_argument
 from protocol.errors import ConfigError
 from world.runners import check_runner
@@ -92,22 +92,6 @@ def _overrides(args: argparse.Namespace) -> list[str]:
     return extra
 
 
-def _progress_lines(total: float) -> Callable[[float], None]:
-    """A world-time callback printing one progress line per ``PROGRESS_EVERY`` wall seconds."""
-    started = time.monotonic()
-    next_line = started + PROGRESS_EVERY
-
-    def tick(t: float) -> None:
-        nonlocal next_line
-        now = time.monotonic()
-        if now >= next_line:
-            print(f"tfa sim: t={t:.1f}/{total:g} s ({100 * t / total:.0f}%), "
-                  f"wall {now - started:.0f} s", file=sys.stderr, flush=True)
-            next_line = now + PROGRESS_EVERY
-
-    return tick
-
-
 def run(args: argparse.Namespace) -> int:
     from deploy.recording.simulation import DEFAULT_START_NS, record_simulation
 
@@ -121,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
     if args.live_wait and args.live is None:
         raise ConfigError("--live-wait needs --live")
     tty = sys.stderr.isatty()
+    total = float(scen.scenario.duration)
     wait = " once a viewer subscribes" if args.live_wait else ""
     done = record_simulation(
         scen, seed, args.out, args.record_every, args.live,
@@ -129,8 +114,9 @@ def run(args: argparse.Namespace) -> int:
                                   f"starts{wait or ' now'})", flush=True),
         start_ns=DEFAULT_START_NS if args.start is None else args.start,
         wait_viewer=args.live_wait,
-        on_progress=None if args.quiet or tty else _progress_lines(
-            float(scen.scenario.duration)))
+        on_progress=None if args.quiet or tty else throttled_lines(
+            lambda t, wall: f"tfa sim: t={t:.1f}/{total:g} s ({100 * t / total:.0f}%), "
+                            f"wall {wall:.0f} s", PROGRESS_EVERY))
     centroid = done.final.pos.mean(axis=0)
     print(f"tfa sim: {scen.name} seed={seed} n={scen.n} ticks={done.ticks} t={done.final.t:.2f}s "
           f"states={done.messages} centroid=({centroid[0]:.2f}, {centroid[1]:.2f}) "
