@@ -13,6 +13,7 @@ Rules:
 from __future__ import annotations
 
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -164,3 +165,35 @@ def leftovers(marker: str) -> list[str]:
         if marker in cmdline and state != "Z":
             found.append(f"{entry.name}: {cmdline}")
     return found
+
+
+def record_three_agents(out: Path, swarm: str, other: Path, commands: int,
+                        world_set: tuple[str, ...] = ()) -> None:
+    """A real ``flock20`` world of 3 robots (``--set`` ``world_set``), ``tfa record`` into
+    ``out`` and three real agents, agent 2 on the scenario file ``other``; runs until every
+    agent sent ``commands`` commands, then stops all and asserts each exited 0."""
+    from tests.procs import Proc, start_world
+
+    world, ep = start_world("flock20", swarm, *world_set, n=3, timeout=60)
+    with world:
+        recorder = Proc(["record", "--out", str(out), "--swarm", swarm, "--connect", ep])
+        agents: list[Proc] = []
+        try:
+            recorder.wait_for(r"READY record out=", timeout=60)
+            agents = [Proc(["agent", "--id", str(i), "--swarm", swarm, "--connect", ep,
+                            *(["--scenario", str(other)] if i == 2 else [])])
+                      for i in range(3)]
+            with Watch("client", ep) as watch:
+                watch.follow(f"tfa/{swarm}")
+                for a in agents:
+                    a.wait_for(r"READY agent", timeout=60)
+                watch.wait(lambda: min(sum(c.id == i for c in watch.commands)
+                                       for i in range(3)) >= commands, 60,
+                           f"{commands} commands each")
+            codes = [a.stop() for a in agents]
+            recorder.signal(signal.SIGINT)
+            assert recorder.wait(20) == 0
+        finally:
+            recorder.stop()
+            codes = [a.stop() for a in agents]
+    assert world.popen.returncode == 0 and codes == [0, 0, 0]

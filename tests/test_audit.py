@@ -10,7 +10,6 @@ another scenario (``--scenario``: half the top speed).
 from __future__ import annotations
 
 import json
-import signal
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -23,8 +22,7 @@ from deploy.analysis.audit import audit_recording
 from deploy.cli import main
 from deploy.recording.mcap_io import McapRecorder
 from protocol.messages import Command, SenseExchange, SenseReply, SenseRequest, WorldState
-from tests.procs import Proc, start_world
-from tests.swarm_helpers import Watch
+from tests.swarm_helpers import record_three_agents
 from world.scenario import load
 from world.sensing import SpatialIndex, sense_one
 
@@ -174,28 +172,7 @@ def test_real_swarm_with_one_agent_on_another_law(tmp_path: Path,
     out = tmp_path / "run.mcap"
     other = tmp_path / "other.toml"
     other.write_text(load("flock20", ["control.v_max=1.0"]).to_toml())
-    world, ep = start_world("flock20", SWARM, n=3, timeout=60)
-    with world:
-        recorder = Proc(["record", "--out", str(out), "--swarm", SWARM, "--connect", ep])
-        agents: list[Proc] = []
-        try:
-            recorder.wait_for(r"READY record out=", timeout=60)
-            agents = [Proc(["agent", "--id", str(i), "--swarm", SWARM, "--connect", ep,
-                            *(["--scenario", str(other)] if i == 2 else [])])
-                      for i in range(3)]
-            with Watch("client", ep) as watch:
-                watch.follow(f"tfa/{SWARM}")
-                for a in agents:
-                    a.wait_for(r"READY agent", timeout=60)
-                watch.wait(lambda: min(sum(c.id == i for c in watch.commands)
-                                       for i in range(3)) >= 15, 60, "15 commands each")
-            codes = [a.stop() for a in agents]
-            recorder.signal(signal.SIGINT)
-            assert recorder.wait(20) == 0
-        finally:
-            recorder.stop()
-            codes = [a.stop() for a in agents]
-    assert world.popen.returncode == 0 and codes == [0, 0, 0]
+    record_three_agents(out, SWARM, other, 15)
     result = audit_recording(str(out))
     assert [r.robot for r in result.deviating] == [2], result.robots
     assert all(r.pairs >= 10 for r in result.robots)

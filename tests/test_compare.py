@@ -10,7 +10,6 @@ Olfati-Saber (spawn takes no ``--set`` yet), whose audit passes.
 from __future__ import annotations
 
 import json
-import signal
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +20,8 @@ from deploy.cli import main
 from deploy.recording.mcap_io import iter_messages
 from protocol.errors import ConfigError
 from protocol.messages import SenseExchange
-from tests.procs import Proc, free_port, start_world
-from tests.swarm_helpers import Watch, leftovers
+from tests.procs import Proc, free_port
+from tests.swarm_helpers import leftovers, record_three_agents
 from world.scenario import load
 
 SWARM = "lawcmp"
@@ -85,29 +84,7 @@ def test_real_swarm_runs_olfati_saber_and_the_audit_catches_a_reynolds_agent(
     out = tmp_path / "run.mcap"
     other = tmp_path / "reynolds.toml"
     other.write_text(load("flock20", ['control.law="reynolds"']).to_toml())
-    world, ep = start_world("flock20", SWARM, "--set", 'control.law="olfati_saber"', n=3,
-                            timeout=60)
-    with world:
-        recorder = Proc(["record", "--out", str(out), "--swarm", SWARM, "--connect", ep])
-        agents: list[Proc] = []
-        try:
-            recorder.wait_for(r"READY record out=", timeout=60)
-            agents = [Proc(["agent", "--id", str(i), "--swarm", SWARM, "--connect", ep,
-                            *(["--scenario", str(other)] if i == 2 else [])])
-                      for i in range(3)]
-            with Watch("client", ep) as watch:
-                watch.follow(f"tfa/{SWARM}")
-                for a in agents:
-                    a.wait_for(r"READY agent", timeout=60)
-                watch.wait(lambda: min(sum(c.id == i for c in watch.commands)
-                                       for i in range(3)) >= 20, 60, "20 commands each")
-            codes = [a.stop() for a in agents]
-            recorder.signal(signal.SIGINT)
-            assert recorder.wait(20) == 0
-        finally:
-            recorder.stop()
-            codes = [a.stop() for a in agents]
-    assert world.popen.returncode == 0 and codes == [0, 0, 0]
+    record_three_agents(out, SWARM, other, 20, ("--set", 'control.law="olfati_saber"'))
     replies = [SenseExchange.decode(m.data).reply
                for m in iter_messages(out, types=("sense_exchange",))]
     assert replies and all(r.version() == 2 and r.neighbour_velocities is not None
