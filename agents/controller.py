@@ -172,12 +172,8 @@ def nominal_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: 
     not here: it judges the certified velocity, so it is part of ``decide_batch``.
 
     Args:
-        neighbours: Shape ``(n, K, 2)``, padded sensed robots per robot, each in its own frame.
-        neighbour_valid: Shape ``(n, K)``, bool, False for padding.
-        obstacles: Shape ``(n, M, 2)``, padded nearest obstacle points.
-        obstacle_valid: Shape ``(n, M)``, bool.
-        target: Shape ``(n, 2)`` relative target per robot, or None (no target).
-        params: Shared control parameters.
+        neighbours, neighbour_valid, obstacles, obstacle_valid, target, params: As
+            ``decide_batch``.
 
     Returns:
         The ``Decision`` for every robot.

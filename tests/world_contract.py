@@ -214,16 +214,21 @@ def check_watchdog_stops_body(port: WorldPort) -> None:
     assert 0 < moved <= vel[1] * (watchdog + 3 * info.tick) + tol, moved
 
 
+def close_pair(state: WorldState, info: WorldInfo) -> tuple[int, int]:
+    """The first two robots (by id) within SR/2 of each other: a mover and its watcher."""
+    pairs = [(a, b) for a in info.ids for b in info.ids if a != b and
+             np.hypot(*(state.pos[row_of(state, a)] - state.pos[row_of(state, b)]))
+             < 0.5 * info.sr]
+    assert pairs, "the scenario has no two robots within SR/2 of each other"
+    return pairs[0]
+
+
 def check_sense_frame_is_compass(port: WorldPort) -> None:
     """Commands and sensing share the compass frame: +y north moves a body up in the world
     and shifts it by the same vector in a neighbour's sensing."""
     state = settle(port)
     info, tol = port.info(), port.tolerance
-    pairs = [(a, b) for a in info.ids for b in info.ids if a != b and
-             np.hypot(*(state.pos[row_of(state, a)] - state.pos[row_of(state, b)]))
-             < 0.5 * info.sr]
-    assert pairs, "the scenario has no two robots within SR/2 of each other"
-    mover, watcher = pairs[0]
+    mover, watcher = close_pair(state, info)
     before = port.sense(SenseRequest(id=watcher, seq=1, t=0.0))
     rel0 = state.pos[row_of(state, mover)] - state.pos[row_of(state, watcher)]
     vel = np.array([0.0, 0.5 * info.speed_limit])
@@ -250,11 +255,7 @@ def check_sense_velocities(port: WorldPort) -> None:
     still gets a version-1 reply (old agents keep working)."""
     state = settle(port)
     info, tol = port.info(), port.tolerance
-    pairs = [(a, b) for a in info.ids for b in info.ids if a != b and
-             np.hypot(*(state.pos[row_of(state, a)] - state.pos[row_of(state, b)]))
-             < 0.5 * info.sr]
-    assert pairs, "the scenario has no two robots within SR/2 of each other"
-    mover, watcher = pairs[0]
+    mover, watcher = close_pair(state, info)
     old = port.sense(SenseRequest(id=watcher, seq=1, t=0.0))
     assert old.version() == 1 and old.velocity is None and old.neighbour_velocities is None
     vel = np.array([0.4, -0.3]) * info.speed_limit
