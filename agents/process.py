@@ -18,7 +18,6 @@ Rules:
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import threading
 import time
 from collections import Counter
@@ -30,7 +29,7 @@ import numpy as np
 import zenoh
 
 from agents import fast
-from agents.controller import Observation, Params
+from agents.controller import Observation
 from agents.laws import Controller
 from agents.robot import ConfigReader, RobotConfig
 from agents.timing import Schedule, TickLog
@@ -135,7 +134,6 @@ class Agent:
         self._publisher: zenoh.Publisher | None = None
         self.log: TickLog | None = None
         self.schedule: Schedule | None = None
-        self.params: Params | None = None
         self.controller: Controller | None = None
         self.ready = False
         self.holding = False
@@ -246,7 +244,6 @@ class Agent:
             return None
         self.schedule = sched = Schedule.draw(config.rate_hz, config.rate_spread, config.jitter,
                                               opts.seed, opts.robot_id, time.monotonic())
-        self.params = dataclasses.replace(config.params, period=sched.period)
         self.controller = law = config.controller(sched.period)
         moving = law.spec.uses_velocities
         decide = law_of_reply(law)

@@ -186,7 +186,7 @@ def readable(out: Path) -> Path:
         return out
     except RecordingError:
         fixed = out.with_suffix(".recovered.mcap")
-        with Proc(["recover", str(out), str(fixed), "--force"]) as rec:
+        with Proc(["recover", str(out), str(fixed)]) as rec:
             assert rec.wait(120) == 0, rec.output
         return fixed
 

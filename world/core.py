@@ -45,6 +45,7 @@ from world.batch import BatchSim
 from world.replies import TickReplies, exchange_bytes, nearest_rows
 from world.runners import check_runner
 from world.scenario import Scenario
+from world.sensed import sensor_rng
 from world.sensing import SpatialIndex, relative_velocities, sense_one
 from world.sensor_model import SensorModel
 
@@ -90,7 +91,7 @@ class WorldCore:
         self.obstacles = geometry.obstacles
         self.target = geometry.target
         self.sensor = SensorModel(**dataclasses.asdict(scenario.sensor))
-        self._rng = np.random.default_rng([seed, 0x5E5])  # sensor stream, apart from the start
+        self._rng = sensor_rng(seed)  # the sensor stream, apart from the start positions
         self.lock = threading.RLock()
         self.pos = start_positions(scenario, seed, self.n)
         self.vel = np.zeros((self.n, 2))

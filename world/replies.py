@@ -144,7 +144,6 @@ class TickReplies:
 
     def __init__(self, index: SpatialIndex, t: float, sr: float,
                  obstacles: NDArray[np.float64], target: NDArray[np.float64] | None) -> None:
-        self.t = t
         self._index, self._sr, self._discs = index, sr, obstacles
         n = len(index.positions)
         self._target = None if target is None else np.asarray(target, np.float64)

@@ -41,6 +41,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from world.metrics import min_pairwise_distance
+
 #: Largest swarm whose algebraic connectivity is computed (a dense n×n eigenproblem).
 MAX_EIG = 1500
 #: Olfati-Saber's interaction range, in units of d.
@@ -82,16 +84,6 @@ def _pairs(pos: NDArray[np.float64], reach: float, *, strict: bool) -> NDArray[n
         pairs = pairs[np.sqrt((gap * gap).sum(axis=1)) < reach]
     out: NDArray[np.intp] = np.asarray(pairs, dtype=np.intp)
     return out
-
-
-def min_pair_distance(positions: ArrayLike) -> float:
-    """Smallest distance between two robots of one frame, units; inf for fewer than two."""
-    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    pos = pos[np.isfinite(pos).all(axis=1)]
-    if len(pos) < 2:
-        return float("inf")
-    dist, _ = cKDTree(pos).query(pos, k=2)
-    return float(dist[:, 1].min())
 
 
 def order(velocities: ArrayLike, links: ArrayLike) -> float:
@@ -174,7 +166,7 @@ def swarm_curves(times: ArrayLike, positions: ArrayLike, velocities: ArrayLike |
         hits = len(_pairs(pos, 2.0 * radius, strict=True))
         colliding.append(hits)
         cols["safety"].append(1.0 - hits / (n * (n - 1) / 2) if n >= 2 else 1.0)
-        cols["min_distance"].append(min_pair_distance(pos))
+        cols["min_distance"].append(min_pairwise_distance(pos))
         links = _pairs(pos, link, strict=False)
         vel = None if vel_all is None else vel_all[k][here]
         cols["order"].append(float("nan") if vel is None else order(vel, links))

@@ -164,7 +164,7 @@ def summarise(times: NDArray[np.float64], positions: NDArray[np.float64], scenar
         "body_radius": radius, **swarm_metrics.summary(swarm, count, seconds),
     }
     # The closest two robots ever came, over every frame (beside safety, whose mean hides it).
-    out["min_pair_distance"] = min(swarm_metrics.min_pair_distance(p) for p in positions)
+    out["min_pair_distance"] = min(metrics.min_pairwise_distance(p) for p in positions)
     if geo.target is not None:
         out["final_target_distance"] = final.target_distance
         out["reached_target"] = bool(final.target_distance <= geo.reach_radius)

@@ -84,7 +84,7 @@ def measure(sc: Scenario, times: NDArray[np.float64], pos: NDArray[np.float64]) 
                                    params=params).edges_within for p in frames]
     final = metrics.frame_metrics(pos[-1], sr, d_u, geo.obstacles, geo.target, params=params)
     return RunFigures(
-        min_pair=min(swarm_metrics.min_pair_distance(p) for p in pos),
+        min_pair=min(metrics.min_pairwise_distance(p) for p in pos),
         min_clearance=metrics.min_obstacle_clearance(pos, geo.obstacles),
         collisions=swarm_metrics.collisions(times, pos, sc.body.radius),
         reach_time=float(times[inside[0]]) if len(inside) else None,
