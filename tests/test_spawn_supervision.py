@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import itertools
 import os
+import re
+import shutil
 import signal
 from pathlib import Path
 
@@ -99,6 +101,14 @@ def test_killed_agents_leave_the_swarm_running_and_spawn_exits_0(tmp_path: Path)
     assert "stopped 4 processes; all exited with code 0" in proc.output  # world, rec, 2 agents
     assert "during the run 2 processes exited (agent 1 code -9, agent 2 code -9)" in proc.output
     assert leftovers(marker) == []
+    # The killed agents' logs are their only output: kept, and the folder named.
+    kept = re.search(r"spawn: agent logs kept in (\S+)", proc.output)
+    assert kept, proc.output
+    folder = Path(kept.group(1))
+    try:
+        assert {"agent-1.log", "agent-2.log"} <= {p.name for p in folder.iterdir()}
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
     gone = [LivelinessEvent.decode(m.data) for m in iter_messages(out, ["liveliness"])]
     deleted = [e.t for e in gone if e.kind == "delete" and e.key.endswith(("/1", "/2"))]
     states = [WorldState.decode(m.data) for m in iter_messages(out, ["world_state"])]

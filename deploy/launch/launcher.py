@@ -346,8 +346,10 @@ class Launcher:
             if part.exit_code is not None:
                 self.exit_codes[part.name] = part.exit_code
         clean = all(code == 0 for code in self.exit_codes.values())
+        # An agent that exited during the run left its only output in its log: keep it.
+        crashed = any(part.exit_code != 0 for part in self.retired)
         own = self._own_logs and self.log_dir != Path() and self.log_dir.exists()
-        if own and (clean or not any(self.log_dir.iterdir())):  # keep logs only to read them
+        if own and ((clean and not crashed) or not any(self.log_dir.iterdir())):
             shutil.rmtree(self.log_dir, ignore_errors=True)
         if clean:
             self.creds.remove()
