@@ -133,8 +133,8 @@ def schedule(seconds: float, seed: int, drop: bool, every_kind: bool) -> list[tu
             for k, kind in enumerate(chosen)]
 
 
-def inject(kind: str, spawn: Proc, marker: str, port: int, n: int, rng: random.Random,
-           world_kills: int) -> Fault:
+def inject(kind: str, spawn: Proc, marker: str, port: int, n: int,
+           rng: random.Random) -> Fault:
     """Does one fault and waits for its end (the process back, the rule gone)."""
     if kind in ("agent-kill", "agent-stop"):
         rid = rng.randrange(n)
@@ -257,13 +257,11 @@ def run(seconds: float, seed: int = 1, n: int = 5, every_kind: bool = False,
         spawn.wait_for(rf"READY spawn n={n}", 60)
         began = time.monotonic()
         result.began = time.time()
-        world_kills = 0
         for offset, kind in plan:
             wait = began + offset - time.monotonic()
             if wait > 0:
                 time.sleep(wait)  # the seeded schedule, not a readiness wait
-            result.faults.append(inject(kind, spawn, marker, port, n, rng, world_kills))
-            world_kills += kind == "world-kill"
+            result.faults.append(inject(kind, spawn, marker, port, n, rng))
         # the last re-form window: to the soak's end, and at least REFORM_S after a late fault
         time.sleep(max(REFORM_S, began + seconds - time.monotonic()))
         code = spawn.stop(timeout=60)

@@ -212,8 +212,9 @@ def test_swarm_metrics_of_a_hand_built_crash(tmp_path: Path) -> None:
 
 
 def test_help_defines_the_swarm_metrics(capsys: pytest.CaptureFixture[str]) -> None:
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as exited:
         main(["report", "--help"])
+    assert exited.value.code == 0
     out = capsys.readouterr().out
     for word in ("collisions", "SwarmLab", "order", "union", "connectivity", "Olfati-Saber",
                  "min pair dist"):
