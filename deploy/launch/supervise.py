@@ -6,7 +6,8 @@ Rules:
    bounded backoff (``Backoff``), ``stop`` stops the whole swarm (a failure, exit 1).
 2. The world's exit stops everything, unless the swarm keeps a snapshot (``SwarmSpec.snapshot``):
    then the world is started again from its snapshot file, and the agents, which hold still
-   while it is gone, resume. The recorder's exit stops everything.
+   while it is gone, resume; a world that does not start again (no snapshot written yet, not
+   ready in time) stops everything, as its exit would. The recorder's exit stops everything.
 3. The router's exit (a router the launcher started: ``secure``, ``tls``, or ``local`` with
    ``SwarmSpec.router``) is survived: after the agents' bounded backoff it is started again on
    the same endpoint with the same credentials, and a start that fails waits the next, longer
@@ -224,7 +225,11 @@ def watch(launcher: Launcher, until: float, tick: Callable[[], None], supervisor
         if supervisor.router_due(now):
             _restart_router(launcher, supervisor, note)
         if world_due and not supervisor.router_down:
-            launcher.restart_world()
+            try:
+                launcher.restart_world()
+            except LaunchError as exc:  # no snapshot yet, or not ready in time: a failure
+                note(f"world did not restart: {str(exc).splitlines()[0]}")
+                return ["world"]
             supervisor.world_restarts += 1
             world_due = False
             note(f"world restarted from {launcher.spec.snapshot}; agents resume")
