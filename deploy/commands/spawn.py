@@ -76,7 +76,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_swarm_argument(parser)
     parser.add_argument("--logs", type=Path, default=None, metavar="DIR",
                         help="keep every agent's output in DIR (default: a temporary folder, "
-                             "kept only if something failed)")
+                             "kept only if something failed or an agent exited during the run)")
     parser.add_argument("--agent-nice", type=int, default=0, metavar="K",
                         help="run agents at niceness +K, so that with more agents than the "
                              "cores can serve the world keeps its CPU (default 0)")
