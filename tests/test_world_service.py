@@ -18,6 +18,7 @@ from pathlib import Path
 import msgpack
 import numpy as np
 import pytest
+import zenoh
 
 from deploy.zenoh.config import session_config
 from protocol import Command, Keys, ProtocolError, SenseExchange, SenseRequest, WorldState
@@ -140,8 +141,10 @@ def test_malformed_input_is_rejected_and_counted(world: tuple[Proc, str],
         (f"{keys.prefix}/cmd/007", _cmd_map(id=7)): "bad-key",
         (keys.cmd(2), _cmd_map(extra=1, id=2)): "unknown-field",
     }
+    # BLOCK, not Zenoh's default DROP for puts: the 2 MiB put can fill the send queue, and a
+    # put dropped by the sender never reaches the world to be counted
     for (key, payload), _ in bad_cmds.items():
-        port.session.put(key, payload)
+        port.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
     bad_queries = {
         (keys.sense(0), b"\xc1"): "not-msgpack",
         (keys.sense(0), SenseRequest(id=0, seq=1, t=0.0).encode()[:-2]): "not-msgpack",
