@@ -3,8 +3,9 @@
 Rules:
 1. Owns the loop of one robot: ask the world what the robot senses (a query on
    ``Keys.sense(id)``), run the pure law (the scenario's ``control.law`` from ``agents.laws``:
-   TFA through its one-robot path ``agents.fast.decide``, equal to ``agents.controller.decide``,
-   or a baseline's numpy law), publish a ``Command`` with the same seq.
+   its one-robot path where the registry has one, ``Law.one_robot``, which for TFA is
+   ``agents.fast.decide``, equal to ``agents.controller.decide``; else its numpy law), publish
+   a ``Command`` with the same seq.
    A law that uses velocities asks for them (a version-2 ``SenseRequest``); TFA sends version
    1. The laws live in ``agents/``; this module only moves data.
 2. Its rate, phase and jitter are its own (``agents.timing.Schedule`` seeded with (seed, id));
@@ -28,7 +29,6 @@ from types import TracebackType
 import numpy as np
 import zenoh
 
-from agents import fast
 from agents.controller import Observation
 from agents.laws import Controller
 from agents.robot import ConfigReader, RobotConfig
@@ -91,16 +91,18 @@ def observation_of(reply: SenseReply) -> Observation:
 def law_of_reply(law: Controller) -> Callable[[SenseReply], tuple[float, float]]:
     """The robot's law as the loop runs it: a validated reply in, ``(vx, vy)`` out (units/s).
 
-    TFA runs its one-robot path ``agents.fast.decide`` (proven equal to the numpy law, which
-    stays the definition); every other law runs its numpy ``Controller.decide``.
+    A law with a one-robot path (``Law.one_robot``: TFA's ``agents.fast.decide``, proven equal
+    to the numpy law, which stays the definition) runs it; every other law runs its numpy
+    ``Controller.decide``.
     """
-    if law.law == "tfa":
+    one_robot = law.spec.one_robot
+    if one_robot is not None:
         params = law.params
 
-        def tfa(reply: SenseReply) -> tuple[float, float]:
-            return fast.decide(reply.neighbours.tolist(), reply.obstacles.tolist(),
-                               reply.target, params)
-        return tfa
+        def fast_law(reply: SenseReply) -> tuple[float, float]:
+            return one_robot(reply.neighbours.tolist(), reply.obstacles.tolist(), reply.target,
+                             params)
+        return fast_law
 
     def numpy_law(reply: SenseReply) -> tuple[float, float]:
         out = law.decide(observation_of(reply))

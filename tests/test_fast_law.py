@@ -76,4 +76,5 @@ def test_agent_runs_tfa_fast_and_other_laws_by_numpy() -> None:
         got = law_of_reply(law)(reply)
         assert isinstance(got[0], float) and isinstance(got[1], float)
         np.testing.assert_allclose(got, law.decide(observation_of(reply)), rtol=0, atol=1e-12)
-    assert law_of_reply(Controller(law="tfa", params=p)).__name__ == "tfa"
+    assert law_of_reply(Controller(law="tfa", params=p)).__name__ == "fast_law"
+    assert law_of_reply(Controller(law="reynolds", params=p)).__name__ == "numpy_law"

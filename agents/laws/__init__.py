@@ -12,6 +12,9 @@ Rules:
    caller may hand it just that pair (``world.neighbour_search``); every other law gets all
    robots within SR, as the sense reply lists them.
 4. ``Controller`` binds a law to its parameters; ``decide`` is one robot (a batch of one).
+5. ``Law.one_robot`` is an optional path for one robot in plain Python floats (TFA's
+   ``agents.fast.decide``), proven equal to the law's numpy definition by its own tests; the
+   agent process runs it where it exists, and ``decide_batch`` on a batch of one elsewhere.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents import controller
+from agents import controller, fast
 from agents.controller import Decision, Observation, Params
 from agents.laws import olfati_saber, reynolds
 from agents.laws.olfati_saber import OlfatiSaberGains
@@ -32,6 +35,9 @@ from agents.laws.reynolds import ReynoldsGains
 #: ``law(neighbours, neighbour_valid, obstacles, obstacle_valid, target, params, *,
 #: velocity=None, neighbour_velocities=None, gains=None) -> Decision`` (rule 1).
 LawFn = Callable[..., Decision]
+#: ``one_robot(neighbours, obstacles, target, params) -> (vx, vy)``: points as ``(x, y)``
+#: sequences in the robot's compass frame, target or None, units/s out (rule 5).
+OneRobotFn = Callable[..., tuple[float, float]]
 Gains = OlfatiSaberGains | ReynoldsGains
 
 
@@ -59,6 +65,7 @@ class Law:
             None for TFA.
         gains: The type of its ``gains``, or None (it takes none).
         source: The paper it comes from.
+        one_robot: Its one-robot path in plain floats (rule 5), or None.
     """
 
     name: str
@@ -68,11 +75,12 @@ class Law:
     gains: type | None
     source: str
     dynamics: Callable[..., tuple[NDArray[np.float64], NDArray[np.float64]]] | None = None
+    one_robot: OneRobotFn | None = None
 
 
 LAWS: dict[str, Law] = {law.name: law for law in (
     Law("tfa", tfa, pair_only=True, uses_velocities=False, gains=None,
-        source="the TFA paper (agents.controller)"),
+        source="the TFA paper (agents.controller)", one_robot=fast.decide),
     Law("olfati_saber", olfati_saber.decide_batch, pair_only=False, uses_velocities=True,
         gains=OlfatiSaberGains, source="Olfati-Saber 2006, α-lattice with β- and γ-agents",
         dynamics=olfati_saber.dynamics),
@@ -82,6 +90,7 @@ LAWS: dict[str, Law] = {law.name: law for law in (
 )}
 LAW_NAMES: tuple[str, ...] = tuple(LAWS)
 __all__ = ["LAWS", "LAW_NAMES", "Controller", "Gains", "Law", "LawFn", "OlfatiSaberGains",
+           "OneRobotFn",
            "ReynoldsGains", "get", "tfa"]
 
 
