@@ -51,6 +51,24 @@ def test_bad_input_is_one_line_and_exit_2_before_any_run(grid: str, says: str, t
     assert not out.exists()
 
 
+@pytest.mark.parametrize(("options", "says"), [
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "give one or the other"),
+    (["--workers", "0"], "--workers must be >= 1"),
+    (["--every", "0"], "--every must be a finite number of seconds > 0"),
+    (["--every", "nan"], "--every must be a finite number of seconds > 0"),
+    (["--scheduler", "127.0.0.1:8786"], "--scheduler must be tcp://HOST:PORT"),
+])
+def test_bad_options_are_one_line_and_exit_2_before_any_run(options: list[str], says: str,
+                                                            tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]
+                                                            ) -> None:
+    out = tmp_path / "sweep"
+    assert main(["sweep", "fig6", "--seeds", "2", "--out", str(out), *options]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err and err.startswith("tfa sweep: error:")
+    assert not out.exists()
+
+
 def test_a_run_row_has_the_scenario_values_the_seed_and_reports_metrics() -> None:
     plan = make_plan("fig6", ["swarm.d_u=2.5"], 2, [], duration=3.0, first_seed=5)
     rows = run_task(plan.tasks(chunk=2, done=set())[0])
@@ -166,6 +184,11 @@ def test_dask_cluster_loses_a_worker_and_no_run(tmp_path: Path) -> None:
         assert len(list(runs.glob("*.json"))) == 8 and "8 runs (8 new)" in stdout
         seeds = sorted((r["swarm.d_u"], r["seed"]) for r in table(out / "runs.csv"))
         assert seeds == sorted((str(d), str(s)) for d in (2, 3) for s in range(4))
+        # teardown is part of the test: SIGINT, then every part exits cleanly
+        for p in (workers[1], procs[0]):
+            os.killpg(p.pid, signal.SIGINT)
+            assert p.wait(timeout=30) == 0, p.communicate()[0][-2000:]
+        assert workers[0].wait(timeout=30) == -signal.SIGKILL
     finally:
         for p in reversed(procs):
             if p.poll() is None:

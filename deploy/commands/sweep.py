@@ -10,6 +10,7 @@ Rules:
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -60,6 +61,11 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://")):
         raise ConfigError(f"--scheduler must be tcp://HOST:PORT, got {args.scheduler!r}")
+    if args.scheduler is not None and args.workers is not None:
+        raise ConfigError("--workers counts local processes; with --scheduler the cluster's "
+                          "own workers run the sweep, so give one or the other")
+    if not (math.isfinite(args.every) and args.every > 0):
+        raise ConfigError(f"--every must be a finite number of seconds > 0, got {args.every}")
     tables.check_format(args.format)
     plan = make_plan(args.scenario, args.grid, args.seeds, list(args.overrides),
                      args.duration, args.stride, args.first_seed)
