@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from agents.avoidance import ramp, repulsion
-from agents.controller import Observation, Params, decide, decide_batch
+from agents.controller import BACK, Observation, Params, decide, decide_batch, nominal_batch
 from agents.tfa import goal_position
 
 pts = arrays(np.float64, st.tuples(st.integers(0, 8), st.just(2)),
@@ -177,6 +177,19 @@ def test_settle_either_takes_the_papers_step_or_holds(neighbours, mode):
     if settle.any():
         assert abs(paper[0] * settle[1] - paper[1] * settle[0]) <= 1e-9 * (paper @ paper)
         assert paper @ settle > 0 and settle @ settle <= paper @ paper * (1 + 1e-12)
+        return
+    # held: for one of the two documented reasons, (a) arrived or (b) a step it would undo
+    p = Params(d_u=4.0, mode=mode, arrival="settle")
+    one = (neighbours[None], np.ones((1, len(neighbours)), bool), np.zeros((1, 0, 2)),
+           np.zeros((1, 0), bool))
+    goal = nominal_batch(*one, target[None], Params(d_u=4.0, mode=mode)).goal[0]
+    if np.hypot(*goal) <= p.rest_tolerance * p.d_u:
+        return
+    step = nominal_batch(*one, target[None], p).velocity[0]
+    assert step @ step > 0  # not arrived, so the step it holds is a real one
+    moved = (neighbours[None] - step * p.period, *one[1:])
+    ahead = nominal_batch(*moved, (target - step * p.period)[None], p).velocity[0]
+    assert ahead @ step < -BACK * (step @ step)
 
 
 def test_settle_keeps_the_obstacle_term_while_holding():
