@@ -47,7 +47,7 @@ from deploy.recording.mcap_io import iter_messages
 from protocol import WorldState
 from protocol.errors import RecordingError
 from tests.procs import Proc, free_port
-from tests.swarm_helpers import leftovers
+from tests.swarm_helpers import leftovers, pid_of
 from world.metrics import frame_metrics
 from world.scenario import load
 
@@ -111,13 +111,6 @@ def _drop_rule(op: str, port: int) -> list[str]:
             "statistic", "--mode", "random", "--probability", "0.05", "-j", "DROP"]
 
 
-def _pid(marker: str, needle: str) -> int:
-    found = [int(line.split(":", 1)[0]) for line in leftovers(marker) if needle in line]
-    if len(found) != 1:
-        raise AssertionError(f"{len(found)} processes match {needle!r}: {leftovers(marker)}")
-    return found[0]
-
-
 def schedule(seconds: float, seed: int, drop: bool, every_kind: bool) -> list[tuple[float, str]]:
     """(offset s after start, kind) of each fault: one per slot of ``GAP`` s (shorter when
     ``every_kind`` needs them: each kind once first) after the warm-up, at a seeded random
@@ -138,7 +131,7 @@ def inject(kind: str, spawn: Proc, marker: str, port: int, n: int,
     """Does one fault and waits for its end (the process back, the rule gone)."""
     if kind in ("agent-kill", "agent-stop"):
         rid = rng.randrange(n)
-        pid = _pid(marker, f"agent --id {rid} ")
+        pid = pid_of(marker, f"agent --id {rid} ")
         fault = Fault(kind, f"agent {rid}", time.time())
         if kind == "agent-kill":
             mark = spawn.mark()
@@ -153,12 +146,12 @@ def inject(kind: str, spawn: Proc, marker: str, port: int, n: int,
     elif kind == "world-kill":
         fault = Fault(kind, "world", time.time())
         mark = spawn.mark()
-        os.kill(_pid(marker, "deploy.child world "), signal.SIGKILL)
+        os.kill(pid_of(marker, "deploy.child world "), signal.SIGKILL)
         spawn.wait_for(r"^spawn: world restarted from ", 60, since=mark)
     elif kind == "router-kill":
         fault = Fault(kind, "router", time.time())
         mark = spawn.mark()
-        os.kill(_pid(marker, "deploy.child router "), signal.SIGKILL)
+        os.kill(pid_of(marker, "deploy.child router "), signal.SIGKILL)
         spawn.wait_for(r"^spawn: router restarted on ", 60, since=mark)
         fault.end = time.time()
         try:

@@ -7,7 +7,8 @@ Rules:
    session to a real world (``world/stats``, ``sense/<id>``); each query's timeout is the only
    wait.
 3. ``leftovers(marker)`` lists live processes whose command line holds ``marker`` (the unique
-   endpoint of a test), to prove teardown left nothing behind.
+   endpoint of a test), to prove teardown left nothing behind; ``pid_of`` picks the one of
+   them a test is to kill.
 """
 
 from __future__ import annotations
@@ -165,6 +166,18 @@ def leftovers(marker: str) -> list[str]:
         if marker in cmdline and state != "Z":
             found.append(f"{entry.name}: {cmdline}")
     return found
+
+
+def pid_of(marker: str, needle: str) -> int:
+    """The pid of the one live process whose command line holds ``marker`` and ``needle``.
+
+    Raises:
+        AssertionError: when none or several match (naming them).
+    """
+    found = [int(line.split(":", 1)[0]) for line in leftovers(marker) if needle in line]
+    if len(found) != 1:
+        raise AssertionError(f"{len(found)} processes match {needle!r}: {leftovers(marker)}")
+    return found[0]
 
 
 def record_three_agents(out: Path, swarm: str, other: Path, commands: int,

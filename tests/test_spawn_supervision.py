@@ -22,17 +22,10 @@ from deploy.launch.supervise import Backoff, Supervisor
 from deploy.recording.mcap_io import iter_messages
 from protocol import LivelinessEvent, WorldState
 from tests.procs import Proc, free_port
-from tests.swarm_helpers import leftovers
+from tests.swarm_helpers import leftovers, pid_of
 from world.scenario import load
 
 pytestmark = pytest.mark.integration
-
-
-def pid_of(marker: str, needle: str) -> int:
-    """The pid of the one live process whose command line holds ``marker`` and ``needle``."""
-    found = [int(line.split(":", 1)[0]) for line in leftovers(marker) if needle in line]
-    assert len(found) == 1, (needle, leftovers(marker))
-    return found[0]
 
 
 def spawn(port: int, n: int, *extra: str) -> Proc:
