@@ -34,8 +34,9 @@ import zenoh
 from protocol.errors import LaunchError, ProtocolError
 from world.core import WorldCore
 from world.counters import Counters, encode_stats
+from world.files import write_atomic
 from world.scenario import Scenario
-from world.snapshot import snapshot_toml, write_atomic
+from world.snapshot import snapshot_toml
 
 
 class WorldService:

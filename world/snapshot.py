@@ -8,14 +8,12 @@ Rules:
    Velocities, commands and liveliness are not kept (agents re-command; the watchdog holds
    bodies still until then).
 2. Floats are written with ``repr``: positions round-trip bit for bit.
-3. Files are replaced atomically (write a sibling, then rename), so a reader never sees half.
+3. The world service writes it with ``world.files.write_atomic``, so a reader never sees half.
 """
 
 from __future__ import annotations
 
 import copy
-import os
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -38,14 +36,3 @@ def snapshot_toml(scenario: Scenario, positions: ArrayLike, t: float, tick: int)
     swarm["positions"] = np.asarray(positions, dtype=np.float64).reshape(-1, 2).tolist()
     raw.setdefault("runtime", {})["start_tick"] = int(tick)
     return f"# tfa world snapshot at t={t!r} s, tick {tick}\n" + to_toml(raw)
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Writes ``text`` to ``path`` through a temporary sibling and a rename.
-
-    Raises:
-        OSError: when the folder is not writable.
-    """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -26,22 +25,9 @@ from typing import Any
 from deploy.sweep.plan import Plan, Task
 from deploy.sweep.work import run_task
 from protocol.errors import ConfigError
+from world.files import write_atomic
 
 RUNS = "runs"
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Writes ``text`` to ``path`` so that a reader sees the old file or the whole new one."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def finished(out: Path) -> dict[str, dict[str, Any]]:

@@ -9,7 +9,7 @@ Rules:
    ``converged``: the fraction of runs that converged at all (its mean is over those).
 3. ``plots/<metric>--<key>.png``: the mean and its interval against each grid key's values,
    the other keys pooled. Matplotlib's Agg backend; nothing is shown.
-4. Every file is written atomically (``execute.write_atomic``); all of them are rebuilt from
+4. Every file is written atomically (``world.files.write_atomic``); all of them are rebuilt from
    ``runs/`` each time, so a resumed sweep ends with the same tables as one that never stopped.
 """
 
@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from deploy.sweep.execute import write_atomic
 from deploy.sweep.plan import Plan, run_id
 from protocol.errors import ConfigError
+from world.files import write_atomic
 
 #: Columns that are not metrics (identity and scenario values).
 NOT_METRICS = ("run_id", "seed", "scenario", "mode", "wall_s", "tol", "window_s", "d_u", "sr",
@@ -65,9 +65,7 @@ def write_runs(rows: Sequence[dict[str, Any]], out: Path, fmt: str) -> Path:
         buf = pa.BufferOutputStream()
         pq.write_table(table, buf)
         path = out / "runs.parquet"
-        tmp = out / ".runs.parquet.tmp"
-        tmp.write_bytes(buf.getvalue().to_pybytes())
-        tmp.replace(path)
+        write_atomic(path, buf.getvalue().to_pybytes())
         return path
     text = io.StringIO()
     w = csv.DictWriter(text, fieldnames=cols, lineterminator="\n")
@@ -221,9 +219,9 @@ def write_plots(plan: Plan, rows: Sequence[dict[str, Any]], out: Path) -> list[P
             ax.grid(alpha=0.3)
             fig.tight_layout()
             path = out / "plots" / f"{m}--{key}.png"
-            tmp = path.with_name(f".{path.name}.tmp.png")
-            fig.savefig(tmp, dpi=90)
+            png = io.BytesIO()
+            fig.savefig(png, format="png", dpi=90)
             plt.close(fig)
-            tmp.replace(path)
+            write_atomic(path, png.getvalue())
             paths.append(path)
     return paths
