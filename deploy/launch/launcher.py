@@ -249,10 +249,7 @@ class Launcher:
         returns its exit code."""
         code = part.popen.wait()
         part.exit_code = code
-        if part._reader is not None:
-            part._reader.join(5)
-        if part.popen.stdout is not None:
-            part.popen.stdout.close()
+        part.close_output()
         self.parts.remove(part)
         self.retired.append(part)
         return code
@@ -370,10 +367,7 @@ class Launcher:
                 part.popen.wait(5)
                 part.killed = True
             part.exit_code = -9 if part.killed else part.popen.returncode
-            if part._reader is not None:
-                part._reader.join(5)
-            if part.popen.stdout is not None:
-                part.popen.stdout.close()
+            part.close_output()
 
 
 def _killpg(pgid: int, sig: int) -> None:

@@ -84,6 +84,14 @@ class Part:
         self._reader = threading.Thread(target=read, name=f"read {self.name}", daemon=True)
         self._reader.start()
 
+    def close_output(self) -> None:
+        """After the process exited: lets the reader drain the pipe (up to 5 s), then closes
+        it, so the last lines are kept in ``tail``."""
+        if self._reader is not None:
+            self._reader.join(5)
+        if self.popen.stdout is not None:
+            self.popen.stdout.close()
+
     def wait_line(self, prefix: str, deadline: float) -> None:
         """Blocks until a line starting with ``prefix`` is read; LaunchError otherwise."""
         with self._lines:
