@@ -72,10 +72,14 @@ class Message:
         raise NotImplementedError
 
     def version(self) -> int:  # the lowest version that holds this message's fields
-        return LATEST_VERSION if set(self.V2_FIELDS) & set(self.to_map()) else PROTOCOL_VERSION
+        return self._version_of(self.to_map())
+
+    def _version_of(self, body: dict[str, Any]) -> int:
+        return LATEST_VERSION if any(k in body for k in self.V2_FIELDS) else PROTOCOL_VERSION
 
     def to_wire(self) -> dict[str, Any]:  # the full map: type, v, then the fields
-        return {"type": self.TYPE, "v": self.version(), **self.to_map()}
+        body = self.to_map()  # built once: it holds the encoded arrays
+        return {"type": self.TYPE, "v": self._version_of(body), **body}
 
     def encode(self) -> bytes:
         """Returns the msgpack bytes of this message."""
