@@ -348,8 +348,8 @@ class SenseExchange(Message):
     def to_map(self) -> dict[str, Any]:
         return {"request": self.request.to_wire(), "reply": self.reply.to_wire()}
 
-    def version(self) -> int:  # v2 when a nested message is (each keeps its own "v")
-        return max(self.request.version(), self.reply.version())
+    def _version_of(self, body: dict[str, Any]) -> int:  # v2 when a nested message is
+        return max(self.request.version(), self.reply.version())  # (each keeps its own "v")
 
     @classmethod
     def from_map(cls, d: dict[str, Any]) -> Self:

@@ -60,7 +60,7 @@ from world.sensing import (
     nearby,
     obstacle_points,
     relative_velocities,
-    sense_one,
+    sense_one_rows,
 )
 from world.sensor_model import SensorModel
 
@@ -149,10 +149,11 @@ class BatchSim:
         # after a caller edits ``positions`` in place).
         if self._index is None or not np.array_equal(self._index[0], self.positions):
             self._index = (self.positions.copy(), SpatialIndex(self.positions.copy()))
-        nb, ob, tg = sense_one(self._index[1], int(i), self.sr, self.obstacles, self.target)
+        seen, nb, ob, tg = sense_one_rows(self._index[1], int(i), self.sr, self.obstacles,
+                                          self.target)
         own = rel = None
         if velocities:
-            rel = relative_velocities(self.velocities, int(i), self._index[1].within(i, self.sr))
+            rel = relative_velocities(self.velocities, int(i), seen)
             own = (float(self.velocities[i, 0]), float(self.velocities[i, 1]))
         return SenseReply(id=int(self.ids[i]), seq=self.tick, t=self.t, neighbours=nb,
                           obstacles=ob,

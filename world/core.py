@@ -46,7 +46,7 @@ from world.replies import TickReplies, exchange_bytes, nearest_rows
 from world.runners import check_runner
 from world.scenario import Scenario
 from world.sensed import sensor_rng
-from world.sensing import SpatialIndex, relative_velocities, sense_one
+from world.sensing import SpatialIndex, relative_velocities, sense_one_rows
 from world.sensor_model import SensorModel
 
 WAITING, ALIVE, GONE = 0, 1, 2
@@ -208,12 +208,12 @@ class WorldCore:
     def _sense(self, req: SenseRequest, i: int) -> SenseReply:
         with self.lock:
             index, t = self._index, self.t
-            nb, ob, tg = sense_one(index, i, self.sr, self.obstacles, self.target)
+            seen, nb, ob, tg = sense_one_rows(index, i, self.sr, self.obstacles, self.target)
             if not req.velocities:
                 nb, ob, tg = self.sensor.apply(self._rng, nb, ob, tg)
                 rel = own = None
             else:  # version 2: what the world measures of the bodies' velocities
-                rel = relative_velocities(self.vel, i, index.within(i, self.sr))
+                rel = relative_velocities(self.vel, i, seen)
                 nb, ob, tg, rel, own = self.sensor.apply_moving(self._rng, nb, ob, tg, rel,
                                                                 self.vel[i].copy())
         if rel is not None and len(nb) > MAX_SENSED:

@@ -196,7 +196,15 @@ def nearby(positions: ArrayLike, rows: ArrayLike, radius: float,
 def sense_one(index: SpatialIndex, i: int, sr: float, obstacles: ArrayLike,
               target: ArrayLike | None) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                                  NDArray[np.float64] | None]:
-    """What body ``i`` senses.
+    """What body ``i`` senses: ``sense_one_rows`` without the rows."""
+    return sense_one_rows(index, i, sr, obstacles, target)[1:]
+
+
+def sense_one_rows(index: SpatialIndex, i: int, sr: float, obstacles: ArrayLike,
+                   target: ArrayLike | None
+                   ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64],
+                              NDArray[np.float64] | None]:
+    """What body ``i`` senses, and which bodies it senses (one tree query for both).
 
     Args:
         index: The spatial index of the current positions.
@@ -206,11 +214,13 @@ def sense_one(index: SpatialIndex, i: int, sr: float, obstacles: ArrayLike,
         target: Shape ``(2,)`` world-frame target, or None.
 
     Returns:
-        ``(neighbours (k, 2), obstacle_points (m', 2), target_rel (2,) or None)``, robot frame.
+        ``(rows (k,), neighbours (k, 2), obstacle_points (m', 2), target_rel (2,) or None)``:
+        the sensed bodies' rows in ``index.positions`` (increasing), then what is sensed,
+        robot frame, units.
     """
     me = index.positions[i]
     rows = index.within(i, sr)
     neighbours = index.positions[rows] - me
     pts, valid = obstacle_points(me[None], obstacles, sr)
     rel_target = None if target is None else np.asarray(target, dtype=np.float64) - me
-    return neighbours, pts[0][valid[0]], rel_target
+    return rows, neighbours, pts[0][valid[0]], rel_target
