@@ -47,7 +47,9 @@ def test_messages_without_v2_fields_are_written_and_read_as_version_1() -> None:
     assert SenseRequest.decode(SenseRequest(id=1, seq=1, t=0.0, velocities=True).encode()
                                ).velocities
     ex = SenseExchange(request=SenseRequest(id=3, seq=42, t=0.0, velocities=True), reply=_V2)
-    assert ex.version() == 2
+    assert ex.version() == 2 and msgpack.unpackb(ex.encode())["v"] == 2
+    v1 = SenseExchange(request=SenseRequest(id=3, seq=42, t=0.0), reply=_REPLY)
+    assert v1.version() == 1 and msgpack.unpackb(v1.encode())["v"] == 1
     back_ex = decode_any(ex.encode())
     assert isinstance(back_ex, SenseExchange) and back_ex.reply.velocity == (0.5, 0.0)
 
