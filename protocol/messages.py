@@ -43,11 +43,9 @@ def _unpack(payload: bytes | bytearray | memoryview, max_bytes: int) -> dict[str
     if len(data) > max_bytes:
         raise ProtocolError("too-large", f"message of {len(data)} bytes exceeds {max_bytes}")
     try:
-        obj = msgpack.unpackb(
-            data, raw=False, strict_map_key=True, use_list=True,
-            max_bin_len=max_bytes, max_str_len=max_bytes, max_array_len=MAX_ROBOTS,
-            max_map_len=64, max_ext_len=0,
-        )
+        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True,
+                              max_bin_len=max_bytes, max_str_len=max_bytes,
+                              max_array_len=MAX_ROBOTS, max_map_len=64, max_ext_len=0)
     except Exception as exc:  # msgpack raises many types (ValueError, ExtraData, ...)
         raise ProtocolError("not-msgpack", f"{type(exc).__name__}: {exc}") from None
     if type(obj) is not dict:
@@ -77,14 +75,12 @@ class Message:
     def _version_of(self, body: dict[str, Any]) -> int:
         return LATEST_VERSION if any(k in body for k in self.V2_FIELDS) else PROTOCOL_VERSION
 
-    def to_wire(self) -> dict[str, Any]:  # the full map: type, v, then the fields
-        body = self.to_map()  # built once: it holds the encoded arrays
-        return {"type": self.TYPE, "v": self._version_of(body), **body}
+    def to_wire(self) -> dict[str, Any]:  # type, v, then the fields (built once: arrays)
+        return {"type": self.TYPE, "v": self._version_of(body := self.to_map()), **body}
 
     def encode(self) -> bytes:
         """Returns the msgpack bytes of this message."""
-        data: bytes = msgpack.packb(self.to_wire(), use_bin_type=True)
-        return data
+        return bytes(msgpack.packb(self.to_wire(), use_bin_type=True))
 
     @classmethod
     def check_header(cls, data: dict[str, Any]) -> dict[str, Any]:

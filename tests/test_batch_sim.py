@@ -9,7 +9,8 @@ import pytest
 
 from protocol.errors import ConfigError, SimulationError
 from protocol.messages import WorldState
-from world.batch import BatchSim, simulate, tick_count
+from world.batch import BatchSim, simulate
+from world.runners import tick_count
 from world.scenario import load
 
 

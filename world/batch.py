@@ -29,7 +29,6 @@ Rules:
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -53,7 +52,7 @@ from protocol.messages import SenseReply, WorldState
 from world.neighbour_search import NeighbourCache, SearchStats
 from world.physics import advance, clamp_speed
 from world.placement import start_positions
-from world.runners import pick_kernel
+from world.runners import pick_kernel, tick_count
 from world.sensed import sensed_velocities, sensor_rng
 from world.sensing import (
     SpatialIndex,
@@ -279,12 +278,16 @@ class BatchSim:
             vel = self.velocities.copy()
             if rows.size:
                 vel[rows] = self._law(rows)
+        self._move(vel)
+
+    def _move(self, vel: NDArray[np.float64]) -> None:
+        """The tick's end: robots move by ``vel`` ((n, 2), units/s) for dt; SimulationError
+        when a position becomes non-finite."""
         new = advance(self.positions, vel, self.dt)
         if not np.isfinite(new).all():
             bad = int(np.flatnonzero(~np.isfinite(new).all(axis=1))[0])
             raise SimulationError(f"tick {self.tick}: robot {bad} position became non-finite")
-        self.positions = new
-        self.velocities = vel
+        self.positions, self.velocities = new, vel
         self.tick += 1
         self.t = self.tick * self.dt
 
@@ -319,14 +322,6 @@ class Run:
     times: NDArray[np.float64]
     positions: NDArray[np.float64]
     velocities: NDArray[np.float64]
-
-
-def tick_count(scenario: Scenario, duration: float | None = None) -> int:
-    """Ticks of a run: ``round(duration / dt)`` (duration defaults to ``scenario.duration``)."""
-    dur = float(scenario.scenario.duration if duration is None else duration)
-    if not (math.isfinite(dur) and dur > 0):
-        raise ConfigError(f"duration must be a finite number > 0, got {duration!r}")
-    return max(1, round(dur / float(scenario.scenario.dt)))
 
 
 def simulate(scenario: Scenario, seed: int, *, n: int | None = None,

@@ -26,8 +26,8 @@ from numpy.typing import NDArray
 
 from agents.controller import decide_batch
 from protocol.errors import ConfigError, SimulationError
-from world.batch import BatchSim, simulate, tick_count
-from world.runners import check_runner
+from world.batch import BatchSim, simulate
+from world.runners import check_runner, tick_count
 from world.scenario import Scenario
 from world.sensing import candidates, obstacle_points
 from world.sensor_model import SensorModel

@@ -25,12 +25,14 @@ Rules:
    stream); so are the other tables.
 4. ``pick_kernel`` says how the batch simulator computes the law (``batch.kernel``): the
    compiled kernel only where it implements the law and the run is vectorised.
-5. Pure: no I/O.
+5. ``tick_count`` is how many ticks a run of a duration takes, for every batch runner.
+6. Pure: no I/O.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import TYPE_CHECKING, Literal
 
 from protocol.errors import ConfigError
@@ -116,3 +118,11 @@ def pick_kernel(scenario: Scenario, params: Params) -> tuple[str, str]:
     if wanted == "compiled":
         raise ConfigError(f"{scenario.source}: batch.kernel = 'compiled', but {reason}")
     return "numpy", reason
+
+
+def tick_count(scenario: Scenario, duration: float | None = None) -> int:
+    """Ticks of a run: ``round(duration / dt)`` (duration defaults to ``scenario.duration``)."""
+    dur = float(scenario.scenario.duration if duration is None else duration)
+    if not (math.isfinite(dur) and dur > 0):
+        raise ConfigError(f"duration must be a finite number > 0, got {duration!r}")
+    return max(1, round(dur / float(scenario.scenario.dt)))

@@ -35,7 +35,7 @@ from agents.controller import Params
 from agents.timing import Schedule
 from protocol.errors import SimulationError
 from world.batch import BatchSim
-from world.physics import advance, applied_velocity
+from world.physics import applied_velocity
 from world.scenario import Scenario
 from world.sensed import sensed_velocities
 from world.sensing import SpatialIndex
@@ -117,15 +117,8 @@ class TwinSim(BatchSim):
         self.cmd_vel[arrived] = self._pend_vel[arrived]
         self.cmd_at[arrived] = self._pend_at[arrived]
         self._pend_at[arrived] = math.inf
-        vel = applied_velocity(self.cmd_vel, end - self.cmd_at, np.ones(self.n, dtype=bool),
-                               self.v_max, self.watchdog)
-        new = advance(self.positions, vel, self.dt)
-        if not np.isfinite(new).all():
-            bad = int(np.flatnonzero(~np.isfinite(new).all(axis=1))[0])
-            raise SimulationError(f"tick {self.tick}: robot {bad} position became non-finite")
-        self.positions, self.velocities = new, vel
-        self.tick += 1
-        self.t = self.tick * self.dt
+        self._move(applied_velocity(self.cmd_vel, end - self.cmd_at,
+                                    np.ones(self.n, dtype=bool), self.v_max, self.watchdog))
 
 
 def make_sim(scenario: Scenario, seed: int, n: int | None = None) -> BatchSim:

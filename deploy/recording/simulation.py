@@ -26,7 +26,8 @@ from pathlib import Path
 from deploy.recording.mcap_io import McapRecorder
 from protocol.keys import Keys
 from protocol.messages import WorldState
-from world.batch import simulate, tick_count
+from world.batch import simulate
+from world.runners import tick_count
 from world.scenario import Scenario
 
 #: The swarm name of every batch recording.
