@@ -6,7 +6,6 @@ from __future__ import annotations
 import csv
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -18,17 +17,12 @@ import pytest
 from deploy.cli import main
 from deploy.sweep.plan import make_plan, split_values
 from deploy.sweep.work import run_task
+from tests.procs import free_port
 from world.batch import simulate
 from world.scenario import load
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_grid_values_split_at_top_level_commas() -> None:
@@ -150,6 +144,7 @@ def test_dask_cluster_loses_a_worker_and_no_run(tmp_path: Path) -> None:
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
     procs: list[subprocess.Popen[str]] = []
+    sweep: subprocess.Popen[str] | None = None
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
 
     def start(*args: str) -> subprocess.Popen[str]:
@@ -160,8 +155,9 @@ def test_dask_cluster_loses_a_worker_and_no_run(tmp_path: Path) -> None:
         return p
 
     try:
-        start("scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard")
-        _started(procs[0], "Scheduler at:")
+        scheduler = start("scheduler", "--host", "127.0.0.1", "--port", str(port),
+                          "--no-dashboard")
+        _started(scheduler, "Scheduler at:")
         workers = [start("worker", address, "--nthreads", "1", "--host", "127.0.0.1",
                          "--worker-port", str(free_port()), "--nanny-port", str(free_port()),
                          "--no-dashboard", "--memory-limit", "0") for _ in range(2)]
@@ -185,11 +181,14 @@ def test_dask_cluster_loses_a_worker_and_no_run(tmp_path: Path) -> None:
         seeds = sorted((r["swarm.d_u"], r["seed"]) for r in table(out / "runs.csv"))
         assert seeds == sorted((str(d), str(s)) for d in (2, 3) for s in range(4))
         # teardown is part of the test: SIGINT, then every part exits cleanly
-        for p in (workers[1], procs[0]):
+        for p in (workers[1], scheduler):
             os.killpg(p.pid, signal.SIGINT)
-            assert p.wait(timeout=30) == 0, p.communicate()[0][-2000:]
+            assert p.wait(timeout=30) == 0, p.args
         assert workers[0].wait(timeout=30) == -signal.SIGKILL
     finally:
+        if sweep is not None and sweep.poll() is None:  # a failed test: the sweep first
+            sweep.kill()
+            sweep.communicate()
         for p in reversed(procs):
             if p.poll() is None:
                 os.killpg(p.pid, signal.SIGTERM)
