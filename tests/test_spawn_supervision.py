@@ -131,6 +131,24 @@ def test_with_a_snapshot_a_killed_world_is_restarted_and_the_agents_resume(
     assert len(drops) <= 1 and all(a - b <= per_second + 1 and b > 0 for a, b in drops), drops
 
 
+def test_a_world_that_cannot_restart_stops_the_swarm_as_a_failure(tmp_path: Path) -> None:
+    """Its snapshot is gone when the world dies: one line, exit 1, nothing left behind."""
+    port, snap = free_port(), tmp_path / "world.snap.toml"
+    marker = f"127.0.0.1:{port}"
+    with spawn(port, 2, "--duration", "40", "--snapshot", str(snap)) as proc:
+        proc.wait_for(r"alive=2/2", timeout=60)
+        proc.wait_for(r"world_t=[2-9]\.")  # a snapshot a second: one is written
+        world = pid_of(marker, " world fig5 ")
+        os.kill(world, signal.SIGSTOP)  # frozen, it writes no new snapshot
+        snap.unlink()
+        os.kill(world, signal.SIGKILL)
+        assert proc.wait(60) == 1, proc.output
+    assert f"world did not restart: cannot restart the world: no snapshot file {snap}" in (
+        proc.output), proc.output
+    assert "Traceback" not in proc.output
+    assert leftovers(marker) == []
+
+
 def test_with_router_a_killed_router_is_restarted_and_every_client_is_back(
         tmp_path: Path) -> None:
     port, out = free_port(), tmp_path / "router.mcap"
