@@ -276,8 +276,8 @@ class BatchSim:
             else:
                 rows = np.arange(n)
             vel = self.velocities.copy()
-            if rows.size:
-                vel[rows] = self._law(rows)
+            if rows.size:  # every robot: a plain copy, far cheaper than indexing by rows
+                vel[rows if rows.size < n else slice(None)] = self._law(rows)
         self._move(vel)
 
     def _move(self, vel: NDArray[np.float64]) -> None:

@@ -9,10 +9,13 @@ Rules:
    outside ``KNOWN`` (a law option added later) is fine only at its default, which is the
    paper's behaviour; at any other value ``unsupported`` names it and the batch simulator runs
    the numpy law instead (``batch.kernel = "auto"``), or refuses (``"compiled"``).
-3. Neighbours come from a cell list rebuilt every tick (O(n)), not from a KD-tree, scanned in
-   rings around each robot until a bound proves that nobody farther can be selected
-   (``world.kernel.scan``, rule 2). Obstacle points come from
-   ``world.sensing.obstacle_points``, the numpy path's own function.
+3. Neighbours come from per-robot lists kept from call to call (``world.kernel.lists``): a
+   robot whose list still certifies its selection (that module's rule 3) is decided on it;
+   the others are decided by a ring scan over a cell list (O(n), built on the calls that need
+   it), scanned in rings until a bound proves that nobody farther can be selected
+   (``world.kernel.scan``, rule 2), which also rebuilds their lists. The lists start afresh on
+   the first call, when n changes, and when robots moved ``REORDER``·SR in all. Obstacle
+   points come from ``world.sensing.obstacle_points``, the numpy path's own function.
 4. Importing this package imports numba; the first call of a kernel compiles it (seconds), and
    later processes load it from numba's cache (``world.kernel.jit``).
 """
@@ -28,13 +31,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.controller import Decision, Params
-from world.kernel.scan import (
-    PARALLEL_FROM,
-    build_grid,
-    decide_grid_parallel,
-    decide_grid_serial,
-    decide_padded,
+from world.kernel.lists import (
+    CAPACITY,
+    advance,
+    decide_lists_parallel,
+    decide_lists_serial,
+    rebuild_parallel,
+    rebuild_serial,
 )
+from world.kernel.scan import PARALLEL_FROM, build_grid, decide_padded
 from world.sensing import obstacle_points
 
 #: The ``Params`` fields the kernel implements, every value of each.
@@ -42,6 +47,10 @@ KNOWN = frozenset({"d_u", "mode", "speed_model", "v_max", "gain", "period", "mar
                    "virtual_distance", "irregular_rule"})
 #: Robots per cell on average over the swarm's bounding box (a speed knob, never a result).
 ROBOTS_PER_CELL = 1.0
+#: The lists' skin, in units of SR (``world.kernel.lists`` rule 1; a speed knob, never a result).
+SKIN = 0.2
+#: The list slots are put in cell order again once D grew this many SR (a speed knob).
+REORDER = 4.0
 #: Cells are at least SR / MAX_RINGS wide, so a lone robot scans at most that many rings.
 MAX_RINGS = 8
 
@@ -107,8 +116,11 @@ class CompiledLaw:
         target: Shape ``(2,)``, world frame, or None.
 
     Attributes:
-        seconds: Wall time of the last ``decide`` by phase (``grid``: cells and obstacle points,
-            ``law``: the scan and the law), from the clock handed to ``decide``.
+        seconds: Wall time of the last ``decide`` by phase (``grid``: cells, list slots and
+            obstacle points, ``law``: the lists, the scan and the law), from the clock handed
+            to ``decide``.
+        rescanned: How many robots of the last ``decide`` needed the ring scan.
+        skin: The lists' skin, units (``world.kernel.lists`` rule 1).
 
     Raises:
         ValueError: when the law is not supported.
@@ -125,6 +137,43 @@ class CompiledLaw:
         self.target = None if target is None else np.asarray(target, dtype=np.float64)
         self.flock = params.mode == "flock" and self.target is not None
         self.seconds: dict[str, float] = {}
+        self.rescanned = 0
+        self.skin = SKIN * self.sr
+        self._robot = self._slot = self._ident = np.zeros(0, dtype=np.int64)
+        self._prev = np.zeros((0, 2))
+        self._nbr = np.zeros((0, CAPACITY), dtype=np.int32)
+        self._dist = np.zeros((0, CAPACITY), dtype=np.float32)
+        self._cnt = np.zeros(0, dtype=np.int64)
+        self._rad = np.zeros(0)
+        self._stamp = np.zeros(0)
+        self._moved = self._sorted_at = 0.0
+
+    def _slots(self, pos: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+        """Positions by list slot, shape ``(n, 2)``, and D now (``world.kernel.lists`` rules
+        2 and 4), after starting the lists afresh: on the first call, when n changed, when D
+        overflowed, or when D grew by ``REORDER``·SR since the slots were last put in cell
+        order (a speed knob: slots in cell order keep a list's robots close in memory)."""
+        n = len(pos)
+        if len(self._robot) == n:
+            xy = np.take(pos, self._robot, axis=0)  # take: ten times faster than pos[...] here
+            moved = advance(xy, self._prev, self._moved)
+            if math.isfinite(moved) and moved - self._sorted_at <= REORDER * self.sr:
+                self._moved = moved
+                return xy, moved
+        g = grid(np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1]), self.sr)
+        self._robot = g.order
+        self._slot = np.empty_like(g.order)
+        self._ident = np.arange(n, dtype=np.int64)
+        self._slot[g.order] = self._ident
+        xy = np.take(pos, self._robot, axis=0)
+        self._prev = xy.copy()
+        self._nbr = np.zeros((n, CAPACITY), dtype=np.int32)
+        self._dist = np.zeros((n, CAPACITY), dtype=np.float32)
+        self._cnt = np.zeros(n, dtype=np.int64)
+        self._rad = np.full(n, -1.0)
+        self._stamp = np.zeros(n)
+        self._moved = self._sorted_at = 0.0
+        return xy, 0.0
 
     def decide(self, positions: ArrayLike, rows: ArrayLike | None = None, *,
                clock: Callable[[], float] | None = None
@@ -133,7 +182,7 @@ class CompiledLaw:
 
         Args:
             positions: Shape ``(n, 2)``, finite, world frame, units.
-            rows: Shape ``(r,)``, the robots that decide now.
+            rows: Shape ``(r,)``, distinct robot indices: the robots that decide now.
             clock: A timer for ``seconds``.
 
         Returns:
@@ -142,21 +191,19 @@ class CompiledLaw:
             virtual point or a neighbour is absent.
         """
         tick = clock or _clock
-        pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-        px, py = np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1])
+        pos = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).reshape(-1, 2))
+        n = len(pos)
         t0 = tick()
-        g = grid(px, py, self.sr)
-        sx, sy = px[g.order], py[g.order]
-        if rows is None:  # every robot, in cell order: neighbours share cache lines
-            sel = np.arange(len(pos), dtype=np.int64)
-            at = np.stack([sx, sy], axis=1)
+        xy, moved = self._slots(pos)
+        every = rows is None
+        if every:  # rows in slot order, put back in robot order at the end
+            r, rowof, at = n, self._ident, xy
         else:
-            rank = np.empty(len(pos), dtype=np.int64)
-            rank[g.order] = np.arange(len(pos))
-            want = np.asarray(rows, dtype=np.int64)
-            sel = rank[want]
-            at = pos[want]
-        r = len(sel)
+            sel = np.asarray(rows, dtype=np.int64)
+            r = len(sel)
+            rowof = np.full(n, -1, dtype=np.int64)
+            rowof[self._slot[sel]] = np.arange(r)
+            at = pos[sel]
         if len(self.obstacles):
             pts, ook = obstacle_points(at, self.obstacles, self.sr)
             ox, oy = np.ascontiguousarray(pts[..., 0]), np.ascontiguousarray(pts[..., 1])
@@ -165,22 +212,36 @@ class CompiledLaw:
             ook = np.zeros((r, 0), dtype=bool)
         vel, goal = np.empty((r, 2)), np.empty((r, 2))
         s1, s2 = np.empty(r, dtype=np.int64), np.empty(r, dtype=np.int64)
+        need = np.empty(r, dtype=bool)
         p = self.params
         tx, ty = (0.0, 0.0) if self.target is None else (float(self.target[0]),
                                                          float(self.target[1]))
+        sr, flock, fd, d_u = self.sr, self.flock, float(p.flock_distance), float(p.d_u)
+        any_side, prop = p.irregular_rule == "any_side", p.speed_model == "proportional"
+        v_max, gain = float(p.v_max), float(p.gain)
+        period, margin = float(p.period), float(p.margin)
         t1 = tick()
-        kernel = decide_grid_parallel if r >= PARALLEL_FROM else decide_grid_serial
-        kernel(sel, g.x0, g.y0, g.start, g.order, sx, sy, g.nx, g.ny, g.h, g.inv, g.slack,
-               self.sr, self.flock, tx, ty, float(p.flock_distance), float(p.d_u),
-               p.irregular_rule == "any_side", p.speed_model == "proportional",
-               float(p.v_max), float(p.gain), float(p.period), float(p.margin), ox, oy, ook,
-               vel, goal, s1, s2)
-        if rows is None:  # back from cell order to robot order
-            back = np.empty_like(g.order)
-            back[g.order] = np.arange(len(pos))
-            vel, goal, s1, s2 = vel[back], goal[back], s1[back], s2[back]
-        self.seconds = {"grid": t1 - t0, "law": tick() - t1}
-        i1, i2 = s1.astype(np.intp), s2.astype(np.intp)
+        listed = decide_lists_parallel if r >= PARALLEL_FROM else decide_lists_serial
+        missing = listed(rowof, xy, self._robot, self._nbr, self._dist, self._cnt, self._rad,
+                         self._stamp, moved, sr, flock, tx, ty, fd, d_u, any_side, prop, v_max,
+                         gain, period, margin, ox, oy, ook, vel, goal, s1, s2, need)
+        t2 = t3 = tick()
+        if missing:
+            xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+            g = grid(xs, ys, self.sr)
+            sx, sy = xs[g.order], ys[g.order]
+            t3 = tick()
+            scan = rebuild_parallel if 4 * missing >= PARALLEL_FROM else rebuild_serial
+            scan(rowof, need, g.x0, g.y0, g.start, g.order, self._robot[g.order], sx, sy, g.nx,
+                 g.ny, g.h, g.inv, g.slack, self._nbr, self._dist, self._cnt, self._rad,
+                 self._stamp, moved, self.skin, sr, flock, tx, ty, fd, d_u, any_side, prop,
+                 v_max, gain, period, margin, ox, oy, ook, vel, goal, s1, s2)
+        if every:
+            vel, goal = np.take(vel, self._slot, axis=0), np.take(goal, self._slot, axis=0)
+            s1, s2 = s1[self._slot], s2[self._slot]
+        self.seconds = {"grid": (t1 - t0) + (t3 - t2), "law": (t2 - t1) + (tick() - t3)}
+        self.rescanned = int(missing)
+        i1, i2 = s1.astype(np.intp, copy=False), s2.astype(np.intp, copy=False)
         return Decision(velocity=vel, goal=goal, i1=i1, i2=i2), i1, i2
 
 

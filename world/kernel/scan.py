@@ -4,7 +4,7 @@ Rules:
 1. The cell list. ``build_grid`` sorts the robots into square cells of side h (a counting
    sort, O(n + cells)); cells of one row are contiguous in the sorted order, so a row of cells
    is one range. h is a speed knob: any h gives the same result.
-2. Rings. ``decide_grid`` scans a robot's own cell, then the ring of cells around it, then the
+2. Rings. ``select`` scans a robot's own cell, then the ring of cells around it, then the
    next ring, and so on. After ring ρ every robot not yet scanned is at least
    ``B = ρ·h·(1 − RING_SLACK)`` away. The scan stops once B > SR (the whole SR set is seen), or
    once at least two candidates are seen and B exceeds both the nearest distance and the best
@@ -19,6 +19,9 @@ Rules:
    the thread count.
 5. ``decide_padded`` is the same per-robot code on ``decide_batch``'s own padded inputs: what
    the property tests compare with the numpy law.
+6. ``gather`` lists the robots within a radius of a robot from the cell list, nearest first:
+   the neighbour lists of ``world.kernel.lists`` (its rule 1), which decides robots with
+   ``select`` where their lists cannot.
 """
 
 from __future__ import annotations
@@ -26,10 +29,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import prange
 from numpy.typing import NDArray
 
-from world.kernel.jit import jit, renamed
+from world.kernel.jit import jit
 from world.kernel.law import command, goal, norm, pick
 
 #: Robots per unit of parallel work; a result never depends on it.
@@ -235,73 +237,65 @@ def _select(i: int, xi: float, yi: float, ti: float, tj: float, start: NDArray[n
 select = jit(_select, inline=True)
 
 
-def _decide_grid(rows: NDArray[np.int64], x0: float, y0: float,
-                 start: NDArray[np.int64], order: NDArray[np.int64], sx: NDArray[np.float64],
-                 sy: NDArray[np.float64], nx: int, ny: int, h: float, inv: float, slack: float,
-                 sr: float, flock: bool, tx: float, ty: float, flock_distance: float,
-                 d_u: float, any_side: bool, proportional: bool, v_max: float, gain: float,
-                 period: float, margin: float, ox: NDArray[np.float64],
-                 oy: NDArray[np.float64], ook: NDArray[np.bool_], vel: NDArray[np.float64],
-                 goal_out: NDArray[np.float64], s1: NDArray[np.int64],
-                 s2: NDArray[np.int64]) -> None:
-    """The law for robots ``rows`` on their exact SR-limited selection (rules 2–4).
+def _gather(slot: int, xi: float, yi: float, ti: float, tj: float, reach: float,
+            start: NDArray[np.int64], order: NDArray[np.int64], sx: NDArray[np.float64],
+            sy: NDArray[np.float64], nx: int, ny: int, h: float, inv: float, slack: float,
+            out: NDArray[np.int32], dist: NDArray[np.float32], keys: NDArray[np.float64]
+            ) -> tuple[int, float]:
+    """Writes into ``out`` the entries of ``order`` (list slots) of the robots but the one in
+    sorted slot ``slot`` whose squared distance to ``(xi, yi)`` is at most ``reach``² (rule 1).
 
-    Args:
-        rows: Shape ``(r,)``: the sorted slots (positions in ``order``) of the deciding robots;
-            row ``q`` of every output is the robot in slot ``rows[q]``.
-        x0, y0, start, order, nx, ny, h, inv: ``build_grid``'s cell list: ``nx × ny`` cells
-            of side ``h`` (``inv`` = 1/h) from corner ``(x0, y0)``.
-        sx, sy: Shape ``(n,)``: world positions (units) in cell order: robot ``order[k]`` is at
-            ``(sx[k], sy[k])``.
-        slack: Absolute slack of the cell bounds, units (rounding of large coordinates).
-        ox, oy, ook: Shape ``(r, m)``: nearest obstacle points of ``rows[q]`` in its frame
-            and their mask (``world.sensing.obstacle_points``), in row ``q``.
-        vel, goal_out: Shape ``(r, 2)`` outputs, units/s and units.
-        s1, s2: Shape ``(r,)`` outputs, robot indices, -1 for virtual or absent.
-        The rest are the scalars of ``agents.controller.Params`` and the target (world frame).
+    They are sorted by that squared distance (``keys``, same length as ``out``, is scratch
+    space), and ``dist`` gets a lower bound of each one's distance (rule 6).
+
+    When more than fit, the nearest ones are kept and the radius shrinks to below the
+    nearest one left out.
+
+    Returns:
+        ``(count, radius)``: how many were written, and a radius (units) such that every
+        robot left out is farther (rule 1).
     """
-    r = rows.shape[0]
-    for c in prange((r + CHUNK - 1) // CHUNK):
-        bx = np.empty(BUFFER)
-        by = np.empty(BUFFER)
-        bd = np.empty(BUFFER)
-        bj = np.empty(BUFFER, np.int64)
-        for q in range(c * CHUNK, min(r, (c + 1) * CHUNK)):
-            i = rows[q]
-            xi = sx[i]
-            yi = sy[i]
-            ux = 0.0
-            uy = 0.0
-            if flock:
-                rtx = tx - xi
-                rty = ty - yi
-                length = norm(rtx, rty)
-                scale = length if length > 0.0 else 1.0
-                ux = rtx / scale
-                uy = rty / scale
-            ti = (xi - x0) * inv
-            tj = (yi - y0) * inv
-            while True:
-                count, k1, k2 = select(i, xi, yi, ti, tj, start, order, sx, sy, nx, ny, h, inv,
-                                       slack, sr, flock, ux, uy, bx, by, bd, bj)
-                if count <= bx.shape[0]:
-                    break
-                size = 2 * count  # a crowd: larger buffers, and this robot again
-                bx = np.empty(size)
-                by = np.empty(size)
-                bd = np.empty(size)
-                bj = np.empty(size, np.int64)
-            out = q
-            gx, gy, j1, j2 = _settle(bx, by, bj, k1, k2, count, flock, xi, yi, tx, ty, ux, uy,
-                                     flock_distance, d_u, any_side)
-            vx, vy = command(gx, gy, ox, oy, ook, out, proportional, v_max, gain, period,
-                             margin)
-            vel[out, 0] = vx
-            vel[out, 1] = vy
-            goal_out[out, 0] = gx
-            goal_out[out, 1] = gy
-            s1[out] = j1
-            s2[out] = j2
+    cap = out.shape[0]
+    step = h * (1.0 - RING_SLACK)
+    r2 = reach * reach
+    span = (reach + slack) * inv * (1.0 + RING_SLACK)  # in cells
+    count = 0
+    left = math.inf  # the least squared distance left out for want of room
+    for b in range(max(int(tj - span), 0), min(int(tj + span), ny - 1) + 1):
+        gb = gap(tj, b)
+        row = b * nx
+        for a in range(max(int(ti - span), 0), min(int(ti + span), nx - 1) + 1):
+            ga = gap(ti, a)
+            if math.sqrt(ga * ga + gb * gb) * step - slack > reach:
+                continue
+            for k in range(start[row + a], start[row + a + 1]):
+                rx = sx[k] - xi
+                ry = sy[k] - yi
+                sq = rx * rx + ry * ry
+                if sq > r2 or k == slot:
+                    continue
+                if count == cap:  # full: the farthest of the list and this one, one is out
+                    if sq >= keys[cap - 1]:
+                        left = min(left, sq)
+                        continue
+                    left = min(left, keys[cap - 1])
+                    count -= 1
+                at = count  # insertion sort: a list is a dozen robots
+                while at > 0 and keys[at - 1] > sq:
+                    keys[at] = keys[at - 1]
+                    out[at] = out[at - 1]
+                    at -= 1
+                keys[at] = sq
+                out[at] = order[k]
+                count += 1
+    for t in range(count):  # rounded down, never above 1e38 (float32), never decreasing
+        dist[t] = np.float32(min(math.sqrt(keys[t]) * (1.0 - 1e-6), 1e38))
+    if left < math.inf:
+        reach = min(reach, math.sqrt(left) * (1.0 - 1e-6))
+    return count, reach
+
+
+gather = jit(_gather, inline=True)
 
 
 def _settle_py(bx: NDArray[np.float64], by: NDArray[np.float64], bj: NDArray[np.int64],
@@ -327,10 +321,7 @@ def _settle_py(bx: NDArray[np.float64], by: NDArray[np.float64], bj: NDArray[np.
 
 
 _settle = jit(_settle_py, inline=True)
-decide_grid_parallel = jit(_decide_grid, parallel=True)
-# A copy under its own name: numba's cache is keyed by the function's name and signature, not by
-# ``parallel``, so one function compiled both ways would load either from the other's cache.
-decide_grid_serial = jit(renamed(_decide_grid, "_decide_grid_serial"))
+settle = _settle
 
 
 def _decide_padded(pts: NDArray[np.float64], ok: NDArray[np.bool_], flock: bool,

@@ -1,0 +1,118 @@
+"""world.kernel.lists: one CompiledLaw kept over many ticks (its neighbour lists persist) decides
+exactly what the numpy law decides on each tick's full SR sets, while robots move a little,
+jump, land on one spot, sit on lattices full of ties and at exactly SR, decide in subsets, and
+while n changes; and the lists do spare the ring scan."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from agents.controller import Params
+from tests.test_kernel_scan import OBSTACLES, laws, numpy_law
+from world.kernel import CompiledLaw
+from world.kernel.lists import CAPACITY
+from world.kernel.scan import PARALLEL_FROM
+
+
+def same(kernel: CompiledLaw, pos: np.ndarray, rows: np.ndarray | None, sr: float, law: Params,
+         obstacles: np.ndarray, target: np.ndarray | None) -> None:
+    """``kernel`` (with whatever lists it holds) against the numpy law, bit for bit."""
+    want_rows = np.arange(len(pos)) if rows is None else rows
+    want = numpy_law(pos, want_rows, sr, law, obstacles, target)
+    got, s1, s2 = kernel.decide(pos, rows)
+    np.testing.assert_array_equal(got.velocity, want.velocity)  # type: ignore[attr-defined]
+    np.testing.assert_array_equal(got.goal, want.goal)  # type: ignore[attr-defined]
+    np.testing.assert_array_equal(s1, want.i1)  # type: ignore[attr-defined]
+    np.testing.assert_array_equal(s2, want.i2)  # type: ignore[attr-defined]
+
+
+#: One tick's change: small lattice steps (ties survive), small float moves, a jump of a few
+#: robots, robots landing on another's spot, n changing (robots added or removed), nothing.
+moves = st.sampled_from(["lattice", "float", "jump", "land", "grow", "shrink", "still"])
+
+
+@given(st.lists(st.tuples(st.integers(-10, 10), st.integers(-10, 10)), min_size=1,
+                max_size=40),
+       st.lists(st.tuples(moves, st.booleans()), min_size=2, max_size=8),
+       st.integers(0, 2**32 - 1), st.sampled_from([1.0, 0.5, 1e-150]),
+       st.sampled_from([5.0, 2.5, 12.0]), laws, st.booleans(),
+       st.sampled_from([None, (0.0, 0.0), (30.0, 5.0)]), st.sampled_from([0.0, 1e5]))
+def test_persistent_lists_stay_exact_over_ticks(
+        cells: list[tuple[int, int]], ticks: list[tuple[str, bool]], seed: int, scale: float,
+        sr: float, law: Params, with_obstacles: bool, target: tuple[float, float] | None,
+        offset: float) -> None:
+    rng = np.random.default_rng(seed)
+    base = offset * scale if scale < 1e-100 else offset  # far offsets would swallow 1e-150 steps
+    pos = np.array(cells, dtype=np.float64) * scale + base
+    obstacles = (OBSTACLES * np.array([scale, scale, scale]) + np.array([base, base, 0.0])
+                 if with_obstacles else np.zeros((0, 3)))
+    tgt = None if target is None else np.array(target) * scale + base
+    kernel = CompiledLaw(law, sr * scale, obstacles, tgt)
+    for move, subset in [("still", False), *ticks]:
+        n = len(pos)
+        if move == "lattice":  # whole half steps: ties and exact-SR distances survive
+            pos = pos + rng.integers(-1, 2, size=pos.shape) * 0.5 * scale
+        elif move == "float":
+            pos = pos + rng.uniform(-0.3, 0.3, size=pos.shape) * scale
+        elif move == "jump":
+            k = rng.integers(0, n, size=max(1, n // 5))
+            pos = pos.copy()
+            pos[k] = pos[k] + rng.integers(-20, 21, size=(len(k), 2)) * scale
+        elif move == "land":
+            pos = pos.copy()
+            pos[rng.integers(0, n, size=max(1, n // 4))] = pos[rng.integers(0, n)]
+        elif move == "grow":
+            pos = np.concatenate([pos, pos[: rng.integers(1, n + 1)] + 0.5 * scale])
+        elif move == "shrink" and n > 1:
+            pos = pos[: rng.integers(1, n)]
+        rows = None
+        if subset:
+            rows = np.flatnonzero(rng.random(len(pos)) < 0.5)
+            if not rows.size:
+                rows = np.array([len(pos) - 1])
+        same(kernel, pos, rows, sr * scale, law, obstacles, tgt)
+
+
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["aggregate", "flock"]))
+def test_a_moving_swarm_with_a_crowd_on_one_spot(seed: int, mode: str) -> None:
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(0.0, 30.0, size=(150, 2))
+    pos[: CAPACITY + 5] = pos[0]  # more robots on one spot than a list holds
+    law = Params(d_u=2.0, mode=mode)
+    target = np.array([15.0, 40.0])
+    kernel = CompiledLaw(law, 4.0, OBSTACLES, target)
+    for tick in range(6):
+        same(kernel, pos, None if tick % 2 else np.arange(0, 150, 3), 4.0, law, OBSTACLES,
+             target)
+        pos = pos + rng.uniform(-0.1, 0.1, size=pos.shape)
+
+
+def test_threads_and_lists_on_a_large_swarm() -> None:
+    """Above PARALLEL_FROM, on threads: each tick equals a fresh kernel's (a full ring scan,
+    itself equal to the numpy law: tests/test_kernel_scan.py) and, after the first, most robots
+    are decided on their lists."""
+    rng = np.random.default_rng(3)
+    n = PARALLEL_FROM + 1500
+    pos = rng.uniform(0.0, 160.0, size=(n, 2))
+    law = Params(d_u=2.0)
+    kernel = CompiledLaw(law, 5.0, OBSTACLES, None)
+    for tick in range(8):
+        rows = None if tick != 5 else np.flatnonzero(rng.random(n) < 0.7)
+        got, s1, s2 = kernel.decide(pos, rows)
+        want, w1, w2 = CompiledLaw(law, 5.0, OBSTACLES, None).decide(pos, rows)
+        assert got.velocity.tobytes() == want.velocity.tobytes()
+        assert got.goal.tobytes() == want.goal.tobytes()
+        np.testing.assert_array_equal(s1, w1)
+        np.testing.assert_array_equal(s2, w2)
+        if tick == 0:
+            assert kernel.rescanned == n
+        elif tick in (1, 2):
+            assert kernel.rescanned < n // 4
+        step = rng.uniform(-0.05, 0.05, size=pos.shape)
+        pos = pos + step
+    sub = rng.integers(0, n, size=300)
+    small = numpy_law(pos, np.sort(np.unique(sub)), 5.0, law, OBSTACLES, None)
+    got = kernel.decide(pos, np.sort(np.unique(sub)))[0]
+    np.testing.assert_array_equal(got.velocity, small.velocity)  # type: ignore[attr-defined]

@@ -1,0 +1,341 @@
+"""Persistent per-robot neighbour lists (Verlet lists) that spare most ticks the ring scan.
+
+Rules:
+1. A list. When robot i's selection is computed by the ring scan (``world.kernel.scan``), its
+   list is the other robots whose squared distance to i is at most R_i², with
+   R_i = min(path length of s2, SR) + skin (R_i = SR + skin without s2), nearest first, and
+   its stamp is the displacement total D at that tick. When more than ``CAPACITY`` robots are
+   that near, the nearest are kept and R_i shrinks below the nearest one left out. A robot
+   left out was farther than R_i then. The skin is a speed knob: any skin gives the same
+   results.
+2. Displacement. Every call bounds every robot's move since the previous call by m, the
+   largest of them rounded upward, and adds it to D (rounded upward too), so D − D_i bounds
+   how far any robot moved since i's list was built, however many calls robot i sat out.
+3. Certificate. A robot left out of i's list is now at least L = R_i − 2·(D − D_i) from i
+   (minus a relative slack far above rounding). The selection on the list, taken with
+   ``world.kernel.scan``'s membership rule on the current positions, is the selection on the
+   full SR set when L > SR (the list holds the whole SR set), or when the list has at least
+   two candidates and L exceeds the path length of its s2 (a robot left out is farther than
+   s1 and than that path, so it can be neither s1 nor s2 nor tie with them; the count can only
+   be larger, and only 0, 1 or ≥ 2 matters). Otherwise the robot is decided by a ring scan,
+   which rebuilds its list.
+4. Slots. Robots live in list slots (a permutation, in cell order when it was made, so that a
+   list's robots are close in memory); lists hold slots, and candidates carry robot indices,
+   so ties still go to the lowest robot index (``law.pick``): neither the order of a list nor
+   the tick it was built changes a result, and each robot is decided by one thread.
+5. Plain loops; no clock, no RNG, no I/O; every kernel here writes only its outputs and the
+   lists of the robots it decides.
+6. Fewer square roots, same floats. A list also keeps each robot's distance then, rounded
+   down (float32); now that robot is at least that minus 2·(D − D_i) away. ``scan_list`` reads
+   a list in order and stops once every robot left is surely farther than the nearest seen
+   (for s1), then surely farther than (best path + d1)/2 (for s2: a path is at least
+   2·|p_j| − d1); it takes a length only where the squared length can reach the least (s1)
+   or that bound (s2). Every comparison that decides is still ``law.pick``'s, on
+   ``law.norm``'s lengths; bounds are only used with a relative slack far above rounding, and
+   not at all below 1e-139 units, where ``law.norm`` reads tiny differences as 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import prange
+from numpy.typing import NDArray
+
+from world.kernel.jit import jit, renamed
+from world.kernel.law import command, norm
+from world.kernel.scan import BUFFER, CHUNK, gather, select, settle
+
+#: Robots a list holds at most (rule 1).
+CAPACITY = 32
+#: Relative slack of rule 3's certificate, far above the rounding of its few operations.
+LIST_SLACK = 1e-9
+#: Upward rounding of each move and of D (rule 2), far above a few ulps.
+UP = 1e-12
+#: Squared lengths below this are compared by their lengths (rule 6): far above the subnormal
+#: range, where ``law.norm`` reads a length as 0.
+FLOOR = 1e-280
+#: Below this half path length (units) rule 6 prunes nothing: a length of a difference below
+#: 1.5e-154 reads as 0 (``law.norm``), which the triangle inequality must not meet.
+SMALL = 1e-139
+
+
+def _advance(xy: NDArray[np.float64], prev: NDArray[np.float64], total: float) -> float:
+    """D after this call's moves (rule 2): ``total`` plus an upper bound of the largest
+    |xy_k − prev_k| over robots, units; copies ``xy`` into ``prev`` (shape ``(n, 2)``)."""
+    m = 0.0
+    for k in range(xy.shape[0]):
+        dx = xy[k, 0] - prev[k, 0]
+        dy = xy[k, 1] - prev[k, 1]
+        d = dx * dx + dy * dy
+        if d > m:
+            m = d
+        prev[k, 0] = xy[k, 0]
+        prev[k, 1] = xy[k, 1]
+    up = math.sqrt(m) * (1.0 + UP) + 1e-150  # squares below the smallest float read as 0
+    return (total + up) * (1.0 + UP)
+
+
+advance = jit(_advance)
+
+
+def _scan_list(k: int, xi: float, yi: float, xy: NDArray[np.float64],
+               robot: NDArray[np.int64], nbr: NDArray[np.int32], dist: NDArray[np.float32],
+               m: int, apart: float, sr: float, flock: bool, ux: float, uy: float,
+               bx: NDArray[np.float64], by: NDArray[np.float64], bq: NDArray[np.float64],
+               bj: NDArray[np.int64]) -> tuple[int, int, int, float]:
+    """``law.pick`` over the candidates (``scan`` rule 3) of slot ``k``'s list (rule 6).
+
+    Args:
+        apart: 2·(D − D_k), rounded up: how much closer any two robots may be than at the
+            list's build, units.
+        bx, by, bq, bj: Buffers of the list's capacity: the candidates seen (robot frame,
+            squared lengths, robot indices).
+
+    Returns:
+        ``(count, k1, k2, total)``: candidates seen, ``law.pick``'s slots of s1 and s2 among
+        them (-1 when absent) and s2's path length (inf without s2), as over the whole list.
+    """
+    sr2 = sr * sr * (1.0 + 1e-9)  # only skips what is surely beyond SR
+    inside = sr * sr * (1.0 - 1e-9)  # surely within SR
+    count = 0
+    t = 0
+    k1 = -1
+    low = math.inf
+    d1 = math.inf
+    edge = math.inf
+    while t < m:  # s1: up to the first robot surely farther than the nearest seen
+        if dist[k, t] - apart > edge:
+            break
+        j = nbr[k, t]
+        t += 1
+        rx = xy[j, 0] - xi
+        ry = xy[j, 1] - yi
+        sq = rx * rx + ry * ry
+        if sq > sr2 or (sq > inside and not norm(rx, ry) <= sr):
+            continue
+        if flock and not rx * ux + ry * uy > 0.0:
+            continue
+        bx[count] = rx
+        by[count] = ry
+        bq[count] = sq
+        bj[count] = robot[j]
+        if sq <= (low if low >= FLOOR else FLOOR) * (1.0 + LIST_SLACK):
+            d = norm(rx, ry)  # else its length is surely above the least seen
+            if k1 < 0 or d < d1 or (d == d1 and bj[count] < bj[k1]):
+                k1 = count
+                d1 = d
+                edge = (d1 if d1 >= SMALL else SMALL) * (1.0 + LIST_SLACK)
+            if sq < low:
+                low = sq
+        count += 1
+    if count < 1:
+        return count, k1, -1, math.inf
+    sx = bx[k1]
+    sy = by[k1]
+    k2 = -1
+    best = math.inf
+    far = math.inf
+    half = math.inf
+    at = 0
+    while True:  # s2: the seen ones, then up to the first robot surely beyond ``half``
+        if at == count:
+            if t == m or dist[k, t] - apart > half:
+                break
+            j = nbr[k, t]
+            t += 1
+            rx = xy[j, 0] - xi
+            ry = xy[j, 1] - yi
+            sq = rx * rx + ry * ry
+            if sq > sr2 or (sq > inside and not norm(rx, ry) <= sr):
+                continue
+            if flock and not rx * ux + ry * uy > 0.0:
+                continue
+            bx[count] = rx
+            by[count] = ry
+            bq[count] = sq
+            bj[count] = robot[j]
+            count += 1
+        kk = at
+        at += 1
+        if kk == k1 or bq[kk] > far:
+            continue  # its path is at least 2·|p| − d1 > best
+        total = norm(bx[kk], by[kk]) + norm(bx[kk] - sx, by[kk] - sy)
+        if k2 < 0 or total < best or (total == best and bj[kk] < bj[k2]):
+            k2 = kk
+            best = total
+            half = 0.5 * (best + d1) * (1.0 + LIST_SLACK)
+            if half < SMALL:
+                half = math.inf
+            far = half * half
+    return count, k1, k2, best
+
+
+scan_list = jit(_scan_list, inline=True)
+
+
+def _decide_lists(rowof: NDArray[np.int64], xy: NDArray[np.float64],
+                  robot: NDArray[np.int64], nbr: NDArray[np.int32], dist: NDArray[np.float32],
+                  cnt: NDArray[np.int64], rad: NDArray[np.float64],
+                  stamp: NDArray[np.float64], moved: float,
+                  sr: float, flock: bool, tx: float, ty: float, flock_distance: float,
+                  d_u: float, any_side: bool, proportional: bool, v_max: float, gain: float,
+                  period: float, margin: float, ox: NDArray[np.float64],
+                  oy: NDArray[np.float64], ook: NDArray[np.bool_], vel: NDArray[np.float64],
+                  goal_out: NDArray[np.float64], s1: NDArray[np.int64], s2: NDArray[np.int64],
+                  need: NDArray[np.bool_]) -> int:
+    """The law for the deciding robots whose lists certify their selection (rule 3).
+
+    Robots live in list slots (rule 4): slot k holds robot ``robot[k]``.
+
+    Args:
+        rowof: Shape ``(n,)``: the output row of the robot in each slot, -1 when it does not
+            decide now.
+        xy: Shape ``(n, 2)``: world positions now by slot, units.
+        robot: Shape ``(n,)``: the robot index of each slot.
+        nbr, dist, cnt, rad, stamp: The lists by slot (shape ``(n, CAPACITY)``, slots), the
+            distances then (units, rule 6), their lengths, radii R_i (units, -1 without a
+            list) and stamps D_i (units).
+        moved: D now (rule 2), units.
+        ox, oy, ook: Shape ``(r, m)``: obstacle points of row ``q`` in its frame, and mask.
+        vel, goal_out, s1, s2: Outputs as ``scan.decide_padded``'s by row, written where
+            certified (s1, s2 are robot indices).
+        need: Shape ``(r,)`` output: True where row ``q`` was not certified (nothing written).
+        The rest are the scalars of ``agents.controller.Params`` and the target (world frame).
+
+    Returns:
+        How many rows need a ring scan.
+    """
+    n = rowof.shape[0]
+    cap = nbr.shape[1]
+    over_sr = sr * (1.0 + LIST_SLACK)
+    chunks = (n + CHUNK - 1) // CHUNK
+    missing = np.zeros(chunks, np.int64)
+    for c in prange(chunks):
+        bx = np.empty(cap)
+        by = np.empty(cap)
+        bq = np.empty(cap)
+        bj = np.empty(cap, np.int64)
+        for k in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            q = rowof[k]
+            if q < 0:
+                continue
+            need[q] = True
+            reach = rad[k]
+            apart = 2.0 * (moved - stamp[k]) * (1.0 + LIST_SLACK)
+            low = reach * (1.0 - LIST_SLACK) - apart
+            if not (reach >= 0.0 and low > 0.0):
+                missing[c] += 1
+                continue
+            xi = xy[k, 0]
+            yi = xy[k, 1]
+            ux = 0.0
+            uy = 0.0
+            if flock:
+                rtx = tx - xi
+                rty = ty - yi
+                length = norm(rtx, rty)
+                scale = length if length > 0.0 else 1.0
+                ux = rtx / scale
+                uy = rty / scale
+            count, k1, k2, total = scan_list(k, xi, yi, xy, robot, nbr, dist, cnt[k], apart,
+                                             sr, flock, ux, uy, bx, by, bq, bj)
+            if not (low > over_sr or (count >= 2 and low > total * (1.0 + LIST_SLACK))):
+                missing[c] += 1
+                continue
+            need[q] = False
+            gx, gy, j1, j2 = settle(bx, by, bj, k1, k2, count, flock, xi, yi, tx, ty, ux, uy,
+                                    flock_distance, d_u, any_side)
+            vx, vy = command(gx, gy, ox, oy, ook, q, proportional, v_max, gain, period, margin)
+            vel[q, 0] = vx
+            vel[q, 1] = vy
+            goal_out[q, 0] = gx
+            goal_out[q, 1] = gy
+            s1[q] = j1
+            s2[q] = j2
+    return int(missing.sum())
+
+
+def _rebuild(rowof: NDArray[np.int64], need: NDArray[np.bool_], x0: float, y0: float,
+             start: NDArray[np.int64], order: NDArray[np.int64], robot: NDArray[np.int64],
+             sx: NDArray[np.float64], sy: NDArray[np.float64], nx: int, ny: int, h: float,
+             inv: float, slack: float, nbr: NDArray[np.int32], dist: NDArray[np.float32],
+             cnt: NDArray[np.int64],
+             rad: NDArray[np.float64], stamp: NDArray[np.float64], moved: float, skin: float,
+             sr: float, flock: bool, tx: float, ty: float, flock_distance: float, d_u: float,
+             any_side: bool, proportional: bool, v_max: float, gain: float, period: float,
+             margin: float, ox: NDArray[np.float64], oy: NDArray[np.float64],
+             ook: NDArray[np.bool_], vel: NDArray[np.float64], goal_out: NDArray[np.float64],
+             s1: NDArray[np.int64], s2: NDArray[np.int64]) -> None:
+    """The ring scan (``scan.select``) for the rows flagged in ``need``, and their new lists.
+
+    Args:
+        rowof, need: As ``decide_lists`` takes and returns them; rows flagged are decided here.
+        x0, y0, start, nx, ny, h, inv, slack: ``scan.build_grid``'s cell list of the
+            positions now, as ``scan.select`` takes it.
+        order, robot: Shape ``(n,)``: the list slot and the robot index in each sorted slot.
+        sx, sy: Shape ``(n,)``: positions now in cell order, units.
+        nbr, dist, cnt, rad, stamp: The lists by list slot (rules 1 and 6), rewritten for
+            the rows decided here.
+        moved: D now, units; skin: rule 1's skin, units.
+        The rest are as ``decide_lists`` takes them.
+    """
+    n = order.shape[0]
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        keys = np.empty(nbr.shape[1])
+        bx = np.empty(BUFFER)
+        by = np.empty(BUFFER)
+        bd = np.empty(BUFFER)
+        bj = np.empty(BUFFER, np.int64)
+        for k in range(c * CHUNK, min(n, (c + 1) * CHUNK)):  # cell order: nearby in memory
+            i = order[k]
+            q = rowof[i]
+            if q < 0 or not need[q]:
+                continue
+            xi = sx[k]
+            yi = sy[k]
+            ux = 0.0
+            uy = 0.0
+            if flock:
+                rtx = tx - xi
+                rty = ty - yi
+                length = norm(rtx, rty)
+                scale = length if length > 0.0 else 1.0
+                ux = rtx / scale
+                uy = rty / scale
+            ti = (xi - x0) * inv
+            tj = (yi - y0) * inv
+            while True:
+                count, k1, k2 = select(k, xi, yi, ti, tj, start, robot, sx, sy, nx, ny, h, inv,
+                                       slack, sr, flock, ux, uy, bx, by, bd, bj)
+                if count <= bx.shape[0]:
+                    break
+                size = 2 * count  # a crowd: larger buffers, and this robot again
+                bx = np.empty(size)
+                by = np.empty(size)
+                bd = np.empty(size)
+                bj = np.empty(size, np.int64)
+            gx, gy, j1, j2 = settle(bx, by, bj, k1, k2, count, flock, xi, yi, tx, ty, ux, uy,
+                                    flock_distance, d_u, any_side)
+            vx, vy = command(gx, gy, ox, oy, ook, q, proportional, v_max, gain, period, margin)
+            vel[q, 0] = vx
+            vel[q, 1] = vy
+            goal_out[q, 0] = gx
+            goal_out[q, 1] = gy
+            s1[q] = j1
+            s2[q] = j2
+            reach = sr
+            if k2 >= 0:
+                path = bd[k2] + norm(bx[k2] - bx[k1], by[k2] - by[k1])
+                reach = path if path < sr else sr
+            reach += skin
+            cnt[i], rad[i] = gather(k, xi, yi, ti, tj, reach, start, order, sx, sy, nx, ny, h,
+                                    inv, slack, nbr[i], dist[i], keys)
+            stamp[i] = moved
+
+
+decide_lists_parallel = jit(_decide_lists, parallel=True)
+decide_lists_serial = jit(renamed(_decide_lists, "_decide_lists_serial"))
+rebuild_parallel = jit(_rebuild, parallel=True)
+rebuild_serial = jit(renamed(_rebuild, "_rebuild_serial"))
