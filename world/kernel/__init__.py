@@ -22,6 +22,7 @@ Rules:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import MISSING, dataclass, fields
@@ -33,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from agents.controller import Decision, Params
 from world.kernel.lists import (
     CAPACITY,
+    LIST_SLACK,
     advance,
     decide_lists_parallel,
     decide_lists_serial,
@@ -51,6 +53,11 @@ ROBOTS_PER_CELL = 1.0
 SKIN = 0.2
 #: The list slots are put in cell order again once D grew this many SR (a speed knob).
 REORDER = 4.0
+#: A list made afresh first holds the robots within FIRST·SR + skin (a speed knob): when
+#: that decides the robot (most do) the ring scan is spared.
+FIRST = 0.6
+#: The ring scan's cell list is kept until robots may have left their cells by this many h.
+LAG = 0.25
 #: Cells are at least SR / MAX_RINGS wide, so a lone robot scans at most that many rings.
 MAX_RINGS = 8
 
@@ -147,6 +154,9 @@ class CompiledLaw:
         self._rad = np.zeros(0)
         self._stamp = np.zeros(0)
         self._moved = self._sorted_at = 0.0
+        self._grid: Grid | None = None
+        self._grid_robot = self._robot
+        self._cells_at = 0.0
 
     def _slots(self, pos: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
         """Positions by list slot, shape ``(n, 2)``, and D now (``world.kernel.lists`` rules
@@ -162,6 +172,9 @@ class CompiledLaw:
                 return xy, moved
         g = grid(np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1]), self.sr)
         self._robot = g.order
+        # The same cells over list slots (which are in cell order), for the ring scan.
+        self._grid = dataclasses.replace(g, order=np.arange(n, dtype=np.int64))
+        self._grid_robot, self._cells_at = g.order, 0.0
         self._slot = np.empty_like(g.order)
         self._ident = np.arange(n, dtype=np.int64)
         self._slot[g.order] = self._ident
@@ -174,6 +187,24 @@ class CompiledLaw:
         self._stamp = np.zeros(n)
         self._moved = self._sorted_at = 0.0
         return xy, 0.0
+
+    def _cells(self, xs: NDArray[np.float64], ys: NDArray[np.float64], moved: float
+               ) -> tuple[Grid, NDArray[np.int64], float]:
+        """The cell list for the ring scan, over list slots, with the robot index of each
+        sorted slot and its lag (units): how far a robot may now be from the cell it was
+        sorted into. The cell list is kept while its lag is below ``LAG``·h: every bound of
+        the scan counts the lag with the cells' slack (``world.kernel.scan`` rule 2).
+
+        Args:
+            xs, ys: Shape ``(n,)``: positions now by list slot, units.
+            moved: D now (``world.kernel.lists`` rule 2), units.
+        """
+        lag = (moved - self._cells_at) * (1.0 + LIST_SLACK)
+        if self._grid is None or not lag <= LAG * self._grid.h:
+            self._grid = grid(xs, ys, self.sr)
+            self._grid_robot = self._robot[self._grid.order]
+            self._cells_at, lag = moved, 0.0
+        return self._grid, self._grid_robot, lag
 
     def decide(self, positions: ArrayLike, rows: ArrayLike | None = None, *,
                clock: Callable[[], float] | None = None
@@ -228,14 +259,15 @@ class CompiledLaw:
         t2 = t3 = tick()
         if missing:
             xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
-            g = grid(xs, ys, self.sr)
-            sx, sy = xs[g.order], ys[g.order]
+            g, robot, lag = self._cells(xs, ys, moved)
+            sx, sy = np.take(xs, g.order), np.take(ys, g.order)
             t3 = tick()
             scan = rebuild_parallel if 4 * missing >= PARALLEL_FROM else rebuild_serial
-            scan(rowof, need, g.x0, g.y0, g.start, g.order, self._robot[g.order], sx, sy, g.nx,
-                 g.ny, g.h, g.inv, g.slack, self._nbr, self._dist, self._cnt, self._rad,
-                 self._stamp, moved, self.skin, sr, flock, tx, ty, fd, d_u, any_side, prop,
-                 v_max, gain, period, margin, ox, oy, ook, vel, goal, s1, s2)
+            scan(rowof, need, g.x0, g.y0, g.start, g.order, robot, sx, sy, g.nx, g.ny, g.h,
+                 g.inv, g.slack + lag, xy, self._robot, self._nbr, self._dist, self._cnt,
+                 self._rad, self._stamp, moved, FIRST * self.sr + self.skin, self.skin, sr,
+                 flock, tx, ty, fd, d_u, any_side, prop, v_max, gain, period, margin, ox, oy,
+                 ook, vel, goal, s1, s2)
         if every:
             vel, goal = np.take(vel, self._slot, axis=0), np.take(goal, self._slot, axis=0)
             s1, s2 = s1[self._slot], s2[self._slot]

@@ -260,15 +260,18 @@ def _decide_lists(rowof: NDArray[np.int64], xy: NDArray[np.float64],
 def _rebuild(rowof: NDArray[np.int64], need: NDArray[np.bool_], x0: float, y0: float,
              start: NDArray[np.int64], order: NDArray[np.int64], robot: NDArray[np.int64],
              sx: NDArray[np.float64], sy: NDArray[np.float64], nx: int, ny: int, h: float,
-             inv: float, slack: float, nbr: NDArray[np.int32], dist: NDArray[np.float32],
-             cnt: NDArray[np.int64],
-             rad: NDArray[np.float64], stamp: NDArray[np.float64], moved: float, skin: float,
-             sr: float, flock: bool, tx: float, ty: float, flock_distance: float, d_u: float,
-             any_side: bool, proportional: bool, v_max: float, gain: float, period: float,
-             margin: float, ox: NDArray[np.float64], oy: NDArray[np.float64],
+             inv: float, slack: float, xy: NDArray[np.float64], slots: NDArray[np.int64],
+             nbr: NDArray[np.int32], dist: NDArray[np.float32], cnt: NDArray[np.int64],
+             rad: NDArray[np.float64], stamp: NDArray[np.float64], moved: float, first: float,
+             skin: float, sr: float, flock: bool, tx: float, ty: float, flock_distance: float,
+             d_u: float, any_side: bool, proportional: bool, v_max: float, gain: float,
+             period: float, margin: float, ox: NDArray[np.float64], oy: NDArray[np.float64],
              ook: NDArray[np.bool_], vel: NDArray[np.float64], goal_out: NDArray[np.float64],
              s1: NDArray[np.int64], s2: NDArray[np.int64]) -> None:
-    """The ring scan (``scan.select``) for the rows flagged in ``need``, and their new lists.
+    """The rows flagged in ``need``, with new lists: first every robot within ``first`` is
+    listed and the selection taken on that list (rule 3, with D = D_i); where that list cannot
+    decide, the ring scan (``scan.select``) does, and the list is every robot within rule 1's
+    radius.
 
     Args:
         rowof, need: As ``decide_lists`` takes and returns them; rows flagged are decided here.
@@ -276,12 +279,15 @@ def _rebuild(rowof: NDArray[np.int64], need: NDArray[np.bool_], x0: float, y0: f
             positions now, as ``scan.select`` takes it.
         order, robot: Shape ``(n,)``: the list slot and the robot index in each sorted slot.
         sx, sy: Shape ``(n,)``: positions now in cell order, units.
+        xy, slots: Shape ``(n, 2)`` and ``(n,)``: positions now and robot indices by list slot.
         nbr, dist, cnt, rad, stamp: The lists by list slot (rules 1 and 6), rewritten for
             the rows decided here.
-        moved: D now, units; skin: rule 1's skin, units.
+        moved: D now, units; first: the radius of a first list, units; skin: rule 1's skin,
+            units.
         The rest are as ``decide_lists`` takes them.
     """
     n = order.shape[0]
+    over_sr = sr * (1.0 + LIST_SLACK)
     for c in prange((n + CHUNK - 1) // CHUNK):
         keys = np.empty(nbr.shape[1])
         bx = np.empty(BUFFER)
@@ -306,16 +312,29 @@ def _rebuild(rowof: NDArray[np.int64], need: NDArray[np.bool_], x0: float, y0: f
                 uy = rty / scale
             ti = (xi - x0) * inv
             tj = (yi - y0) * inv
-            while True:
-                count, k1, k2 = select(k, xi, yi, ti, tj, start, robot, sx, sy, nx, ny, h, inv,
-                                       slack, sr, flock, ux, uy, bx, by, bd, bj)
-                if count <= bx.shape[0]:
-                    break
-                size = 2 * count  # a crowd: larger buffers, and this robot again
-                bx = np.empty(size)
-                by = np.empty(size)
-                bd = np.empty(size)
-                bj = np.empty(size, np.int64)
+            cnt[i], rad[i] = gather(k, xi, yi, ti, tj, first, start, order, sx, sy, nx, ny, h,
+                                    inv, slack, nbr[i], dist[i], keys)
+            stamp[i] = moved
+            count, k1, k2, total = scan_list(i, xi, yi, xy, slots, nbr, dist, cnt[i], 0.0, sr,
+                                             flock, ux, uy, bx, by, bd, bj)
+            low = rad[i] * (1.0 - LIST_SLACK)
+            if not (low > over_sr or (count >= 2 and low > total * (1.0 + LIST_SLACK))):
+                while True:  # the list is too short to decide: the ring scan
+                    count, k1, k2 = select(k, xi, yi, ti, tj, start, robot, sx, sy, nx, ny, h,
+                                           inv, slack, sr, flock, ux, uy, bx, by, bd, bj)
+                    if count <= bx.shape[0]:
+                        break
+                    size = 2 * count  # a crowd: larger buffers, and this robot again
+                    bx = np.empty(size)
+                    by = np.empty(size)
+                    bd = np.empty(size)
+                    bj = np.empty(size, np.int64)
+                reach = sr
+                if k2 >= 0:
+                    path = bd[k2] + norm(bx[k2] - bx[k1], by[k2] - by[k1])
+                    reach = path if path < sr else sr
+                cnt[i], rad[i] = gather(k, xi, yi, ti, tj, reach + skin, start, order, sx, sy,
+                                        nx, ny, h, inv, slack, nbr[i], dist[i], keys)
             gx, gy, j1, j2 = settle(bx, by, bj, k1, k2, count, flock, xi, yi, tx, ty, ux, uy,
                                     flock_distance, d_u, any_side)
             vx, vy = command(gx, gy, ox, oy, ook, q, proportional, v_max, gain, period, margin)
@@ -325,14 +344,6 @@ def _rebuild(rowof: NDArray[np.int64], need: NDArray[np.bool_], x0: float, y0: f
             goal_out[q, 1] = gy
             s1[q] = j1
             s2[q] = j2
-            reach = sr
-            if k2 >= 0:
-                path = bd[k2] + norm(bx[k2] - bx[k1], by[k2] - by[k1])
-                reach = path if path < sr else sr
-            reach += skin
-            cnt[i], rad[i] = gather(k, xi, yi, ti, tj, reach, start, order, sx, sy, nx, ny, h,
-                                    inv, slack, nbr[i], dist[i], keys)
-            stamp[i] = moved
 
 
 decide_lists_parallel = jit(_decide_lists, parallel=True)
