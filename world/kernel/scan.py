@@ -10,6 +10,8 @@ Rules:
    once at least two candidates are seen and B exceeds both the nearest distance and the best
    path length |p_s2| + |p_s2 − p_s1| (a robot left out has both at least B, so it can neither
    be s1 nor s2, nor tie with them). The selection is then the one over the full SR set.
+   Every bound subtracts ``slack``: the rounding of cell indices and, when the cell list is
+   older than the positions scanned, how far any robot may have moved from its cell since.
 3. Membership is ``world.sensing.candidates``' rule on the same floats: p_j − p_i, inclusive
    ``norm <= SR`` (a squared-length test with slack only skips what is surely outside), self
    excluded by index, coincident robots included; in flocking, SA_d is ``half_disc``'s
