@@ -89,7 +89,7 @@ class BatchSim:
             (default): everyone when n <= 64, else 24 (24 then 48 in flocking, where
             only the half disc SA_d counts).
         last_stats: Counters of the last ``decide_all`` (``world.neighbour_search.SearchStats``;
-            on the compiled path every robot is decided on its full SR set, and the phases are
+            compiled: ``full`` robots took the ring scan, ``fast`` their kept lists; phases
             ``grid`` and ``law``).
         kernel: ``"numpy"`` or ``"compiled"``: the path this run takes (``batch.kernel``).
         kernel_note: Why ``"auto"`` took the numpy path, or "".
@@ -169,8 +169,9 @@ class BatchSim:
         if self._compiled is not None:
             every = len(rows) == len(pos)  # rows are always increasing, so this is arange(n)
             out = self._compiled.decide(pos, None if every else rows, clock=self.clock)
-            self.last_stats = SearchStats(rebuilt=True, fast=0, full=len(rows),
-                                          seconds=dict(self._compiled.seconds))
+            scanned = self._compiled.rescanned  # the others were decided on their kept lists
+            self.last_stats = SearchStats(rebuilt=scanned > 0, fast=len(rows) - scanned,
+                                          full=scanned, seconds=dict(self._compiled.seconds))
             return out
         if len(self.obstacles):
             obs_pts, obs_ok = obstacle_points(pos, self.obstacles, self.sr)
