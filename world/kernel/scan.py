@@ -258,19 +258,23 @@ def _gather(slot: int, xi: float, yi: float, ti: float, tj: float, reach: float,
         robot left out is farther (rule 1).
     """
     cap = out.shape[0]
-    step = h * (1.0 - RING_SLACK)
     r2 = reach * reach
-    span = (reach + slack) * inv * (1.0 + RING_SLACK)  # in cells
+    # Squared radius, in cells, of the disc whose cells can hold a robot within reach.
+    lim = ((reach + slack) * inv / (1.0 - RING_SLACK)) ** 2 * (1.0 + 1e-9)
+    span = math.sqrt(lim)
     count = 0
     left = math.inf  # the least squared distance left out for want of room
     for b in range(max(int(tj - span), 0), min(int(tj + span), ny - 1) + 1):
         gb = gap(tj, b)
-        row = b * nx
-        for a in range(max(int(ti - span), 0), min(int(ti + span), nx - 1) + 1):
-            ga = gap(ti, a)
-            if math.sqrt(ga * ga + gb * gb) * step - slack > reach:
-                continue
-            for k in range(start[row + a], start[row + a + 1]):
+        rest = lim - gb * gb
+        if rest < 0.0:
+            continue
+        w = math.sqrt(rest) * (1.0 + 1e-9)  # the row's cells within the disc, one range
+        a0 = max(int(ti - w), 0)
+        a1 = min(int(ti + w), nx - 1)
+        if a0 <= a1:
+            row = b * nx
+            for k in range(start[row + a0], start[row + a1 + 1]):
                 rx = sx[k] - xi
                 ry = sy[k] - yi
                 sq = rx * rx + ry * ry
