@@ -32,15 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.controller import Decision, Params
-from world.kernel.lists import (
-    CAPACITY,
-    LIST_SLACK,
-    advance,
-    decide_lists_parallel,
-    decide_lists_serial,
-    rebuild_parallel,
-    rebuild_serial,
-)
+from world.kernel.lists import CAPACITY, LIST_SLACK, advance, decide_parallel, decide_serial
 from world.kernel.scan import PARALLEL_FROM, build_grid, decide_padded
 from world.sensing import obstacle_points
 
@@ -155,7 +147,7 @@ class CompiledLaw:
         self._stamp = np.zeros(0)
         self._moved = self._sorted_at = 0.0
         self._grid: Grid | None = None
-        self._grid_robot = self._robot
+        self._grid_robot = self._grid_slot = self._robot
         self._cells_at = 0.0
 
     def _slots(self, pos: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
@@ -172,12 +164,12 @@ class CompiledLaw:
                 return xy, moved
         g = grid(np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1]), self.sr)
         self._robot = g.order
-        # The same cells over list slots (which are in cell order), for the ring scan.
-        self._grid = dataclasses.replace(g, order=np.arange(n, dtype=np.int64))
-        self._grid_robot, self._cells_at = g.order, 0.0
-        self._slot = np.empty_like(g.order)
         self._ident = np.arange(n, dtype=np.int64)
+        self._slot = np.empty_like(g.order)
         self._slot[g.order] = self._ident
+        # The same cells over list slots (which are in cell order), for the ring scan.
+        self._grid = dataclasses.replace(g, order=self._ident)
+        self._grid_robot, self._grid_slot, self._cells_at = g.order, self._ident, 0.0
         xy = np.take(pos, self._robot, axis=0)
         self._prev = xy.copy()
         self._nbr = np.zeros((n, CAPACITY), dtype=np.int32)
@@ -189,11 +181,12 @@ class CompiledLaw:
         return xy, 0.0
 
     def _cells(self, xs: NDArray[np.float64], ys: NDArray[np.float64], moved: float
-               ) -> tuple[Grid, NDArray[np.int64], float]:
-        """The cell list for the ring scan, over list slots, with the robot index of each
-        sorted slot and its lag (units): how far a robot may now be from the cell it was
-        sorted into. The cell list is kept while its lag is below ``LAG``·h: every bound of
-        the scan counts the lag with the cells' slack (``world.kernel.scan`` rule 2).
+               ) -> tuple[Grid, NDArray[np.int64], NDArray[np.int64], float]:
+        """The cell list for new lists and the ring scan, over list slots, with the robot
+        index of each sorted slot, the sorted slot of each list slot, and its lag (units):
+        how far a robot may now be from the cell it was sorted into. The cell list is kept
+        while its lag is below ``LAG``·h: every bound of the scan counts the lag with the
+        cells' slack (``world.kernel.scan`` rule 2).
 
         Args:
             xs, ys: Shape ``(n,)``: positions now by list slot, units.
@@ -203,8 +196,10 @@ class CompiledLaw:
         if self._grid is None or not lag <= LAG * self._grid.h:
             self._grid = grid(xs, ys, self.sr)
             self._grid_robot = self._robot[self._grid.order]
+            self._grid_slot = np.empty_like(self._grid.order)
+            self._grid_slot[self._grid.order] = self._ident
             self._cells_at, lag = moved, 0.0
-        return self._grid, self._grid_robot, lag
+        return self._grid, self._grid_robot, self._grid_slot, lag
 
     def decide(self, positions: ArrayLike, rows: ArrayLike | None = None, *,
                clock: Callable[[], float] | None = None
@@ -243,7 +238,6 @@ class CompiledLaw:
             ook = np.zeros((r, 0), dtype=bool)
         vel, goal = np.empty((r, 2)), np.empty((r, 2))
         s1, s2 = np.empty(r, dtype=np.int64), np.empty(r, dtype=np.int64)
-        need = np.empty(r, dtype=bool)
         p = self.params
         tx, ty = (0.0, 0.0) if self.target is None else (float(self.target[0]),
                                                          float(self.target[1]))
@@ -251,28 +245,22 @@ class CompiledLaw:
         any_side, prop = p.irregular_rule == "any_side", p.speed_model == "proportional"
         v_max, gain = float(p.v_max), float(p.gain)
         period, margin = float(p.period), float(p.margin)
+        xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+        g, grobot, gslot, lag = self._cells(xs, ys, moved)
+        sx, sy = np.take(xs, g.order), np.take(ys, g.order)
         t1 = tick()
-        listed = decide_lists_parallel if r >= PARALLEL_FROM else decide_lists_serial
-        missing = listed(rowof, xy, self._robot, self._nbr, self._dist, self._cnt, self._rad,
-                         self._stamp, moved, sr, flock, tx, ty, fd, d_u, any_side, prop, v_max,
-                         gain, period, margin, ox, oy, ook, vel, goal, s1, s2, need)
-        t2 = t3 = tick()
-        if missing:
-            xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
-            g, robot, lag = self._cells(xs, ys, moved)
-            sx, sy = np.take(xs, g.order), np.take(ys, g.order)
-            t3 = tick()
-            scan = rebuild_parallel if 4 * missing >= PARALLEL_FROM else rebuild_serial
-            scan(rowof, need, g.x0, g.y0, g.start, g.order, robot, sx, sy, g.nx, g.ny, g.h,
-                 g.inv, g.slack + lag, xy, self._robot, self._nbr, self._dist, self._cnt,
-                 self._rad, self._stamp, moved, FIRST * self.sr + self.skin, self.skin, sr,
-                 flock, tx, ty, fd, d_u, any_side, prop, v_max, gain, period, margin, ox, oy,
-                 ook, vel, goal, s1, s2)
+        kernel = decide_parallel if r >= PARALLEL_FROM else decide_serial
+        renewed = kernel(rowof, xy, self._robot, self._nbr, self._dist, self._cnt, self._rad,
+                         self._stamp, moved, FIRST * self.sr + self.skin, self.skin, g.x0, g.y0,
+                         g.start, g.order, grobot, gslot, sx, sy, g.nx, g.ny, g.h, g.inv,
+                         g.slack + lag, sr, flock, tx, ty, fd, d_u, any_side, prop, v_max, gain,
+                         period, margin, ox, oy, ook, vel, goal, s1, s2)
+        t2 = tick()
         if every:
             vel, goal = np.take(vel, self._slot, axis=0), np.take(goal, self._slot, axis=0)
             s1, s2 = s1[self._slot], s2[self._slot]
-        self.seconds = {"grid": (t1 - t0) + (t3 - t2), "law": (t2 - t1) + (tick() - t3)}
-        self.rescanned = int(missing)
+        self.seconds = {"grid": (t1 - t0) + (tick() - t2), "law": t2 - t1}
+        self.rescanned = int(renewed)
         i1, i2 = s1.astype(np.intp, copy=False), s2.astype(np.intp, copy=False)
         return Decision(velocity=vel, goal=goal, i1=i1, i2=i2), i1, i2
 

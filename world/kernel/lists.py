@@ -175,17 +175,72 @@ def _scan_list(k: int, xi: float, yi: float, xy: NDArray[np.float64],
 scan_list = jit(_scan_list, inline=True)
 
 
-def _decide_lists(rowof: NDArray[np.int64], xy: NDArray[np.float64],
-                  robot: NDArray[np.int64], nbr: NDArray[np.int32], dist: NDArray[np.float32],
-                  cnt: NDArray[np.int64], rad: NDArray[np.float64],
-                  stamp: NDArray[np.float64], moved: float,
-                  sr: float, flock: bool, tx: float, ty: float, flock_distance: float,
-                  d_u: float, any_side: bool, proportional: bool, v_max: float, gain: float,
-                  period: float, margin: float, ox: NDArray[np.float64],
-                  oy: NDArray[np.float64], ook: NDArray[np.bool_], vel: NDArray[np.float64],
-                  goal_out: NDArray[np.float64], s1: NDArray[np.int64], s2: NDArray[np.int64],
-                  need: NDArray[np.bool_]) -> int:
-    """The law for the deciding robots whose lists certify their selection (rule 3).
+def _fresh(k: int, xi: float, yi: float, x0: float, y0: float, start: NDArray[np.int64],
+           order: NDArray[np.int64], grobot: NDArray[np.int64], gslot: NDArray[np.int64],
+           sx: NDArray[np.float64], sy: NDArray[np.float64], nx: int, ny: int, h: float,
+           inv: float, slack: float, xy: NDArray[np.float64], robot: NDArray[np.int64],
+           nbr: NDArray[np.int32], dist: NDArray[np.float32], cnt: NDArray[np.int64],
+           rad: NDArray[np.float64], stamp: NDArray[np.float64], moved: float, first: float,
+           skin: float, sr: float, flock: bool, ux: float, uy: float, keys: NDArray[np.float64],
+           bx: NDArray[np.float64], by: NDArray[np.float64], bd: NDArray[np.float64],
+           bj: NDArray[np.int64]) -> tuple[int, int, int, NDArray[np.float64],
+                                           NDArray[np.float64], NDArray[np.int64]]:
+    """A new list for slot ``k`` and its selection: first every robot within ``first`` is
+    listed and the selection taken on that list (rule 3 with D = D_k); where that cannot
+    decide, the ring scan (``scan.select``) does, and the list is rule 1's.
+
+    Returns:
+        ``(count, k1, k2, bx, by, bj)``: the selection as ``scan_list`` gives it, in the
+        buffers (``select`` may have had to replace them by larger ones).
+    """
+    over_sr = sr * (1.0 + LIST_SLACK)
+    g = gslot[k]
+    ti = (xi - x0) * inv
+    tj = (yi - y0) * inv
+    cnt[k], rad[k] = gather(g, xi, yi, ti, tj, first, start, order, sx, sy, nx, ny, h, inv,
+                            slack, nbr[k], dist[k], keys)
+    stamp[k] = moved
+    count, k1, k2, total = scan_list(k, xi, yi, xy, robot, nbr, dist, cnt[k], 0.0, sr, flock,
+                                     ux, uy, bx, by, bd, bj)
+    low = rad[k] * (1.0 - LIST_SLACK)
+    if low > over_sr or (count >= 2 and low > total * (1.0 + LIST_SLACK)):
+        return count, k1, k2, bx, by, bj
+    while True:  # the list is too short to decide: the ring scan
+        count, k1, k2 = select(g, xi, yi, ti, tj, start, grobot, sx, sy, nx, ny, h, inv, slack,
+                               sr, flock, ux, uy, bx, by, bd, bj)
+        if count <= bx.shape[0]:
+            break
+        size = 2 * count  # a crowd: larger buffers, and this robot again
+        bx = np.empty(size)
+        by = np.empty(size)
+        bd = np.empty(size)
+        bj = np.empty(size, np.int64)
+    reach = sr
+    if k2 >= 0:
+        path = bd[k2] + norm(bx[k2] - bx[k1], by[k2] - by[k1])
+        reach = path if path < sr else sr
+    cnt[k], rad[k] = gather(g, xi, yi, ti, tj, reach + skin, start, order, sx, sy, nx, ny, h,
+                            inv, slack, nbr[k], dist[k], keys)
+    return count, k1, k2, bx, by, bj
+
+
+fresh = jit(_fresh)
+
+
+def _decide(rowof: NDArray[np.int64], xy: NDArray[np.float64], robot: NDArray[np.int64],
+            nbr: NDArray[np.int32], dist: NDArray[np.float32], cnt: NDArray[np.int64],
+            rad: NDArray[np.float64], stamp: NDArray[np.float64], moved: float, first: float,
+            skin: float, x0: float, y0: float, start: NDArray[np.int64],
+            order: NDArray[np.int64], grobot: NDArray[np.int64], gslot: NDArray[np.int64],
+            sx: NDArray[np.float64], sy: NDArray[np.float64], nx: int, ny: int, h: float,
+            inv: float, slack: float, sr: float, flock: bool, tx: float, ty: float,
+            flock_distance: float, d_u: float, any_side: bool, proportional: bool,
+            v_max: float, gain: float, period: float, margin: float, ox: NDArray[np.float64],
+            oy: NDArray[np.float64], ook: NDArray[np.bool_], vel: NDArray[np.float64],
+            goal_out: NDArray[np.float64], s1: NDArray[np.int64],
+            s2: NDArray[np.int64]) -> int:
+    """The law for the deciding robots: on their lists where these certify the selection
+    (rule 3), else on a new list or the ring scan (``fresh``), which renews the list.
 
     Robots live in list slots (rule 4): slot k holds robot ``robot[k]``.
 
@@ -196,37 +251,35 @@ def _decide_lists(rowof: NDArray[np.int64], xy: NDArray[np.float64],
         robot: Shape ``(n,)``: the robot index of each slot.
         nbr, dist, cnt, rad, stamp: The lists by slot (shape ``(n, CAPACITY)``, slots), the
             distances then (units, rule 6), their lengths, radii R_i (units, -1 without a
-            list) and stamps D_i (units).
-        moved: D now (rule 2), units.
+            list) and stamps D_i (units); rewritten for the robots given a new list.
+        moved: D now (rule 2), units; first: the radius of a first list, units; skin: rule
+            1's skin, units.
+        x0, y0, start, nx, ny, h, inv: ``scan.build_grid``'s cell list over list slots, as
+            ``scan.select`` takes it; slack: its slack, units, with its lag (``scan`` rule 2).
+        order, grobot: Shape ``(n,)``: the list slot and the robot index of each sorted slot;
+            gslot: the sorted slot of each list slot.
+        sx, sy: Shape ``(n,)``: positions now in cell order, units.
         ox, oy, ook: Shape ``(r, m)``: obstacle points of row ``q`` in its frame, and mask.
-        vel, goal_out, s1, s2: Outputs as ``scan.decide_padded``'s by row, written where
-            certified (s1, s2 are robot indices).
-        need: Shape ``(r,)`` output: True where row ``q`` was not certified (nothing written).
+        vel, goal_out, s1, s2: Outputs as ``scan.decide_padded``'s, by row (s1, s2 are robot
+            indices).
         The rest are the scalars of ``agents.controller.Params`` and the target (world frame).
 
     Returns:
-        How many rows need a ring scan.
+        How many robots were given a new list.
     """
     n = rowof.shape[0]
-    cap = nbr.shape[1]
     over_sr = sr * (1.0 + LIST_SLACK)
     chunks = (n + CHUNK - 1) // CHUNK
-    missing = np.zeros(chunks, np.int64)
+    renewed = np.zeros(chunks, np.int64)
     for c in prange(chunks):
-        bx = np.empty(cap)
-        by = np.empty(cap)
-        bq = np.empty(cap)
-        bj = np.empty(cap, np.int64)
+        keys = np.empty(nbr.shape[1])
+        bx = np.empty(BUFFER)
+        by = np.empty(BUFFER)
+        bq = np.empty(BUFFER)
+        bj = np.empty(BUFFER, np.int64)
         for k in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
             q = rowof[k]
             if q < 0:
-                continue
-            need[q] = True
-            reach = rad[k]
-            apart = 2.0 * (moved - stamp[k]) * (1.0 + LIST_SLACK)
-            low = reach * (1.0 - LIST_SLACK) - apart
-            if not (reach >= 0.0 and low > 0.0):
-                missing[c] += 1
                 continue
             xi = xy[k, 0]
             yi = xy[k, 1]
@@ -239,12 +292,22 @@ def _decide_lists(rowof: NDArray[np.int64], xy: NDArray[np.float64],
                 scale = length if length > 0.0 else 1.0
                 ux = rtx / scale
                 uy = rty / scale
-            count, k1, k2, total = scan_list(k, xi, yi, xy, robot, nbr, dist, cnt[k], apart,
-                                             sr, flock, ux, uy, bx, by, bq, bj)
-            if not (low > over_sr or (count >= 2 and low > total * (1.0 + LIST_SLACK))):
-                missing[c] += 1
-                continue
-            need[q] = False
+            reach = rad[k]
+            apart = 2.0 * (moved - stamp[k]) * (1.0 + LIST_SLACK)
+            low = reach * (1.0 - LIST_SLACK) - apart
+            kept = False
+            if reach >= 0.0 and low > 0.0:
+                count, k1, k2, total = scan_list(k, xi, yi, xy, robot, nbr, dist, cnt[k],
+                                                 apart, sr, flock, ux, uy, bx, by, bq, bj)
+                kept = low > over_sr or (count >= 2 and low > total * (1.0 + LIST_SLACK))
+            if not kept:
+                renewed[c] += 1
+                count, k1, k2, bx, by, bj = fresh(
+                    k, xi, yi, x0, y0, start, order, grobot, gslot, sx, sy, nx, ny, h, inv,
+                    slack, xy, robot, nbr, dist, cnt, rad, stamp, moved, first, skin, sr, flock,
+                    ux, uy, keys, bx, by, bq, bj)
+                if bq.shape[0] < bx.shape[0]:
+                    bq = np.empty(bx.shape[0])
             gx, gy, j1, j2 = settle(bx, by, bj, k1, k2, count, flock, xi, yi, tx, ty, ux, uy,
                                     flock_distance, d_u, any_side)
             vx, vy = command(gx, gy, ox, oy, ook, q, proportional, v_max, gain, period, margin)
@@ -254,99 +317,8 @@ def _decide_lists(rowof: NDArray[np.int64], xy: NDArray[np.float64],
             goal_out[q, 1] = gy
             s1[q] = j1
             s2[q] = j2
-    return int(missing.sum())
+    return int(renewed.sum())
 
 
-def _rebuild(rowof: NDArray[np.int64], need: NDArray[np.bool_], x0: float, y0: float,
-             start: NDArray[np.int64], order: NDArray[np.int64], robot: NDArray[np.int64],
-             sx: NDArray[np.float64], sy: NDArray[np.float64], nx: int, ny: int, h: float,
-             inv: float, slack: float, xy: NDArray[np.float64], slots: NDArray[np.int64],
-             nbr: NDArray[np.int32], dist: NDArray[np.float32], cnt: NDArray[np.int64],
-             rad: NDArray[np.float64], stamp: NDArray[np.float64], moved: float, first: float,
-             skin: float, sr: float, flock: bool, tx: float, ty: float, flock_distance: float,
-             d_u: float, any_side: bool, proportional: bool, v_max: float, gain: float,
-             period: float, margin: float, ox: NDArray[np.float64], oy: NDArray[np.float64],
-             ook: NDArray[np.bool_], vel: NDArray[np.float64], goal_out: NDArray[np.float64],
-             s1: NDArray[np.int64], s2: NDArray[np.int64]) -> None:
-    """The rows flagged in ``need``, with new lists: first every robot within ``first`` is
-    listed and the selection taken on that list (rule 3, with D = D_i); where that list cannot
-    decide, the ring scan (``scan.select``) does, and the list is every robot within rule 1's
-    radius.
-
-    Args:
-        rowof, need: As ``decide_lists`` takes and returns them; rows flagged are decided here.
-        x0, y0, start, nx, ny, h, inv, slack: ``scan.build_grid``'s cell list of the
-            positions now, as ``scan.select`` takes it.
-        order, robot: Shape ``(n,)``: the list slot and the robot index in each sorted slot.
-        sx, sy: Shape ``(n,)``: positions now in cell order, units.
-        xy, slots: Shape ``(n, 2)`` and ``(n,)``: positions now and robot indices by list slot.
-        nbr, dist, cnt, rad, stamp: The lists by list slot (rules 1 and 6), rewritten for
-            the rows decided here.
-        moved: D now, units; first: the radius of a first list, units; skin: rule 1's skin,
-            units.
-        The rest are as ``decide_lists`` takes them.
-    """
-    n = order.shape[0]
-    over_sr = sr * (1.0 + LIST_SLACK)
-    for c in prange((n + CHUNK - 1) // CHUNK):
-        keys = np.empty(nbr.shape[1])
-        bx = np.empty(BUFFER)
-        by = np.empty(BUFFER)
-        bd = np.empty(BUFFER)
-        bj = np.empty(BUFFER, np.int64)
-        for k in range(c * CHUNK, min(n, (c + 1) * CHUNK)):  # cell order: nearby in memory
-            i = order[k]
-            q = rowof[i]
-            if q < 0 or not need[q]:
-                continue
-            xi = sx[k]
-            yi = sy[k]
-            ux = 0.0
-            uy = 0.0
-            if flock:
-                rtx = tx - xi
-                rty = ty - yi
-                length = norm(rtx, rty)
-                scale = length if length > 0.0 else 1.0
-                ux = rtx / scale
-                uy = rty / scale
-            ti = (xi - x0) * inv
-            tj = (yi - y0) * inv
-            cnt[i], rad[i] = gather(k, xi, yi, ti, tj, first, start, order, sx, sy, nx, ny, h,
-                                    inv, slack, nbr[i], dist[i], keys)
-            stamp[i] = moved
-            count, k1, k2, total = scan_list(i, xi, yi, xy, slots, nbr, dist, cnt[i], 0.0, sr,
-                                             flock, ux, uy, bx, by, bd, bj)
-            low = rad[i] * (1.0 - LIST_SLACK)
-            if not (low > over_sr or (count >= 2 and low > total * (1.0 + LIST_SLACK))):
-                while True:  # the list is too short to decide: the ring scan
-                    count, k1, k2 = select(k, xi, yi, ti, tj, start, robot, sx, sy, nx, ny, h,
-                                           inv, slack, sr, flock, ux, uy, bx, by, bd, bj)
-                    if count <= bx.shape[0]:
-                        break
-                    size = 2 * count  # a crowd: larger buffers, and this robot again
-                    bx = np.empty(size)
-                    by = np.empty(size)
-                    bd = np.empty(size)
-                    bj = np.empty(size, np.int64)
-                reach = sr
-                if k2 >= 0:
-                    path = bd[k2] + norm(bx[k2] - bx[k1], by[k2] - by[k1])
-                    reach = path if path < sr else sr
-                cnt[i], rad[i] = gather(k, xi, yi, ti, tj, reach + skin, start, order, sx, sy,
-                                        nx, ny, h, inv, slack, nbr[i], dist[i], keys)
-            gx, gy, j1, j2 = settle(bx, by, bj, k1, k2, count, flock, xi, yi, tx, ty, ux, uy,
-                                    flock_distance, d_u, any_side)
-            vx, vy = command(gx, gy, ox, oy, ook, q, proportional, v_max, gain, period, margin)
-            vel[q, 0] = vx
-            vel[q, 1] = vy
-            goal_out[q, 0] = gx
-            goal_out[q, 1] = gy
-            s1[q] = j1
-            s2[q] = j2
-
-
-decide_lists_parallel = jit(_decide_lists, parallel=True)
-decide_lists_serial = jit(renamed(_decide_lists, "_decide_lists_serial"))
-rebuild_parallel = jit(_rebuild, parallel=True)
-rebuild_serial = jit(renamed(_rebuild, "_rebuild_serial"))
+decide_parallel = jit(_decide, parallel=True)
+decide_serial = jit(renamed(_decide, "_decide_serial"))
