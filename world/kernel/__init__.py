@@ -11,11 +11,13 @@ Rules:
    the numpy law instead (``batch.kernel = "auto"``), or refuses (``"compiled"``).
 3. Neighbours come from per-robot lists kept from call to call (``world.kernel.lists``): a
    robot whose list still certifies its selection (that module's rule 3) is decided on it;
-   the others are decided by a ring scan over a cell list (O(n), built on the calls that need
-   it), scanned in rings until a bound proves that nobody farther can be selected
-   (``world.kernel.scan``, rule 2), which also rebuilds their lists. The lists start afresh on
-   the first call, when n changes, and when robots moved ``REORDER``·SR in all. Obstacle
-   points come from ``world.sensing.obstacle_points``, the numpy path's own function.
+   the others get a new list from a cell list (O(n) to build; kept from call to call while
+   robots stay within ``LAG``·h of their cells, its bounds counting that lag), decided on it
+   when it certifies, else by a ring scan until a bound proves that nobody farther can be
+   selected (``world.kernel.scan``, rule 2). One parallel kernel a call does all three. The
+   lists start afresh on the first call, when n changes, and when robots moved ``REORDER``·SR
+   in all. Obstacle points come from ``world.sensing.obstacle_points``, the numpy path's own
+   function.
 4. Importing this package imports numba; the first call of a kernel compiles it (seconds), and
    later processes load it from numba's cache (``world.kernel.jit``).
 """
