@@ -149,8 +149,16 @@ class CompiledLaw:
         self._stamp = np.zeros(0)
         self._moved = self._sorted_at = 0.0
         self._grid: Grid | None = None
+        self._scratch: dict[str, NDArray[Any]] = {}
         self._grid_robot = self._grid_slot = self._robot
         self._cells_at = 0.0
+
+    def _buf(self, name: str, shape: tuple[int, ...], dtype: type) -> NDArray[Any]:
+        """A scratch array kept from call to call (its content is the caller's to fill)."""
+        buf = self._scratch.get(name)
+        if buf is None or buf.shape != shape:
+            buf = self._scratch[name] = np.empty(shape, dtype=dtype)
+        return buf
 
     def _slots(self, pos: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
         """Positions by list slot, shape ``(n, 2)``, and D now (``world.kernel.lists`` rules
@@ -159,7 +167,8 @@ class CompiledLaw:
         order (a speed knob: slots in cell order keep a list's robots close in memory)."""
         n = len(pos)
         if len(self._robot) == n:
-            xy = np.take(pos, self._robot, axis=0)  # take: ten times faster than pos[...] here
+            # take: ten times faster than pos[...] here; into a kept buffer: no fresh pages
+            xy = np.take(pos, self._robot, axis=0, out=self._buf("xy", (n, 2), np.float64))
             moved = advance(xy, self._prev, self._moved)
             if math.isfinite(moved) and moved - self._sorted_at <= REORDER * self.sr:
                 self._moved = moved
@@ -238,8 +247,12 @@ class CompiledLaw:
         else:
             ox = oy = np.zeros((r, 0))
             ook = np.zeros((r, 0), dtype=bool)
-        vel, goal = np.empty((r, 2)), np.empty((r, 2))
-        s1, s2 = np.empty(r, dtype=np.int64), np.empty(r, dtype=np.int64)
+        if every:  # in slot order, put back at the end: kept buffers
+            vel, goal = self._buf("vel", (r, 2), np.float64), self._buf("goal", (r, 2), np.float64)
+            s1, s2 = self._buf("s1", (r,), np.int64), self._buf("s2", (r,), np.int64)
+        else:
+            vel, goal = np.empty((r, 2)), np.empty((r, 2))
+            s1, s2 = np.empty(r, dtype=np.int64), np.empty(r, dtype=np.int64)
         p = self.params
         tx, ty = (0.0, 0.0) if self.target is None else (float(self.target[0]),
                                                          float(self.target[1]))
@@ -247,9 +260,11 @@ class CompiledLaw:
         any_side, prop = p.irregular_rule == "any_side", p.speed_model == "proportional"
         v_max, gain = float(p.v_max), float(p.gain)
         period, margin = float(p.period), float(p.margin)
-        xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+        xs, ys = self._buf("xs", (n,), np.float64), self._buf("ys", (n,), np.float64)
+        xs[:], ys[:] = xy[:, 0], xy[:, 1]
         g, grobot, gslot, lag = self._cells(xs, ys, moved)
-        sx, sy = np.take(xs, g.order), np.take(ys, g.order)
+        sx = np.take(xs, g.order, out=self._buf("sx", (n,), np.float64))
+        sy = np.take(ys, g.order, out=self._buf("sy", (n,), np.float64))
         t1 = tick()
         kernel = decide_parallel if r >= PARALLEL_FROM else decide_serial
         renewed = kernel(rowof, xy, self._robot, self._nbr, self._dist, self._cnt, self._rad,
