@@ -160,19 +160,21 @@ class CompiledLaw:
             buf = self._scratch[name] = np.empty(shape, dtype=dtype)
         return buf
 
-    def _slots(self, pos: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
-        """Positions by list slot, shape ``(n, 2)``, and D now (``world.kernel.lists`` rules
-        2 and 4), after starting the lists afresh: on the first call, when n changed, when D
-        overflowed, or when D grew by ``REORDER``·SR since the slots were last put in cell
-        order (a speed knob: slots in cell order keep a list's robots close in memory)."""
+    def _slots(self, pos: NDArray[np.float64]
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
+        """Positions by list slot, shape ``(n, 2)`` and as two columns ``(n,)``, and D now
+        (``world.kernel.lists`` rules 2 and 4), after starting the lists afresh: on the first
+        call, when n changed, when D overflowed, or when D grew by ``REORDER``·SR since the
+        slots were last put in cell order (a speed knob: slots in cell order keep a list's
+        robots close in memory). The arrays are kept buffers, rewritten by the next call."""
         n = len(pos)
+        xy = self._buf("xy", (n, 2), np.float64)
+        xs, ys = self._buf("xs", (n,), np.float64), self._buf("ys", (n,), np.float64)
         if len(self._robot) == n:
-            # take: ten times faster than pos[...] here; into a kept buffer: no fresh pages
-            xy = np.take(pos, self._robot, axis=0, out=self._buf("xy", (n, 2), np.float64))
-            moved = advance(xy, self._prev, self._moved)
+            moved = advance(pos, self._robot, xy, xs, ys, self._prev, self._moved)
             if math.isfinite(moved) and moved - self._sorted_at <= REORDER * self.sr:
                 self._moved = moved
-                return xy, moved
+                return xy, xs, ys, moved
         g = grid(np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1]), self.sr)
         self._robot = g.order
         self._ident = np.arange(n, dtype=np.int64)
@@ -181,15 +183,16 @@ class CompiledLaw:
         # The same cells over list slots (which are in cell order), for the ring scan.
         self._grid = dataclasses.replace(g, order=self._ident)
         self._grid_robot, self._grid_slot, self._cells_at = g.order, self._ident, 0.0
-        xy = np.take(pos, self._robot, axis=0)
-        self._prev = xy.copy()
+        self._prev = np.take(pos, self._robot, axis=0)  # take: far faster than pos[...] here
+        xy[:] = self._prev
+        xs[:], ys[:] = xy[:, 0], xy[:, 1]
         self._nbr = np.zeros((n, CAPACITY), dtype=np.int32)
         self._dist = np.zeros((n, CAPACITY), dtype=np.float32)
         self._cnt = np.zeros(n, dtype=np.int64)
         self._rad = np.full(n, -1.0)
         self._stamp = np.zeros(n)
         self._moved = self._sorted_at = 0.0
-        return xy, 0.0
+        return xy, xs, ys, 0.0
 
     def _cells(self, xs: NDArray[np.float64], ys: NDArray[np.float64], moved: float
                ) -> tuple[Grid, NDArray[np.int64], NDArray[np.int64], float]:
@@ -231,7 +234,7 @@ class CompiledLaw:
         pos = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).reshape(-1, 2))
         n = len(pos)
         t0 = tick()
-        xy, moved = self._slots(pos)
+        xy, xs, ys, moved = self._slots(pos)
         every = rows is None
         if every:  # rows in slot order, put back in robot order at the end
             r, rowof, at = n, self._ident, xy
@@ -260,8 +263,6 @@ class CompiledLaw:
         any_side, prop = p.irregular_rule == "any_side", p.speed_model == "proportional"
         v_max, gain = float(p.v_max), float(p.gain)
         period, margin = float(p.period), float(p.margin)
-        xs, ys = self._buf("xs", (n,), np.float64), self._buf("ys", (n,), np.float64)
-        xs[:], ys[:] = xy[:, 0], xy[:, 1]
         g, grobot, gslot, lag = self._cells(xs, ys, moved)
         sx = np.take(xs, g.order, out=self._buf("sx", (n,), np.float64))
         sy = np.take(ys, g.order, out=self._buf("sy", (n,), np.float64))

@@ -61,18 +61,32 @@ FLOOR = 1e-280
 SMALL = 1e-139
 
 
-def _advance(xy: NDArray[np.float64], prev: NDArray[np.float64], total: float) -> float:
+def _advance(pos: NDArray[np.float64], robot: NDArray[np.int64], xy: NDArray[np.float64],
+             xs: NDArray[np.float64], ys: NDArray[np.float64], prev: NDArray[np.float64],
+             total: float) -> float:
     """D after this call's moves (rule 2): ``total`` plus an upper bound of the largest
-    |xy_k − prev_k| over robots, units; copies ``xy`` into ``prev`` (shape ``(n, 2)``)."""
+    |p_k − prev_k| over robots, units.
+
+    Writes the positions ``pos`` (shape ``(n, 2)``, by robot) by slot into ``xy`` (shape
+    ``(n, 2)``), ``xs`` and ``ys`` (shape ``(n,)``) and, once compared, into ``prev`` (shape
+    ``(n, 2)``, by slot); ``robot[k]`` is the robot in slot k.
+    """
     m = 0.0
-    for k in range(xy.shape[0]):
-        dx = xy[k, 0] - prev[k, 0]
-        dy = xy[k, 1] - prev[k, 1]
+    for k in range(robot.shape[0]):
+        j = robot[k]
+        x = pos[j, 0]
+        y = pos[j, 1]
+        xy[k, 0] = x
+        xy[k, 1] = y
+        xs[k] = x
+        ys[k] = y
+        dx = x - prev[k, 0]
+        dy = y - prev[k, 1]
         d = dx * dx + dy * dy
         if d > m:
             m = d
-        prev[k, 0] = xy[k, 0]
-        prev[k, 1] = xy[k, 1]
+        prev[k, 0] = x
+        prev[k, 1] = y
     up = math.sqrt(m) * (1.0 + UP) + 1e-150  # squares below the smallest float read as 0
     return (total + up) * (1.0 + UP)
 
