@@ -1,13 +1,14 @@
 """Persistent per-robot neighbour lists (Verlet lists) that spare most ticks the ring scan.
 
 Rules:
-1. A list. When robot i's selection is computed by the ring scan (``world.kernel.scan``), its
-   list is the other robots whose squared distance to i is at most R_i², with
-   R_i = min(path length of s2, SR) + skin (R_i = SR + skin without s2), nearest first, and
-   its stamp is the displacement total D at that tick. When more than ``CAPACITY`` robots are
-   that near, the nearest are kept and R_i shrinks below the nearest one left out. A robot
-   left out was farther than R_i then. The skin is a speed knob: any skin gives the same
-   results.
+1. A list. A robot given a new list (``fresh``) first lists every other robot within
+   ``first`` (= FIRST·SR + skin) of it, and takes its selection on that list (rule 3 at
+   D = D_i). When that cannot decide, the ring scan (``world.kernel.scan``) does, and the list
+   is every robot within R_i = min(path length of s2, SR) + skin (SR + skin without s2).
+   Lists are nearest first; the stamp D_i is the displacement total D then. When more than
+   ``CAPACITY`` robots are that near, the nearest are kept and R_i shrinks below the nearest
+   one left out. A robot left out was farther than R_i then. ``first`` and the skin are speed
+   knobs: any values give the same results.
 2. Displacement. Every call bounds every robot's move since the previous call by m, the
    largest of them rounded upward, and adds it to D (rounded upward too), so D − D_i bounds
    how far any robot moved since i's list was built, however many calls robot i sat out.
@@ -17,8 +18,8 @@ Rules:
    full SR set when L > SR (the list holds the whole SR set), or when the list has at least
    two candidates and L exceeds the path length of its s2 (a robot left out is farther than
    s1 and than that path, so it can be neither s1 nor s2 nor tie with them; the count can only
-   be larger, and only 0, 1 or ≥ 2 matters). Otherwise the robot is decided by a ring scan,
-   which rebuilds its list.
+   be larger, and only 0, 1 or ≥ 2 matters). Otherwise the robot gets a new list (rule 1).
+   ``decide`` does all of it in one parallel loop over slots.
 4. Slots. Robots live in list slots (a permutation, in cell order when it was made, so that a
    list's robots are close in memory); lists hold slots, and candidates carry robot indices,
    so ties still go to the lowest robot index (``law.pick``): neither the order of a list nor

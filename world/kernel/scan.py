@@ -339,7 +339,8 @@ def _decide_padded(pts: NDArray[np.float64], ok: NDArray[np.bool_], flock: bool,
                    i2: NDArray[np.int64]) -> None:
     """The law on ``decide_batch``'s padded inputs (rule 4): candidates ``pts`` (n, K, 2) with
     mask ``ok`` (n, K), targets ``tgt`` (n, 2) relative (read when ``flock``), obstacle points
-    ``ox, oy`` (n, M) with mask ``ook``; outputs as ``decide_grid``'s, i1/i2 column indices."""
+    ``ox, oy`` (n, M) with mask ``ook``; outputs as ``world.kernel.lists.decide``'s, i1/i2
+    column indices."""
     n, width = ok.shape
     bx = np.empty(max(width, 1))
     by = np.empty(max(width, 1))
