@@ -34,7 +34,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.controller import Decision, Params
-from world.kernel.lists import CAPACITY, LIST_SLACK, advance, decide_parallel, decide_serial
+from world.kernel.lists import (
+    CAPACITY,
+    LIST_SLACK,
+    advance,
+    back_parallel,
+    decide_parallel,
+    decide_serial,
+)
 from world.kernel.scan import PARALLEL_FROM, build_grid, decide_padded
 from world.sensing import obstacle_points
 
@@ -275,8 +282,13 @@ class CompiledLaw:
                          period, margin, ox, oy, ook, vel, goal, s1, s2)
         t2 = tick()
         if every:
-            vel, goal = np.take(vel, self._slot, axis=0), np.take(goal, self._slot, axis=0)
-            s1, s2 = s1[self._slot], s2[self._slot]
+            out = np.empty((r, 2)), np.empty((r, 2)), np.empty(r, np.int64), np.empty(r, np.int64)
+            if r >= PARALLEL_FROM:
+                back_parallel(self._slot, vel, goal, s1, s2, *out)
+                vel, goal, s1, s2 = out
+            else:
+                vel, goal = np.take(vel, self._slot, axis=0), np.take(goal, self._slot, axis=0)
+                s1, s2 = s1[self._slot], s2[self._slot]
         self.seconds = {"grid": (t1 - t0) + (tick() - t2), "law": t2 - t1}
         self.rescanned = int(renewed)
         i1, i2 = s1.astype(np.intp, copy=False), s2.astype(np.intp, copy=False)

@@ -335,5 +335,24 @@ def _decide(rowof: NDArray[np.int64], xy: NDArray[np.float64], robot: NDArray[np
     return int(renewed.sum())
 
 
+def _back(slot: NDArray[np.int64], vel: NDArray[np.float64], goal_in: NDArray[np.float64],
+          s1: NDArray[np.int64], s2: NDArray[np.int64], vel_out: NDArray[np.float64],
+          goal_out: NDArray[np.float64], s1_out: NDArray[np.int64],
+          s2_out: NDArray[np.int64]) -> None:
+    """The outputs by slot (shapes ``(n, 2)`` and ``(n,)``) copied into robot order:
+    robot i's row is slot ``slot[i]``'s."""
+    n = slot.shape[0]
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            k = slot[i]
+            vel_out[i, 0] = vel[k, 0]
+            vel_out[i, 1] = vel[k, 1]
+            goal_out[i, 0] = goal_in[k, 0]
+            goal_out[i, 1] = goal_in[k, 1]
+            s1_out[i] = s1[k]
+            s2_out[i] = s2[k]
+
+
+back_parallel = jit(_back, parallel=True)
 decide_parallel = jit(_decide, parallel=True)
 decide_serial = jit(renamed(_decide, "_decide_serial"))
