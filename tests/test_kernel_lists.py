@@ -36,7 +36,7 @@ moves = st.sampled_from(["lattice", "float", "jump", "land", "grow", "shrink", "
 @given(st.lists(st.tuples(st.integers(-10, 10), st.integers(-10, 10)), min_size=1,
                 max_size=40),
        st.lists(st.tuples(moves, st.booleans()), min_size=2, max_size=8),
-       st.integers(0, 2**32 - 1), st.sampled_from([1.0, 0.5, 1e-150]),
+       st.integers(0, 2**32 - 1), st.sampled_from([1.0, 0.5, 2.0**-140, 1e-150]),
        st.sampled_from([5.0, 2.5, 12.0]), laws, st.booleans(),
        st.sampled_from([None, (0.0, 0.0), (30.0, 5.0)]), st.sampled_from([0.0, 1e5]))
 def test_persistent_lists_stay_exact_over_ticks(
@@ -73,6 +73,30 @@ def test_persistent_lists_stay_exact_over_ticks(
             if not rows.size:
                 rows = np.array([len(pos) - 1])
         same(kernel, pos, rows, sr * scale, law, obstacles, tgt)
+
+
+def test_kept_distances_are_lower_bounds_where_float32_is_subnormal() -> None:
+    """Lengths of a few 2^-149 (float32's subnormal step): a kept distance rounded up would
+    stop robot 0's list scan before robot 3, which moved to be its nearest."""
+    u = 2.0**-149
+    law = Params(d_u=1.0)
+    kernel = CompiledLaw(law, 1.0, np.zeros((0, 3)), None)
+    pos = np.array([[0.0, 0.0], [4.5 * u, 0.0], [-4.5 * u, 0.0], [0.0, 4.51 * u]])
+    same(kernel, pos, None, 1.0, law, np.zeros((0, 3)), None)
+    pos[3, 1] = 4.49 * u  # now nearer to robot 0 than robots 1 and 2
+    same(kernel, pos, None, 1.0, law, np.zeros((0, 3)), None)
+
+
+def test_a_range_whose_square_overflows_still_leaves_out_robots_whose_square_does() -> None:
+    """SR = 1e200: SR² is inf, and so is the squared length of a robot 1e155 away, whose
+    length (inf, as ``agents.vec.norm`` reads it) is beyond SR on every tick."""
+    law = Params(d_u=1.0)
+    pos = np.array([[0.0, 0.0], [1e155, 0.0], [2e155, 0.0], [3.0, 4.0]])
+    kernel = CompiledLaw(law, 1e200, np.zeros((0, 3)), None)
+    with np.errstate(over="ignore"):  # the numpy law's own squares overflow here, to inf
+        for _ in range(3):
+            same(kernel, pos, None, 1e200, law, np.zeros((0, 3)), None)
+            pos = pos + 0.01
 
 
 @given(st.integers(0, 2**32 - 1), st.sampled_from(["aggregate", "flock"]))

@@ -89,7 +89,7 @@ class BatchSim:
             (default): everyone when n <= 64, else 24 (24 then 48 in flocking, where
             only the half disc SA_d counts).
         last_stats: Counters of the last ``decide_all`` (``world.neighbour_search.SearchStats``;
-            compiled: ``full`` robots took the ring scan, ``fast`` their kept lists; phases
+            compiled: ``full`` robots got a new list, ``fast`` kept theirs; phases
             ``grid`` and ``law``).
         kernel: ``"numpy"`` or ``"compiled"``: the path this run takes (``batch.kernel``).
         kernel_note: Why ``"auto"`` took the numpy path, or "".

@@ -225,9 +225,9 @@ def run(args: argparse.Namespace) -> int:
     print("cpu/wall = process CPU time over wall time (2 = both cores busy with this run; "
           "below 1 = the machine is busy with others); per CPU s = robot-steps per CPU second")
     print("in SR = mean robots within SR of a robot; full = robot decisions made on the full SR "
-          "set (numpy: ties or no certificate; compiled: by the ring scan, the others on their "
-          "kept neighbour lists, certified); rebuilt = ticks that rebuilt the K-nearest lists "
-          "(compiled: ticks where some robot's list was rebuilt)")
+          "set (numpy: ties or no certificate; compiled: robots given a new neighbour list, the "
+          "others decided on their kept lists, certified); rebuilt = ticks that rebuilt the "
+          "K-nearest lists (compiled: ticks where some robot's list was rebuilt)")
     print("phases: index = KD-tree build; query = K-nearest query (K = 24, within SR + SR/8); "
           "select = cached-list scan, pair and certificate; grid = cell list and obstacle "
           "points (compiled: also list slots); law = decide_batch on the pairs (compiled: "

@@ -127,7 +127,8 @@ class CompiledLaw:
         seconds: Wall time of the last ``decide`` by phase (``grid``: cells, list slots and
             obstacle points, ``law``: the lists, the scan and the law), from the clock handed
             to ``decide``.
-        rescanned: How many robots of the last ``decide`` needed the ring scan.
+        rescanned: How many robots of the last ``decide`` got a new list (a first list that
+            decided them, or the ring scan).
         skin: The lists' skin, units (``world.kernel.lists`` rule 1).
 
     Raises:

@@ -11,8 +11,9 @@ Rules:
    overrides both. Where nothing can be written, the kernel still runs, compiled once per
    process, and ``CACHE_OK`` is False. On this 2-core machine, loaded: compiling takes about
    20–40 s, loading from the cache well under 1 s.
-3. ``parallel=True`` kernels split work over robots only: every robot's result is computed by
-   one thread from shared read-only inputs, so the thread count never changes a result.
+3. ``parallel=True`` kernels split work over robots only (``prange``, from here): every
+   robot's result, and the kept state of that robot alone (its neighbour list), is computed
+   by one thread from inputs no thread writes, so the thread count never changes a result.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 #: False when numba could not find a writable cache folder for some kernel (rule 2).
 CACHE_OK = True
+#: numba's parallel range, for the ``parallel=True`` kernels' outer loops (rule 3).
+prange = numba.prange
 
 
 def jit(fn: F, *, parallel: bool = False, inline: bool = False) -> F:

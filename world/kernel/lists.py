@@ -27,13 +27,14 @@ Rules:
 5. Plain loops; no clock, no RNG, no I/O; every kernel here writes only its outputs and the
    lists of the robots it decides.
 6. Fewer square roots, same floats. A list also keeps each robot's distance then, rounded
-   down (float32); now that robot is at least that minus 2·(D − D_i) away. ``scan_list`` reads
-   a list in order and stops once every robot left is surely farther than the nearest seen
-   (for s1), then surely farther than (best path + d1)/2 (for s2: a path is at least
-   2·|p_j| − d1); it takes a length only where the squared length can reach the least (s1)
-   or that bound (s2). Every comparison that decides is still ``law.pick``'s, on
-   ``law.norm``'s lengths; bounds are only used with a relative slack far above rounding, and
-   not at all below 1e-139 units, where ``law.norm`` reads tiny differences as 0.
+   down (float32, and 0 below 1e-37, where float32 is subnormal and rounds by up to 7e-46);
+   now that robot is at least that minus 2·(D − D_i) away. ``scan_list`` reads a list in
+   order and stops once every robot left is surely farther than the nearest seen (for s1),
+   then surely farther than (best path + d1)/2 (for s2: a path is at least 2·|p_j| − d1); it
+   takes a length only where the squared length can reach the least (s1) or that bound (s2).
+   Every comparison that decides is still ``law.pick``'s, on ``law.norm``'s lengths; bounds
+   are only used with a relative slack far above rounding, and not at all below 1e-139
+   units, where ``law.norm`` reads tiny differences as 0.
 """
 
 from __future__ import annotations
@@ -41,10 +42,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import prange
 from numpy.typing import NDArray
 
-from world.kernel.jit import jit, renamed
+from world.kernel.jit import jit, prange, renamed
 from world.kernel.law import command, norm
 from world.kernel.scan import BUFFER, CHUNK, gather, select, settle
 
@@ -113,7 +113,7 @@ def _scan_list(k: int, xi: float, yi: float, xy: NDArray[np.float64],
         them (-1 when absent) and s2's path length (inf without s2), as over the whole list.
     """
     sr2 = sr * sr * (1.0 + 1e-9)  # only skips what is surely beyond SR
-    inside = sr * sr * (1.0 - 1e-9)  # surely within SR
+    inside = sr * sr * (1.0 - 1e-9)  # below it, surely within SR (inf when sr² overflows)
     count = 0
     t = 0
     k1 = -1
@@ -128,7 +128,7 @@ def _scan_list(k: int, xi: float, yi: float, xy: NDArray[np.float64],
         rx = xy[j, 0] - xi
         ry = xy[j, 1] - yi
         sq = rx * rx + ry * ry
-        if sq > sr2 or (sq > inside and not norm(rx, ry) <= sr):
+        if sq > sr2 or (sq >= inside and not norm(rx, ry) <= sr):
             continue
         if flock and not rx * ux + ry * uy > 0.0:
             continue
@@ -163,7 +163,7 @@ def _scan_list(k: int, xi: float, yi: float, xy: NDArray[np.float64],
             rx = xy[j, 0] - xi
             ry = xy[j, 1] - yi
             sq = rx * rx + ry * ry
-            if sq > sr2 or (sq > inside and not norm(rx, ry) <= sr):
+            if sq > sr2 or (sq >= inside and not norm(rx, ry) <= sr):
                 continue
             if flock and not rx * ux + ry * uy > 0.0:
                 continue

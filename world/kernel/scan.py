@@ -36,6 +36,8 @@ from numpy.typing import NDArray
 from world.kernel.jit import jit
 from world.kernel.law import command, goal, norm, pick
 
+#: Below this (units) a kept distance is stored as 0: float32's normal range starts at 1.2e-38.
+FLOAT32_NORMAL = 1e-37
 #: Robots per unit of parallel work; a result never depends on it.
 CHUNK = 512
 #: Candidate buffer a work unit starts with; a robot that sees more gets larger ones.
@@ -295,7 +297,10 @@ def _gather(slot: int, xi: float, yi: float, ti: float, tj: float, reach: float,
                 out[at] = order[k]
                 count += 1
     for t in range(count):  # rounded down, never above 1e38 (float32), never decreasing
-        dist[t] = np.float32(min(math.sqrt(keys[t]) * (1.0 - 1e-6), 1e38))
+        low = math.sqrt(keys[t]) * (1.0 - 1e-6)
+        # float32 rounds to nearest: within 6e-8 of a normal value, far inside the 1e-6 taken
+        # off; below its normal range (1.2e-38) it may round up by half of 1.4e-45, so 0 there
+        dist[t] = np.float32(min(low, 1e38)) if low >= FLOAT32_NORMAL else np.float32(0.0)
     if left < math.inf:
         reach = min(reach, math.sqrt(left) * (1.0 - 1e-6))
     return count, reach
