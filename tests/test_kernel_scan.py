@@ -11,6 +11,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
+import world.kernel as kernel
 from agents.controller import Params, decide_batch
 from world.kernel import CompiledLaw
 from world.kernel.scan import PARALLEL_FROM
@@ -35,11 +36,18 @@ def check(pos: np.ndarray, sr: float, law: Params, obstacles: np.ndarray,
           target: np.ndarray | None, rows: np.ndarray | None = None) -> None:
     want_rows = np.arange(len(pos)) if rows is None else rows
     want = numpy_law(pos, want_rows, sr, law, obstacles, target)
-    got, s1, s2 = CompiledLaw(law, sr, obstacles, target).decide(pos, rows)
-    np.testing.assert_array_equal(got.velocity, want.velocity)  # type: ignore[attr-defined]
-    np.testing.assert_array_equal(got.goal, want.goal)  # type: ignore[attr-defined]
-    np.testing.assert_array_equal(s1, want.i1)  # type: ignore[attr-defined]
-    np.testing.assert_array_equal(s2, want.i2)  # type: ignore[attr-defined]
+    # twice: as shipped (most robots decided by their first list), and with first lists of
+    # the skin's radius alone (0.2·SR), so that most robots take the ring scan
+    for first in (kernel.FIRST, 0.0):
+        shipped, kernel.FIRST = kernel.FIRST, first
+        try:
+            got, s1, s2 = CompiledLaw(law, sr, obstacles, target).decide(pos, rows)
+        finally:
+            kernel.FIRST = shipped
+        np.testing.assert_array_equal(got.velocity, want.velocity)  # type: ignore[attr-defined]
+        np.testing.assert_array_equal(got.goal, want.goal)  # type: ignore[attr-defined]
+        np.testing.assert_array_equal(s1, want.i1)  # type: ignore[attr-defined]
+        np.testing.assert_array_equal(s2, want.i2)  # type: ignore[attr-defined]
 
 
 laws = st.builds(Params, d_u=st.sampled_from([2.5, 1.0, 4.0]),
