@@ -95,6 +95,29 @@ def _advance(pos: NDArray[np.float64], robot: NDArray[np.int64], xy: NDArray[np.
 advance = jit(_advance)
 
 
+def _take(j: int, xi: float, yi: float, xy: NDArray[np.float64], robot: NDArray[np.int64],
+          sr: float, sr2: float, inside: float, flock: bool, ux: float, uy: float,
+          bx: NDArray[np.float64], by: NDArray[np.float64], bq: NDArray[np.float64],
+          bj: NDArray[np.int64], count: int) -> bool:
+    """Writes slot ``j``'s robot into the buffers at ``count`` when it is a candidate
+    (``scan`` rule 3: within SR by ``law.norm``, ahead in flocking); says whether it was."""
+    rx = xy[j, 0] - xi
+    ry = xy[j, 1] - yi
+    sq = rx * rx + ry * ry
+    if sq > sr2 or (sq >= inside and not norm(rx, ry) <= sr):
+        return False
+    if flock and not rx * ux + ry * uy > 0.0:
+        return False
+    bx[count] = rx
+    by[count] = ry
+    bq[count] = sq
+    bj[count] = robot[j]
+    return True
+
+
+take = jit(_take, inline=True)
+
+
 def _scan_list(k: int, xi: float, yi: float, xy: NDArray[np.float64],
                robot: NDArray[np.int64], nbr: NDArray[np.int32], dist: NDArray[np.float32],
                m: int, apart: float, sr: float, flock: bool, ux: float, uy: float,
@@ -125,19 +148,12 @@ def _scan_list(k: int, xi: float, yi: float, xy: NDArray[np.float64],
             break
         j = nbr[k, t]
         t += 1
-        rx = xy[j, 0] - xi
-        ry = xy[j, 1] - yi
-        sq = rx * rx + ry * ry
-        if sq > sr2 or (sq >= inside and not norm(rx, ry) <= sr):
+        if not take(j, xi, yi, xy, robot, sr, sr2, inside, flock, ux, uy, bx, by, bq, bj,
+                    count):
             continue
-        if flock and not rx * ux + ry * uy > 0.0:
-            continue
-        bx[count] = rx
-        by[count] = ry
-        bq[count] = sq
-        bj[count] = robot[j]
+        sq = bq[count]
         if sq <= (low if low >= FLOOR else FLOOR) * (1.0 + LIST_SLACK):
-            d = norm(rx, ry)  # else its length is surely above the least seen
+            d = norm(bx[count], by[count])  # else its length is surely above the least seen
             if k1 < 0 or d < d1 or (d == d1 and bj[count] < bj[k1]):
                 k1 = count
                 d1 = d
@@ -160,17 +176,9 @@ def _scan_list(k: int, xi: float, yi: float, xy: NDArray[np.float64],
                 break
             j = nbr[k, t]
             t += 1
-            rx = xy[j, 0] - xi
-            ry = xy[j, 1] - yi
-            sq = rx * rx + ry * ry
-            if sq > sr2 or (sq >= inside and not norm(rx, ry) <= sr):
+            if not take(j, xi, yi, xy, robot, sr, sr2, inside, flock, ux, uy, bx, by, bq, bj,
+                        count):
                 continue
-            if flock and not rx * ux + ry * uy > 0.0:
-                continue
-            bx[count] = rx
-            by[count] = ry
-            bq[count] = sq
-            bj[count] = robot[j]
             count += 1
         kk = at
         at += 1
