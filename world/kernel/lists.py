@@ -195,7 +195,9 @@ def _scan_list(k: int, xi: float, yi: float, xy: NDArray[np.float64],
     return count, k1, k2, best
 
 
-scan_list = jit(_scan_list, inline=True)
+# Not inlined: compiled once for both variants of ``decide`` (about 11 s less to compile on a
+# fresh clone here), and no slower in ``tfa bench sim``.
+scan_list = jit(_scan_list)
 
 
 def _fresh(k: int, xi: float, yi: float, x0: float, y0: float, start: NDArray[np.int64],
