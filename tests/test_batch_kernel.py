@@ -49,11 +49,12 @@ def test_every_figure_scenario_is_the_same_run_on_both_paths(name: str) -> None:
 
 @pytest.mark.parametrize("name", ["fig3a", "fig6", "fig9b", "fig10b"])
 def test_tfa_sim_writes_the_same_messages_on_both_paths(tmp_path: Path, name: str) -> None:
+    """The files' bytes over 20 s of each figure (the whole runs are compared above)."""
     hashes = {}
     for kernel in ("numpy", "compiled"):
         out = tmp_path / f"{kernel}.mcap"
-        assert main(["sim", name, "--seed", "3", "--quiet", "--set", f"batch.kernel={kernel}",
-                     "--out", str(out)]) == 0
+        assert main(["sim", name, "--seed", "3", "--quiet", "--duration", "20", "--set",
+                     f"batch.kernel={kernel}", "--out", str(out)]) == 0
         hashes[kernel] = message_hash(out)
     assert hashes["numpy"][1] > 100
     assert hashes["numpy"] == hashes["compiled"]

@@ -33,7 +33,8 @@ pytestmark = pytest.mark.integration
 def test_ten_agent_processes_converge_in_fig5(tmp_path: Path) -> None:
     port = free_port()
     out = tmp_path / "fig5.mcap"
-    with Proc(["spawn", "fig5", "--n", "10", "--seed", "1", "--duration", "20",
+    # 14 s: ten agents form fig5's lattice in about 6 s here (the end is checked below)
+    with Proc(["spawn", "fig5", "--n", "10", "--seed", "1", "--duration", "14",
                "--record", str(out), "--port", str(port)]) as spawn:
         spawn.wait_for(r"READY spawn n=10", timeout=60)
         assert spawn.wait(90) == 0, spawn.output
@@ -42,7 +43,7 @@ def test_ten_agent_processes_converge_in_fig5(tmp_path: Path) -> None:
     states = [WorldState.decode(m.data) for m in iter_messages(out, ["world_state"])]
     running = [s for s in states if len(s.ids) == 10 and s.alive.all()]
     first, last = states[0], running[-1]  # agents stop first: later states show them gone
-    assert last.t >= 15.0
+    assert last.t >= 11.0
     start = frame_metrics(first.pos, sr=20.0, d_u=5.0)
     end = frame_metrics(last.pos, sr=20.0, d_u=5.0)
     assert start.edges_within < 0.5
