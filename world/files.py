@@ -2,8 +2,9 @@
 
 Rules:
 1. ``write_atomic`` writes to a unique temporary sibling (same folder, so the rename is on
-   one file system), flushes it to disk, then renames it over the target. On any failure the
-   temporary file is removed and the target is left as it was.
+   one file system), flushes it to disk unless told not to (``durable=False``: a writer on a
+   timed loop, where an fsync could stall it), then renames it over the target. On any
+   failure the temporary file is removed and the target is left as it was.
 2. Used by every writer that replaces a file it did not create in one go: the world's
    snapshot, and ``tfa sweep``'s runs, tables, summaries and plots.
 """
@@ -15,8 +16,9 @@ import tempfile
 from pathlib import Path
 
 
-def write_atomic(path: Path, data: str | bytes) -> None:
-    """Writes ``data`` (text as UTF-8) to ``path`` atomically (rule 1).
+def write_atomic(path: Path, data: str | bytes, *, durable: bool = True) -> None:
+    """Writes ``data`` (text as UTF-8) to ``path`` atomically (rule 1); with ``durable`` it
+    is on disk before the rename.
 
     Raises:
         OSError: when the folder is not writable.
@@ -26,8 +28,9 @@ def write_atomic(path: Path, data: str | bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(raw)
-            f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -276,7 +276,7 @@ class WorldService:
         with self.core.lock:
             text = snapshot_toml(self.core.scenario, self.core.pos, self.core.t, self.core.tick)
         try:
-            write_atomic(self._snapshot, text)
+            write_atomic(self._snapshot, text, durable=False)  # on the physics thread
         except OSError as exc:
             self.counters.count("snapshot_errors")
             print(f"world: cannot write snapshot {self._snapshot}: {exc}", file=self.log,

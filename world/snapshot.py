@@ -8,7 +8,8 @@ Rules:
    Velocities, commands and liveliness are not kept (agents re-command; the watchdog holds
    bodies still until then).
 2. Floats are written with ``repr``: positions round-trip bit for bit.
-3. The world service writes it with ``world.files.write_atomic``, so a reader never sees half.
+3. The world service writes it with ``world.files.write_atomic`` (no fsync: it runs on the
+   physics thread, once a second), so a reader never sees half.
 """
 
 from __future__ import annotations
