@@ -100,8 +100,8 @@ class WorldCore:
         self.status = np.full(self.n, WAITING, dtype=np.int8)
         self.tick = int(scenario.runtime.start_tick)  # 0, or a snapshot's tick
         self._info = self._make_info().encode()
-        self._index = self._make_index()
         self._replies: TickReplies | None = None  # this tick's, built on its first query
+        self._index = self._make_index()  # (which clears the replies, on every rebuild)
 
     # ----------------------------------------------------------------------------- queries
     @property
@@ -203,7 +203,7 @@ class WorldCore:
     @staticmethod
     def exchange(req: SenseRequest, reply: bytes) -> bytes:
         """The encoded ``SenseExchange`` of a request and the reply bytes sent for it."""
-        return exchange_bytes(req.encode(), reply, 2 if req.velocities else 1)
+        return exchange_bytes(req.encode(), reply, req.version())  # a v2 request, a v2 reply
 
     def _sense(self, req: SenseRequest, i: int) -> SenseReply:
         with self.lock:
