@@ -19,7 +19,7 @@ Rules:
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -37,7 +37,8 @@ from agents.laws.reynolds import ReynoldsGains
 LawFn = Callable[..., Decision]
 #: ``one_robot(neighbours, obstacles, target, params) -> (vx, vy)``: points as ``(x, y)``
 #: sequences in the robot's compass frame, target or None, units/s out (rule 5).
-OneRobotFn = Callable[..., tuple[float, float]]
+OneRobotFn = Callable[[Sequence[fast.Point], Sequence[fast.Point], fast.Point | None, Params],
+                      fast.Vec]
 Gains = OlfatiSaberGains | ReynoldsGains
 
 
