@@ -82,7 +82,10 @@ def _argmin(values: list[float]) -> int:
 
 def _nominal(pts: Sequence[Point], obs: Sequence[Point], target: Point | None, p: Params,
              hold: bool = False) -> Vec:
-    """``agents.controller._nominal`` for one robot: the velocity before safety."""
+    """``agents.controller._nominal`` for one robot: the velocity before safety; a robot
+    that ``hold``s (settle) has goal 0, so its pair is not selected at all."""
+    if hold and p.arrival == "settle":
+        return _command((0.0, 0.0), obs, p)
     flock = p.mode == "flock" and target is not None
     if flock:
         assert target is not None
@@ -110,8 +113,14 @@ def _nominal(pts: Sequence[Point], obs: Sequence[Point], target: Point | None, p
         goal = target
     else:
         goal = (0.0, 0.0)
-    if p.arrival == "settle" and (hold or _norm(*goal) <= p.rest_tolerance * p.d_u):
+    if p.arrival == "settle" and _norm(*goal) <= p.rest_tolerance * p.d_u:
         goal = (0.0, 0.0)
+    return _command(goal, obs, p)
+
+
+def _command(goal: Point, obs: Sequence[Point], p: Params) -> Vec:
+    """The velocity toward ``goal`` (speed model, capped per period), plus the obstacle
+    term, clipped to v_max (``_nominal``'s end)."""
     gdist = _norm(*goal)
     cruise = p.v_max if p.speed_model == "constant" else min(p.v_max, p.gain * gdist)
     step = SETTLE_STEP if p.arrival == "settle" else 1.0
