@@ -111,9 +111,15 @@ class SpatialIndex:
 
     def within(self, i: int, sr: float) -> NDArray[np.intp]:
         """Indices of the present bodies other than ``i`` within ``sr`` of body ``i``, sorted
-        (the tree proposes within a hair more than SR; ``candidates`` decides)."""
-        index, cand = self.within_all(sr, [i])
-        within: NDArray[np.intp] = index[0][cand.valid[0]]
+        (the tree proposes within a hair more than SR; ``candidates`` decides). One point's
+        query, not ``within_all``'s batched one: this is the per-query sense path."""
+        if self._tree is None:
+            return np.zeros(0, dtype=np.intp)
+        near = self._tree.query_ball_point(self.positions[i], sr * (1.0 + BALL_SLACK))
+        hits = self._rows[np.asarray(near, dtype=np.intp)]
+        hits.sort()
+        keep = candidates(self.positions, [i], hits[None, :], sr).valid[0]
+        within: NDArray[np.intp] = hits[keep]
         return within
 
     def within_all(self, sr: float, rows: ArrayLike | None = None
