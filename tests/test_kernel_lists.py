@@ -21,6 +21,8 @@ def same(kernel: CompiledLaw, pos: np.ndarray, rows: np.ndarray | None, sr: floa
     """``kernel`` (with whatever lists it holds) against the numpy law, bit for bit."""
     want_rows = np.arange(len(pos)) if rows is None else rows
     want = numpy_law(pos, want_rows, sr, law, obstacles, target)
+    if rows is None:  # velocity() is decide()'s velocity, on the kept lists too
+        np.testing.assert_array_equal(kernel.velocity(pos), want.velocity)  # type: ignore[attr-defined]
     got, s1, s2 = kernel.decide(pos, rows)
     np.testing.assert_array_equal(got.velocity, want.velocity)  # type: ignore[attr-defined]
     np.testing.assert_array_equal(got.goal, want.goal)  # type: ignore[attr-defined]
@@ -122,11 +124,16 @@ def test_threads_and_lists_on_a_large_swarm() -> None:
     pos = rng.uniform(0.0, 160.0, size=(n, 2))
     law = Params(d_u=2.0)
     kernel = CompiledLaw(law, 5.0, OBSTACLES, None)
+    alone = CompiledLaw(law, 5.0, OBSTACLES, None)  # velocity() on the same ticks
     for tick in range(8):
         rows = None if tick != 5 else np.flatnonzero(rng.random(n) < 0.7)
         got, s1, s2 = kernel.decide(pos, rows)
         want, w1, w2 = CompiledLaw(law, 5.0, OBSTACLES, None).decide(pos, rows)
         assert got.velocity.tobytes() == want.velocity.tobytes()
+        if rows is None:
+            assert alone.velocity(pos).tobytes() == want.velocity.tobytes()
+        else:
+            alone.decide(pos, rows)
         assert got.goal.tobytes() == want.goal.tobytes()
         np.testing.assert_array_equal(s1, w1)
         np.testing.assert_array_equal(s2, w2)

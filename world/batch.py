@@ -50,7 +50,7 @@ from agents.laws import Controller
 from protocol.errors import ConfigError, SimulationError
 from protocol.messages import SenseReply, WorldState
 from world.neighbour_search import NeighbourCache, SearchStats
-from world.physics import advance, clamp_speed
+from world.physics import advance, all_finite, clamp_speed
 from world.placement import start_positions
 from world.runners import pick_kernel, tick_count
 from world.sensed import sensed_velocities, sensor_rng
@@ -59,6 +59,7 @@ from world.sensing import (
     nearby,
     obstacle_points,
     relative_velocities,
+    robot_at,
     sense_one_rows,
 )
 from world.sensor_model import SensorModel
@@ -163,15 +164,11 @@ class BatchSim:
 
     def _decide_rows(self, rows: NDArray[np.intp]) -> tuple[Decision, NDArray[np.intp],
                                                             NDArray[np.intp]]:
-        pos = self.positions
-        if not np.isfinite(pos).all():
-            raise SimulationError(f"tick {self.tick}: non-finite positions, cannot sense")
+        pos = self._sensed_positions()
         if self._compiled is not None:
             every = len(rows) == len(pos)  # rows are always increasing, so this is arange(n)
             out = self._compiled.decide(pos, None if every else rows, clock=self.clock)
-            scanned = self._compiled.rescanned  # the others were decided on their kept lists
-            self.last_stats = SearchStats(rebuilt=scanned > 0, fast=len(rows) - scanned,
-                                          full=scanned, seconds=dict(self._compiled.seconds))
+            self.last_stats = self._compiled.stats(len(rows))
             return out
         if len(self.obstacles):
             obs_pts, obs_ok = obstacle_points(pos, self.obstacles, self.sr)
@@ -191,7 +188,7 @@ class BatchSim:
             dec = decide_batch(found.rel, found.valid, obs_pts[rows], obs_ok[rows],
                                None if rel_target is None else rel_target[rows], self.params)
             self.last_stats = SearchStats(full=len(rows))
-            return dec, _robot_at(index, dec.i1), _robot_at(index, dec.i2)
+            return dec, robot_at(index, dec.i1), robot_at(index, dec.i2)
         ahead = None
         if self.params.mode == "flock" and rel_target is not None:
             ahead = flock_direction(rel_target)  # the law's own SA_d direction
@@ -229,11 +226,20 @@ class BatchSim:
         none = np.full(len(rows), -1, dtype=np.intp)
         return dec, none, none.copy()
 
+    def _sensed_positions(self) -> NDArray[np.float64]:  # the positions, once checked finite
+        if not all_finite(self.positions):
+            raise SimulationError(f"tick {self.tick}: non-finite positions, cannot sense")
+        return self.positions
+
     def _law(self, rows: NDArray[np.intp]) -> NDArray[np.float64]:
-        """Commands of ``rows``, shape ``(r, 2)``: with a ``[sensor]`` model, robot by robot
-        through the world's sense path (``world.sensed``), else vectorised and exact."""
+        """Commands of ``rows``, a new array of shape ``(r, 2)``: with a ``[sensor]`` model,
+        robot by robot through the world's sense path (``world.sensed``), else vectorised."""
+        if self.sensor.ideal and self._compiled is not None and len(rows) == self.n:
+            vel = self._compiled.velocity(self._sensed_positions(), clock=self.clock)
+            self.last_stats = self._compiled.stats(self.n)
+            return vel
         if self.sensor.ideal:
-            return self._decide_rows(rows)[0].velocity
+            return np.array(self._decide_rows(rows)[0].velocity)
         index = SpatialIndex(self.positions.copy())
         return sensed_velocities(index, rows, self.sr, self.obstacles, self.target, self.sensor,
                                  self.sensor_rng, [self.params] * len(rows))
@@ -276,16 +282,19 @@ class BatchSim:
                 rows = np.flatnonzero(self.rng.random(n) < self.update_fraction)
             else:
                 rows = np.arange(n)
-            vel = self.velocities.copy()
-            if rows.size:  # every robot: a plain copy, far cheaper than indexing by rows
-                vel[rows if rows.size < n else slice(None)] = self._law(rows)
+            if rows.size == n:  # every robot: the law's new array is the tick's
+                vel = self._law(rows)
+            else:
+                vel = self.velocities.copy()
+                if rows.size:
+                    vel[rows] = self._law(rows)
         self._move(vel)
 
     def _move(self, vel: NDArray[np.float64]) -> None:
         """The tick's end: robots move by ``vel`` ((n, 2), units/s) for dt; SimulationError
         when a position becomes non-finite."""
         new = advance(self.positions, vel, self.dt)
-        if not np.isfinite(new).all():
+        if not all_finite(new):
             bad = int(np.flatnonzero(~np.isfinite(new).all(axis=1))[0])
             raise SimulationError(f"tick {self.tick}: robot {bad} position became non-finite")
         self.positions, self.velocities = new, vel
@@ -297,13 +306,6 @@ class BatchSim:
         return WorldState(t=self.t, tick=self.tick, ids=self.ids.astype(np.uint32),
                           pos=self.positions.copy(), vel=self.velocities.copy(),
                           alive=np.ones(self.n, dtype=bool))
-
-
-def _robot_at(index: NDArray[np.intp], col: NDArray[np.intp]) -> NDArray[np.intp]:
-    """Body index at column ``col`` of each row of ``index``; -1 where ``col`` < 0."""
-    picked = np.take_along_axis(index, np.maximum(col, 0)[:, None], axis=1)[:, 0]
-    out: NDArray[np.intp] = np.where(col >= 0, picked, -1).astype(np.intp)
-    return out
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,8 @@ Rules:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -63,4 +65,17 @@ def advance(pos: ArrayLike, vel: ArrayLike, dt: float) -> NDArray[np.float64]:
     Returns:
         Shape ``(n, 2)`` new positions.
     """
-    return np.asarray(pos, dtype=np.float64) + np.asarray(vel, dtype=np.float64) * dt
+    p = np.asarray(pos, dtype=np.float64)
+    new = np.multiply(np.asarray(vel, dtype=np.float64), dt)
+    if new.shape != p.shape:
+        return p + new
+    return np.add(p, new, out=new)  # the same sum, without a second new array
+
+
+def all_finite(a: NDArray[np.float64]) -> bool:
+    """Whether every entry of ``a`` is finite: its sum is finite only then (inf and nan stay
+    in a sum), so one pass without a temporary decides; a sum that overflowed is checked
+    entry by entry."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = float(np.sum(a))
+    return math.isfinite(total) or bool(np.isfinite(a).all())

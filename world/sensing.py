@@ -230,3 +230,10 @@ def sense_one_rows(index: SpatialIndex, i: int, sr: float, obstacles: ArrayLike,
     pts, valid = obstacle_points(me[None], obstacles, sr)
     rel_target = None if target is None else np.asarray(target, dtype=np.float64) - me
     return rows, neighbours, pts[0][valid[0]], rel_target
+
+
+def robot_at(index: NDArray[np.intp], col: NDArray[np.intp]) -> NDArray[np.intp]:
+    """Body index at column ``col`` of each row of ``index``; -1 where ``col`` < 0."""
+    picked = np.take_along_axis(index, np.maximum(col, 0)[:, None], axis=1)[:, 0]
+    out: NDArray[np.intp] = np.where(col >= 0, picked, -1).astype(np.intp)
+    return out

@@ -37,12 +37,14 @@ from agents.controller import Decision, Params
 from world.kernel.lists import (
     CAPACITY,
     LIST_SLACK,
-    advance,
-    back_parallel,
+    advance_parallel,
+    advance_serial,
     decide_parallel,
     decide_serial,
+    unslot_parallel,
 )
 from world.kernel.scan import PARALLEL_FROM, build_grid, decide_padded
+from world.neighbour_search import SearchStats
 from world.sensing import obstacle_points
 
 #: The ``Params`` fields the kernel implements, every value of each.
@@ -149,7 +151,6 @@ class CompiledLaw:
         self.rescanned = 0
         self.skin = SKIN * self.sr
         self._robot = self._slot = self._ident = np.zeros(0, dtype=np.int64)
-        self._prev = np.zeros((0, 2))
         self._nbr = np.zeros((0, CAPACITY), dtype=np.int32)
         self._dist = np.zeros((0, CAPACITY), dtype=np.float32)
         self._cnt = np.zeros(0, dtype=np.int64)
@@ -169,58 +170,69 @@ class CompiledLaw:
         return buf
 
     def _slots(self, pos: NDArray[np.float64]
-               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
-        """Positions by list slot, shape ``(n, 2)`` and as two columns ``(n,)``, and D now
-        (``world.kernel.lists`` rules 2 and 4), after starting the lists afresh: on the first
-        call, when n changed, when D overflowed, or when D grew by ``REORDER``·SR since the
-        slots were last put in cell order (a speed knob: slots in cell order keep a list's
-        robots close in memory). The arrays are kept buffers, rewritten by the next call."""
+               ) -> tuple[NDArray[np.float64], Grid, NDArray[np.int64], NDArray[np.int64],
+                          float, float]:
+        """Positions by list slot, shape ``(n, 2)``, D now (``world.kernel.lists`` rules 2 and
+        4), and the cell list as ``_cells`` gives it, with ``sx``/``sy`` buffers holding the
+        positions in its cell order.
+
+        The lists start afresh on the first call, when n changed, when D overflowed, or when
+        D grew by ``REORDER``·SR since the slots were last put in cell order (a speed knob:
+        slots in cell order keep a list's robots close in memory). The arrays are kept
+        buffers, rewritten by the next call.
+        """
         n = len(pos)
         xy = self._buf("xy", (n, 2), np.float64)
-        xs, ys = self._buf("xs", (n,), np.float64), self._buf("ys", (n,), np.float64)
+        sx, sy = self._buf("sx", (n,), np.float64), self._buf("sy", (n,), np.float64)
         if len(self._robot) == n:
-            moved = advance(pos, self._robot, xy, xs, ys, self._prev, self._moved)
+            step = advance_parallel if n >= PARALLEL_FROM else advance_serial
+            moved = step(pos, self._robot, self._grid_slot, xy, sx, sy, self._moved)
             if math.isfinite(moved) and moved - self._sorted_at <= REORDER * self.sr:
                 self._moved = moved
-                return xy, xs, ys, moved
+                return (xy, *self._cells(xy, sx, sy, moved), moved)
         g = grid(np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1]), self.sr)
         self._robot = g.order
         self._ident = np.arange(n, dtype=np.int64)
         self._slot = np.empty_like(g.order)
         self._slot[g.order] = self._ident
         # The same cells over list slots (which are in cell order), for the ring scan.
-        self._grid = dataclasses.replace(g, order=self._ident)
+        cells = self._grid = dataclasses.replace(g, order=self._ident)
         self._grid_robot, self._grid_slot, self._cells_at = g.order, self._ident, 0.0
-        self._prev = np.take(pos, self._robot, axis=0)  # take: far faster than pos[...] here
-        xy[:] = self._prev
-        xs[:], ys[:] = xy[:, 0], xy[:, 1]
+        np.take(pos, self._robot, axis=0, out=xy)  # take: far faster than pos[...] here
+        sx[:], sy[:] = xy[:, 0], xy[:, 1]
         self._nbr = np.zeros((n, CAPACITY), dtype=np.int32)
         self._dist = np.zeros((n, CAPACITY), dtype=np.float32)
         self._cnt = np.zeros(n, dtype=np.int64)
         self._rad = np.full(n, -1.0)
         self._stamp = np.zeros(n)
         self._moved = self._sorted_at = 0.0
-        return xy, xs, ys, 0.0
+        return xy, cells, self._grid_robot, self._grid_slot, 0.0, 0.0
 
-    def _cells(self, xs: NDArray[np.float64], ys: NDArray[np.float64], moved: float
+    def _cells(self, xy: NDArray[np.float64], sx: NDArray[np.float64],
+               sy: NDArray[np.float64], moved: float
                ) -> tuple[Grid, NDArray[np.int64], NDArray[np.int64], float]:
         """The cell list for new lists and the ring scan, over list slots, with the robot
         index of each sorted slot, the sorted slot of each list slot, and its lag (units):
         how far a robot may now be from the cell it was sorted into. The cell list is kept
         while its lag is below ``LAG``·h: every bound of the scan counts the lag with the
-        cells' slack (``world.kernel.scan`` rule 2).
+        cells' slack (``world.kernel.scan`` rule 2). A new one rewrites ``sx``, ``sy`` (the
+        positions in cell order) in its own order.
 
         Args:
-            xs, ys: Shape ``(n,)``: positions now by list slot, units.
+            xy: Shape ``(n, 2)``: positions now by list slot, units.
+            sx, sy: Shape ``(n,)``: the same in the kept cell list's order.
             moved: D now (``world.kernel.lists`` rule 2), units.
         """
         lag = (moved - self._cells_at) * (1.0 + LIST_SLACK)
         if self._grid is None or not lag <= LAG * self._grid.h:
+            xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
             self._grid = grid(xs, ys, self.sr)
             self._grid_robot = self._robot[self._grid.order]
             self._grid_slot = np.empty_like(self._grid.order)
             self._grid_slot[self._grid.order] = self._ident
             self._cells_at, lag = moved, 0.0
+            np.take(xs, self._grid.order, out=sx)
+            np.take(ys, self._grid.order, out=sy)
         return self._grid, self._grid_robot, self._grid_slot, lag
 
     def decide(self, positions: ArrayLike, rows: ArrayLike | None = None, *,
@@ -239,31 +251,73 @@ class CompiledLaw:
             virtual point or a neighbour is absent.
         """
         tick = clock or _clock
+        vel, goal, s1, s2 = self._run(positions, rows, tick)
+        if rows is None:  # by slot: into robot order
+            t = tick()
+            vel, goal = self._unslot(vel), self._unslot(goal)
+            s1, s2 = np.take(s1, self._slot), np.take(s2, self._slot)
+            self.seconds["grid"] += tick() - t
+        i1, i2 = s1.astype(np.intp, copy=False), s2.astype(np.intp, copy=False)
+        return Decision(velocity=vel, goal=goal, i1=i1, i2=i2), i1, i2
+
+    def velocity(self, positions: ArrayLike, *,
+                 clock: Callable[[], float] | None = None) -> NDArray[np.float64]:
+        """The commands of every robot, shape ``(n, 2)``, units/s: ``decide``'s velocity
+        alone, without putting the goals and the pairs in robot order (the batch simulator's
+        tick needs only this).
+
+        Args:
+            positions: Shape ``(n, 2)``, finite, world frame, units.
+            clock: A timer for ``seconds``.
+        """
+        tick = clock or _clock
+        vel = self._run(positions, None, tick)[0]
+        t = tick()
+        out = self._unslot(vel)
+        self.seconds["grid"] += tick() - t
+        return out
+
+    def stats(self, rows: int) -> SearchStats:
+        """The last call's work as ``NeighbourCache`` reports it, for ``rows`` deciding robots:
+        those given a new list count as decided on the full SR set."""
+        return SearchStats(rebuilt=self.rescanned > 0, fast=rows - self.rescanned,
+                           full=self.rescanned, seconds=dict(self.seconds))
+
+    def _unslot(self, rows: NDArray[np.float64]) -> NDArray[np.float64]:
+        """A new array of ``rows`` (shape ``(n, 2)``, by slot) in robot order."""
+        if len(rows) < PARALLEL_FROM:
+            return np.take(rows, self._slot, axis=0)
+        out = np.empty_like(rows)
+        unslot_parallel(self._slot, rows, out)
+        return out
+
+    def _run(self, positions: ArrayLike, rows: ArrayLike | None, tick: Callable[[], float]
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64],
+                        NDArray[np.int64]]:
+        """``decide``'s outputs: by slot (kept buffers, rewritten by the next call) when
+        ``rows`` is None, else new arrays by row; also sets ``seconds`` and ``rescanned``."""
         pos = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).reshape(-1, 2))
         n = len(pos)
         t0 = tick()
-        xy, xs, ys, moved = self._slots(pos)
-        every = rows is None
-        if every:  # rows in slot order, put back in robot order at the end
+        xy, g, grobot, gslot, lag, moved = self._slots(pos)
+        if rows is None:  # rows in slot order, put back in robot order by the caller
             r, rowof, at = n, self._ident, xy
+            vel, goal = self._buf("vel", (r, 2), np.float64), self._buf("goal", (r, 2), np.float64)
+            s1, s2 = self._buf("s1", (r,), np.int64), self._buf("s2", (r,), np.int64)
         else:
             sel = np.asarray(rows, dtype=np.int64)
             r = len(sel)
             rowof = np.full(n, -1, dtype=np.int64)
             rowof[self._slot[sel]] = np.arange(r)
             at = pos[sel]
+            vel, goal = np.empty((r, 2)), np.empty((r, 2))
+            s1, s2 = np.empty(r, dtype=np.int64), np.empty(r, dtype=np.int64)
         if len(self.obstacles):
             pts, ook = obstacle_points(at, self.obstacles, self.sr)
             ox, oy = np.ascontiguousarray(pts[..., 0]), np.ascontiguousarray(pts[..., 1])
         else:
             ox = oy = np.zeros((r, 0))
             ook = np.zeros((r, 0), dtype=bool)
-        if every:  # in slot order, put back at the end: kept buffers
-            vel, goal = self._buf("vel", (r, 2), np.float64), self._buf("goal", (r, 2), np.float64)
-            s1, s2 = self._buf("s1", (r,), np.int64), self._buf("s2", (r,), np.int64)
-        else:
-            vel, goal = np.empty((r, 2)), np.empty((r, 2))
-            s1, s2 = np.empty(r, dtype=np.int64), np.empty(r, dtype=np.int64)
         p = self.params
         tx, ty = (0.0, 0.0) if self.target is None else (float(self.target[0]),
                                                          float(self.target[1]))
@@ -271,9 +325,7 @@ class CompiledLaw:
         any_side, prop = p.irregular_rule == "any_side", p.speed_model == "proportional"
         v_max, gain = float(p.v_max), float(p.gain)
         period, margin = float(p.period), float(p.margin)
-        g, grobot, gslot, lag = self._cells(xs, ys, moved)
-        sx = np.take(xs, g.order, out=self._buf("sx", (n,), np.float64))
-        sy = np.take(ys, g.order, out=self._buf("sy", (n,), np.float64))
+        sx, sy = self._scratch["sx"], self._scratch["sy"]
         t1 = tick()
         kernel = decide_parallel if r >= PARALLEL_FROM else decide_serial
         renewed = kernel(rowof, xy, self._robot, self._nbr, self._dist, self._cnt, self._rad,
@@ -281,19 +333,9 @@ class CompiledLaw:
                          g.start, g.order, grobot, gslot, sx, sy, g.nx, g.ny, g.h, g.inv,
                          g.slack + lag, sr, flock, tx, ty, fd, d_u, any_side, prop, v_max, gain,
                          period, margin, ox, oy, ook, vel, goal, s1, s2)
-        t2 = tick()
-        if every:
-            out = np.empty((r, 2)), np.empty((r, 2)), np.empty(r, np.int64), np.empty(r, np.int64)
-            if r >= PARALLEL_FROM:
-                back_parallel(self._slot, vel, goal, s1, s2, *out)
-                vel, goal, s1, s2 = out
-            else:
-                vel, goal = np.take(vel, self._slot, axis=0), np.take(goal, self._slot, axis=0)
-                s1, s2 = s1[self._slot], s2[self._slot]
-        self.seconds = {"grid": (t1 - t0) + (tick() - t2), "law": t2 - t1}
+        self.seconds = {"grid": t1 - t0, "law": tick() - t1}
         self.rescanned = int(renewed)
-        i1, i2 = s1.astype(np.intp, copy=False), s2.astype(np.intp, copy=False)
-        return Decision(velocity=vel, goal=goal, i1=i1, i2=i2), i1, i2
+        return vel, goal, s1, s2
 
 
 def decide_padded_batch(neighbours: ArrayLike, neighbour_valid: ArrayLike, obstacles: ArrayLike,

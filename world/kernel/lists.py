@@ -62,37 +62,43 @@ FLOOR = 1e-280
 SMALL = 1e-139
 
 
-def _advance(pos: NDArray[np.float64], robot: NDArray[np.int64], xy: NDArray[np.float64],
-             xs: NDArray[np.float64], ys: NDArray[np.float64], prev: NDArray[np.float64],
+def _advance(pos: NDArray[np.float64], robot: NDArray[np.int64], gslot: NDArray[np.int64],
+             xy: NDArray[np.float64], sx: NDArray[np.float64], sy: NDArray[np.float64],
              total: float) -> float:
     """D after this call's moves (rule 2): ``total`` plus an upper bound of the largest
-    |p_k − prev_k| over robots, units.
+    |p_k − p'_k| over robots, units, where p' are the positions of the previous call.
 
-    Writes the positions ``pos`` (shape ``(n, 2)``, by robot) by slot into ``xy`` (shape
-    ``(n, 2)``), ``xs`` and ``ys`` (shape ``(n,)``) and, once compared, into ``prev`` (shape
-    ``(n, 2)``, by slot); ``robot[k]`` is the robot in slot k.
+    ``xy`` (shape ``(n, 2)``, by slot) holds p' and is overwritten with the positions ``pos``
+    (shape ``(n, 2)``, by robot) by slot; ``sx``, ``sy`` (shape ``(n,)``) get them in cell
+    order. ``robot[k]`` is the robot in slot k, ``gslot[k]`` its place in cell order. The
+    largest move is a max over chunks, so the thread count never changes D.
     """
-    m = 0.0
-    for k in range(robot.shape[0]):
-        j = robot[k]
-        x = pos[j, 0]
-        y = pos[j, 1]
-        xy[k, 0] = x
-        xy[k, 1] = y
-        xs[k] = x
-        ys[k] = y
-        dx = x - prev[k, 0]
-        dy = y - prev[k, 1]
-        d = dx * dx + dy * dy
-        if d > m:
-            m = d
-        prev[k, 0] = x
-        prev[k, 1] = y
-    up = math.sqrt(m) * (1.0 + UP) + 1e-150  # squares below the smallest float read as 0
+    n = robot.shape[0]
+    chunks = (n + CHUNK - 1) // CHUNK
+    most = np.zeros(max(chunks, 1))
+    for c in prange(chunks):
+        m = 0.0
+        for k in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            j = robot[k]
+            x = pos[j, 0]
+            y = pos[j, 1]
+            dx = x - xy[k, 0]
+            dy = y - xy[k, 1]
+            d = dx * dx + dy * dy
+            if d > m:
+                m = d
+            xy[k, 0] = x
+            xy[k, 1] = y
+            g = gslot[k]
+            sx[g] = x
+            sy[g] = y
+        most[c] = m
+    up = math.sqrt(most.max()) * (1.0 + UP) + 1e-150  # squares below the smallest float read as 0
     return (total + up) * (1.0 + UP)
 
 
-advance = jit(_advance)
+advance_parallel = jit(_advance, parallel=True)
+advance_serial = jit(renamed(_advance, "_advance_serial"))
 
 
 def _take(j: int, xi: float, yi: float, xy: NDArray[np.float64], robot: NDArray[np.int64],
@@ -345,24 +351,20 @@ def _decide(rowof: NDArray[np.int64], xy: NDArray[np.float64], robot: NDArray[np
     return int(renewed.sum())
 
 
-def _back(slot: NDArray[np.int64], vel: NDArray[np.float64], goal_in: NDArray[np.float64],
-          s1: NDArray[np.int64], s2: NDArray[np.int64], vel_out: NDArray[np.float64],
-          goal_out: NDArray[np.float64], s1_out: NDArray[np.int64],
-          s2_out: NDArray[np.int64]) -> None:
-    """The outputs by slot (shapes ``(n, 2)`` and ``(n,)``) copied into robot order:
-    robot i's row is slot ``slot[i]``'s."""
+decide_parallel = jit(_decide, parallel=True)
+decide_serial = jit(renamed(_decide, "_decide_serial"))
+
+
+def _unslot(slot: NDArray[np.int64], rows: NDArray[np.float64],
+            out: NDArray[np.float64]) -> None:
+    """Rows by slot (shape ``(n, 2)``) copied into robot order: robot i's row of ``out`` is
+    slot ``slot[i]``'s."""
     n = slot.shape[0]
     for c in prange((n + CHUNK - 1) // CHUNK):
         for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
             k = slot[i]
-            vel_out[i, 0] = vel[k, 0]
-            vel_out[i, 1] = vel[k, 1]
-            goal_out[i, 0] = goal_in[k, 0]
-            goal_out[i, 1] = goal_in[k, 1]
-            s1_out[i] = s1[k]
-            s2_out[i] = s2[k]
+            out[i, 0] = rows[k, 0]
+            out[i, 1] = rows[k, 1]
 
 
-back_parallel = jit(_back, parallel=True)
-decide_parallel = jit(_decide, parallel=True)
-decide_serial = jit(renamed(_decide, "_decide_serial"))
+unslot_parallel = jit(_unslot, parallel=True)
