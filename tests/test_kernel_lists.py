@@ -6,6 +6,7 @@ while n changes; and the lists do spare the ring scan."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -147,3 +148,13 @@ def test_threads_and_lists_on_a_large_swarm() -> None:
     small = numpy_law(pos, np.sort(np.unique(sub)), 5.0, law, OBSTACLES, None)
     got = kernel.decide(pos, np.sort(np.unique(sub)))[0]
     np.testing.assert_array_equal(got.velocity, small.velocity)  # type: ignore[attr-defined]
+
+
+def test_a_robot_listed_twice_is_refused() -> None:
+    pos = np.random.default_rng(5).uniform(0.0, 20.0, size=(30, 2))
+    kernel = CompiledLaw(Params(d_u=2.0), 5.0, OBSTACLES, None)
+    with pytest.raises(ValueError, match="distinct"):
+        kernel.decide(pos, np.array([3, 7, 3]))
+    got = kernel.decide(pos, np.array([3, 7]))[0]  # the kernel is still usable, and exact
+    want = numpy_law(pos, np.array([3, 7]), 5.0, Params(d_u=2.0), OBSTACLES, None)
+    np.testing.assert_array_equal(got.velocity, want.velocity)  # type: ignore[attr-defined]

@@ -192,8 +192,8 @@ def run(args: argparse.Namespace) -> int:
     for part in launcher.parts:
         if part.name in bad:
             print(f"--- last output of {part.name}:\n{part.last_output()}", file=sys.stderr)
-    crashed = any(part.exit_code != 0 for part in launcher.retired)
-    if (bad or crashed) and launcher.log_dir != Path() and launcher.log_dir.exists():
+    logs = launcher.log_dir
+    if (bad or launcher.crashed_during_run) and logs != Path() and logs.exists():
         print(f"spawn: agent logs kept in {launcher.log_dir}", file=sys.stderr)
     if bad and launcher.creds.temporary:
         print(f"spawn: credentials kept in {launcher.creds.folder}", file=sys.stderr)

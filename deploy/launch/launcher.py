@@ -306,6 +306,12 @@ class Launcher:
                     raise LaunchError(f"start-up timed out waiting for {label}")
                 self._cond.wait(min(left, 0.2))
 
+    @property
+    def crashed_during_run(self) -> bool:
+        """Whether a part that exited during the run (and was let go) exited non-zero: its
+        only output is then in its log, which is kept."""
+        return any(part.exit_code != 0 for part in self.retired)
+
     def exited(self) -> list[Part]:
         """Parts that have exited on their own (while the swarm should be running)."""
         return [p for p in self.parts if p.popen.poll() is not None]
@@ -343,10 +349,8 @@ class Launcher:
             if part.exit_code is not None:
                 self.exit_codes[part.name] = part.exit_code
         clean = all(code == 0 for code in self.exit_codes.values())
-        # An agent that exited during the run left its only output in its log: keep it.
-        crashed = any(part.exit_code != 0 for part in self.retired)
         own = self._own_logs and self.log_dir != Path() and self.log_dir.exists()
-        if own and ((clean and not crashed) or not any(self.log_dir.iterdir())):
+        if own and ((clean and not self.crashed_during_run) or not any(self.log_dir.iterdir())):
             shutil.rmtree(self.log_dir, ignore_errors=True)
         if clean:
             self.creds.remove()

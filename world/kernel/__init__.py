@@ -249,6 +249,9 @@ class CompiledLaw:
             ``(decision, s1, s2)``: the decision of each of ``rows`` (its i1/i2 are robot
             indices, like s1/s2), and the robot indices of s1 and s2, -1 where s1 is the
             virtual point or a neighbour is absent.
+
+        Raises:
+            ValueError: when ``rows`` lists a robot twice.
         """
         tick = clock or _clock
         vel, goal, s1, s2 = self._run(positions, rows, tick)
@@ -309,6 +312,8 @@ class CompiledLaw:
             r = len(sel)
             rowof = np.full(n, -1, dtype=np.int64)
             rowof[self._slot[sel]] = np.arange(r)
+            if np.count_nonzero(rowof >= 0) != r:  # a robot listed twice would get one row
+                raise ValueError("rows must be distinct robot indices")
             at = pos[sel]
             vel, goal = np.empty((r, 2)), np.empty((r, 2))
             s1, s2 = np.empty(r, dtype=np.int64), np.empty(r, dtype=np.int64)
