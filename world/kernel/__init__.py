@@ -126,9 +126,9 @@ class CompiledLaw:
         target: Shape ``(2,)``, world frame, or None.
 
     Attributes:
-        seconds: Wall time of the last ``decide`` by phase (``grid``: cells, list slots and
-            obstacle points, ``law``: the lists, the scan and the law), from the clock handed
-            to ``decide``.
+        seconds: Wall time of the last ``decide`` or ``velocity`` by phase (``grid``: cells,
+            list slots, obstacle points and the results put back in robot order, ``law``:
+            the lists, the scan and the law), from the clock handed to it.
         rescanned: How many robots of the last ``decide`` got a new list (a first list that
             decided them, or the ring scan).
         skin: The lists' skin, units (``world.kernel.lists`` rule 1).
