@@ -45,3 +45,29 @@ def test_report_prints_every_size_and_the_breakdown(capsys: pytest.CaptureFixtur
     assert "index" in out and "fallback" in out and "grid" in out
     assert "numpy: cost per tick grew" in out and "compiled: cost per tick grew" in out
     assert "compiled over numpy, same run" in out and "first ticks" in out
+
+
+def test_warm_ticks_are_untimed_and_leave_the_first_list_build_out(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Without ``--warm`` the first timed tick gives every robot its first list (full = 100%
+    of one of the two ticks at least); after warm ticks most robots keep theirs."""
+    parser = argparse.ArgumentParser()
+    bench_sim.add_arguments(parser)
+    full = {}
+    for warm in ("0", "3"):
+        args = parser.parse_args(["--sizes", "400", "--steps", "2", "--repeat", "1",
+                                  "--baseline-n", "30", "--paths", "compiled", "--warm", warm])
+        assert bench_sim.run(args) == 0
+        out = capsys.readouterr().out
+        assert ("timed after 3 untimed ticks" in out) == (warm == "3")
+        row = next(line.split() for line in out.splitlines() if line.strip().startswith("400"))
+        full[warm] = float(row[9].rstrip("%"))
+    assert full["0"] >= 50.0 > full["3"]
+
+
+def test_negative_warm_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) -> None:
+    from deploy.cli import main
+
+    assert main(["bench", "sim", "--warm", "-1", "--sizes", "10"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["tfa bench: error: --warm must be >= 0, got -1"]

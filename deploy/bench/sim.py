@@ -14,7 +14,8 @@ Rules:
    batch law on the same state before its speed is reported.
 3. Every figure states how it was measured (wall clock, best of ``--repeat``; beside it the
    process CPU time over wall time, which shows threads at work or a busy machine). The timed
-   ticks start from a fresh simulator, so they include the first build of the K-nearest lists.
+   ticks start from a fresh simulator, so they include the first build of the K-nearest lists,
+   unless ``--warm K`` runs K untimed ticks first (steady ticks: lists kept from earlier ones).
 """
 
 from __future__ import annotations
@@ -51,6 +52,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="mean number of robots within SR of a robot (default 20)")
     parser.add_argument("--steps", type=int, default=None,
                         help="timed ticks per size (default: about 2e6 robot-steps, 2..50)")
+    parser.add_argument("--warm", type=int, default=0, metavar="K",
+                        help="untimed ticks before the timed ones (default 0: the timed ticks "
+                             "include the first build of every list)")
     parser.add_argument("--repeat", type=int, default=3, help="report the best of R runs")
     parser.add_argument("--baseline-n", type=int, default=300, help="N of the Python baseline")
     parser.add_argument("--seed", type=int, default=0)
@@ -112,15 +116,17 @@ def _steps_for(n: int, steps: int | None) -> int:
 
 
 def measure(n: int, density: float, steps: int, repeat: int, seed: int,
-            kernel: str = "numpy") -> dict[str, float]:
-    """Best-of-``repeat`` timing of ``steps`` law ticks at size ``n`` on path ``kernel``, with
-    the phase split."""
+            kernel: str = "numpy", warm: int = 0) -> dict[str, float]:
+    """Best-of-``repeat`` timing of ``steps`` law ticks at size ``n`` on path ``kernel``, after
+    ``warm`` untimed ticks, with the phase split."""
     best: dict[str, float] | None = None
     for _ in range(repeat):
         sim = BatchSim(bench_scenario(n, density, kernel), seed)
         sim.clock = time.perf_counter
-        # No warm-up: the first timed tick builds the K-nearest lists, so the figure includes
-        # at least one build (pessimistic when a run is shorter than the rebuild interval).
+        # Without warm ticks the first timed tick builds the K-nearest lists, so the figure
+        # includes at least one build (pessimistic when a run is shorter than the interval).
+        for _ in range(warm):
+            sim.step()
         phases = dict.fromkeys(PHASES, 0.0)
         full = rebuilds = 0
         t0, c0 = time.perf_counter(), time.process_time()
@@ -180,9 +186,11 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--density must be > 0, got {args.density}")
     if args.repeat < 1 or (args.steps is not None and args.steps < 1):
         raise ConfigError("--repeat and --steps must be >= 1")
+    if args.warm < 0:
+        raise ConfigError(f"--warm must be >= 0, got {args.warm}")
     print(f"batch simulator, aggregation, SR = {SR:g}, d_u = {D_U:g}, dt = {DT:g}, uniform "
           f"square at {args.density:g} robots per SR disc; exact selection; best of "
-          f"{args.repeat}")
+          f"{args.repeat}" + (f"; timed after {args.warm} untimed ticks" if args.warm else ""))
     base_rate, base_err = baseline(args.baseline_n, args.density, args.seed, args.repeat)
     print(f"baseline: literal per-robot Python (loops, select_pair + goal_position), "
           f"N = {args.baseline_n}: {base_rate:,.0f} robot-steps/s; agrees with the batch law to "
@@ -202,7 +210,8 @@ def run(args: argparse.Namespace) -> int:
     rows: dict[str, list[dict[str, float]]] = {path: [] for path in args.paths}
     for n in sizes:
         for path in args.paths:
-            r = measure(n, args.density, _steps_for(n, args.steps), args.repeat, args.seed, path)
+            r = measure(n, args.density, _steps_for(n, args.steps), args.repeat, args.seed, path,
+                        args.warm)
             rows[path].append(r)
             per = {p: r[p] / r["wall"] * 100 for p in PHASES}
             print(f"{n:>9,} {path:>8} {r['steps']:>5} {r['rate']:>14,.0f} "
