@@ -226,7 +226,8 @@ class BatchSim:
         none = np.full(len(rows), -1, dtype=np.intp)
         return dec, none, none.copy()
 
-    def _sensed_positions(self) -> NDArray[np.float64]:  # the positions, once checked finite
+    def _sensed_positions(self) -> NDArray[np.float64]:
+        """The positions, once checked finite: the law cannot sense around a nan."""
         if not all_finite(self.positions):
             raise SimulationError(f"tick {self.tick}: non-finite positions, cannot sense")
         return self.positions
