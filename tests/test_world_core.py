@@ -37,16 +37,6 @@ def test_clamp_caps_norm_and_keeps_direction(vels: list, v_max: float) -> None:
     assert np.all((v * out).sum(axis=1)[over] > 0)
 
 
-finite_or_not = st.floats(allow_nan=True, allow_infinity=True) | st.sampled_from(
-    [1.7e308, -1.7e308, math.inf, -math.inf, math.nan])
-
-
-@given(st.lists(finite_or_not, max_size=12))
-def test_all_finite_is_numpys_test_even_where_the_sum_overflows(values: list[float]) -> None:
-    a = np.array(values, dtype=np.float64)
-    assert physics.all_finite(a) == bool(np.isfinite(a).all())
-
-
 @given(st.lists(st.tuples(vec, vec), min_size=1, max_size=10), st.floats(0.0, 10.0))
 def test_advance_is_pos_plus_vel_dt_bit_for_bit(rows: list, dt: float) -> None:
     pos = np.array([r[0] for r in rows])

@@ -50,7 +50,7 @@ from agents.laws import Controller
 from protocol.errors import ConfigError, SimulationError
 from protocol.messages import SenseReply, WorldState
 from world.neighbour_search import NeighbourCache, SearchStats
-from world.physics import advance, all_finite, clamp_speed
+from world.physics import advance, clamp_speed
 from world.placement import start_positions
 from world.runners import pick_kernel, tick_count
 from world.sensed import sensed_velocities, sensor_rng
@@ -228,7 +228,7 @@ class BatchSim:
 
     def _sensed_positions(self) -> NDArray[np.float64]:
         """The positions, once checked finite: the law cannot sense around a nan."""
-        if not all_finite(self.positions):
+        if not np.isfinite(self.positions).all():
             raise SimulationError(f"tick {self.tick}: non-finite positions, cannot sense")
         return self.positions
 
@@ -295,7 +295,7 @@ class BatchSim:
         """The tick's end: robots move by ``vel`` ((n, 2), units/s) for dt; SimulationError
         when a position becomes non-finite."""
         new = advance(self.positions, vel, self.dt)
-        if not all_finite(new):
+        if not np.isfinite(new).all():
             bad = int(np.flatnonzero(~np.isfinite(new).all(axis=1))[0])
             raise SimulationError(f"tick {self.tick}: robot {bad} position became non-finite")
         self.positions, self.velocities = new, vel

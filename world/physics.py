@@ -12,8 +12,6 @@ Rules:
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -71,11 +69,3 @@ def advance(pos: ArrayLike, vel: ArrayLike, dt: float) -> NDArray[np.float64]:
         return p + new
     return np.add(p, new, out=new)  # the same sum, without a second new array
 
-
-def all_finite(a: NDArray[np.float64]) -> bool:
-    """Whether every entry of ``a`` is finite: its sum is finite only then (inf and nan stay
-    in a sum), so one pass without a temporary decides; a sum that overflowed is checked
-    entry by entry."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        total = float(np.sum(a))
-    return math.isfinite(total) or bool(np.isfinite(a).all())
