@@ -6,6 +6,8 @@ Rules:
 2. Only the chosen command's module is imported, so ``tfa agent`` starts fast and small.
 3. A ``TfaError`` is a user-facing failure: its message is printed, with no traceback, and the
    exit status is 2. Ctrl-C exits with 130.
+   SIGINT is how every part of a swarm is stopped, so a command started with SIGINT ignored
+   (a background job of a non-interactive shell inherits that) takes Python's handler back.
 4. ``tfa --version`` prints ``tfa <version>`` (the installed package's version).
 """
 
@@ -13,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from types import ModuleType
 
@@ -76,6 +80,9 @@ def build_parser(name: str) -> tuple[ModuleType, argparse.ArgumentParser]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``tfa`` console script; returns the exit status."""
     args = list(sys.argv[1:] if argv is None else argv)
+    if (signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            and threading.current_thread() is threading.main_thread()):
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     if args and args[0] in ("-V", "--version"):
         print(f"tfa {version()}")
         return 0

@@ -10,6 +10,7 @@ import os
 import re
 import signal
 import socket
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -80,9 +81,17 @@ def test_launch_is_all_or_nothing_when_an_agent_exits_early(tmp_path: Path) -> N
     assert leftovers(f"127.0.0.1:{port}") == []
 
 
-def test_ctrl_c_stops_every_process_cleanly() -> None:
+#: Runs ``python -m deploy.cli ARGS`` with SIGINT ignored, as a background job of a
+#: non-interactive shell starts it (``sh -c 'tfa spawn ... &'``): SIGINT must still stop it.
+SIGINT_IGNORED = ["sh", "-c", "trap '' INT; exec \"$0\" -m deploy.cli \"$@\"", sys.executable]
+
+
+@pytest.mark.parametrize("started", ["plain", "with SIGINT ignored"])
+def test_ctrl_c_stops_every_process_cleanly(started: str) -> None:
     port = free_port()
-    with Proc(["spawn", "fig5", "--n", "3", "--duration", "600", "--port", str(port)]) as spawn:
+    args = ["spawn", "fig5", "--n", "3", "--duration", "600", "--port", str(port)]
+    raw = started != "plain"
+    with Proc([*SIGINT_IGNORED, *args] if raw else args, raw=raw) as spawn:
         spawn.wait_for(r"READY spawn n=3", timeout=60)
         assert len(leftovers(f"127.0.0.1:{port}")) == 4  # world + 3 agents
         spawn.wait_for(r"alive=3/3")
