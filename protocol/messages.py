@@ -13,6 +13,7 @@ Rules:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Self
 
@@ -38,19 +39,10 @@ def _empty_points() -> np.ndarray:
     return arr
 
 
-def _unpack(payload: bytes | bytearray | memoryview, max_bytes: int) -> dict[str, Any]:
-    data = bytes(payload)
-    if len(data) > max_bytes:
-        raise ProtocolError("too-large", f"message of {len(data)} bytes exceeds {max_bytes}")
-    try:
-        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True,
-                              max_bin_len=max_bytes, max_str_len=max_bytes,
-                              max_array_len=MAX_ROBOTS, max_map_len=64, max_ext_len=0)
-    except Exception as exc:  # msgpack raises many types (ValueError, ExtraData, ...)
-        raise ProtocolError("not-msgpack", f"{type(exc).__name__}: {exc}") from None
-    if type(obj) is not dict:
-        raise ProtocolError("not-a-map", f"top level is {type(obj).__name__}, not a map")
-    return obj
+@functools.cache
+def _v1_optional(optional: tuple[str, ...], v2_fields: tuple[str, ...]) -> tuple[str, ...]:
+    """The optional fields a version-1 map may hold: none of the version-2 ones."""
+    return tuple(f for f in optional if f not in v2_fields)
 
 
 class Message:
@@ -73,7 +65,7 @@ class Message:
         return self._version_of(self.to_map())
 
     def _version_of(self, body: dict[str, Any]) -> int:
-        return LATEST_VERSION if any(k in body for k in self.V2_FIELDS) else PROTOCOL_VERSION
+        return LATEST_VERSION if not body.keys().isdisjoint(self.V2_FIELDS) else PROTOCOL_VERSION
 
     def to_wire(self) -> dict[str, Any]:  # type, v, then the fields (built once: arrays)
         return {"type": self.TYPE, "v": self._version_of(body := self.to_map()), **body}
@@ -89,9 +81,10 @@ class Message:
             raise ProtocolError("bad-type",
                                 f"expected type {cls.TYPE!r}, got {v.shown(data.get('type'))}")
         version = v.as_version(data.get("v"), VERSIONS)
-        body = {k: val for k, val in data.items() if k not in ("type", "v")}
-        old = tuple(f for f in cls.OPTIONAL if f not in cls.V2_FIELDS)
-        v.check_fields(body, cls.REQUIRED, cls.OPTIONAL if version > 1 else old, cls.TYPE)
+        body = dict(data)
+        del body["type"], body["v"]  # both there: checked above
+        optional = cls.OPTIONAL if version > 1 else _v1_optional(cls.OPTIONAL, cls.V2_FIELDS)
+        v.check_fields(body, cls.REQUIRED, optional, cls.TYPE)
         return body
 
     @classmethod
@@ -101,7 +94,7 @@ class Message:
         Raises:
             ProtocolError: with a counted reason, for anything that is not a valid message.
         """
-        data = _unpack(payload, max_bytes or cls.MAX_BYTES)
+        data = v.unpack(payload, max_bytes or cls.MAX_BYTES, MAX_ROBOTS)
         return cls.from_map(cls.check_header(data))
 
 
@@ -184,20 +177,24 @@ class SenseReply(Message):
 
     @classmethod
     def from_map(cls, d: dict[str, Any]) -> Self:
+        return cls(**cls.fields_of(d, v.as_points))
+
+    @staticmethod
+    def fields_of(d: dict[str, Any], points: Any) -> dict[str, Any]:
+        """The checked fields of a map past ``check_header``, point arrays decoded by
+        ``points`` (``v.as_points``, or ``v.as_point_list`` for ``protocol.sense_rows``)."""
         target, own, rel = d.get("target"), d.get("velocity"), d.get("neighbour_velocities")
-        neighbours = v.as_points(d["neighbours"], "neighbours", MAX_SENSED)
-        rel_vel = None if rel is None else v.as_points(rel, "neighbour_velocities", MAX_SENSED,
-                                                       limit=2 * v.MAX_ABS_SPEED)
+        neighbours = points(d["neighbours"], "neighbours", MAX_SENSED)
+        rel_vel = None if rel is None else points(rel, "neighbour_velocities", MAX_SENSED,
+                                                  limit=2 * v.MAX_ABS_SPEED)
         if rel_vel is not None and len(rel_vel) != len(neighbours):
             raise ProtocolError("bad-field", "neighbour_velocities and neighbours differ in rows")
-        return cls(
+        return dict(
             id=_id(d["id"]), seq=v.as_int(d["seq"], "seq"), t=v.as_float(d["t"], "t", 1e12),
-            neighbours=neighbours, obstacles=v.as_points(d["obstacles"], "obstacles",
-                                                         MAX_OBSTACLES),
+            neighbours=neighbours, obstacles=points(d["obstacles"], "obstacles", MAX_OBSTACLES),
             target=None if target is None else v.as_vec2(target, "target"),
             velocity=None if own is None else v.as_vec2(own, "velocity", v.MAX_ABS_SPEED),
-            neighbour_velocities=rel_vel,
-        )
+            neighbour_velocities=rel_vel)
 
 
 @dataclass(frozen=True)
@@ -391,7 +388,7 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
 
 def decode_any(payload: bytes | bytearray | memoryview) -> Message:
     """Decodes a message of any type by its ``"type"`` tag."""
-    data = _unpack(payload, WorldState.MAX_BYTES)
+    data = v.unpack(payload, WorldState.MAX_BYTES, MAX_ROBOTS)
     tag = data.get("type")
     kind = MESSAGE_TYPES.get(tag) if type(tag) is str else None
     if kind is None:

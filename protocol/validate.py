@@ -13,8 +13,10 @@ Rules:
 from __future__ import annotations
 
 import math
+import struct
 from typing import Any
 
+import msgpack
 import numpy as np
 
 from protocol.errors import ProtocolError
@@ -54,6 +56,29 @@ def shown(value: Any, width: int = 40) -> str:
     return text if len(text) <= width else text[:width - 3] + "..."
 
 
+def unpack(payload: bytes | bytearray | memoryview, max_bytes: int,
+           max_array: int) -> dict[str, Any]:
+    """The msgpack map of ``payload``: the first check of every decoder, sizes capped.
+
+    Args:
+        payload: The bytes received.
+        max_bytes: Largest message, and largest bin or str in it, bytes.
+        max_array: Largest msgpack array in it (entries).
+    """
+    data = bytes(payload)
+    if len(data) > max_bytes:
+        raise ProtocolError("too-large", f"message of {len(data)} bytes exceeds {max_bytes}")
+    try:
+        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True,
+                              max_bin_len=max_bytes, max_str_len=max_bytes,
+                              max_array_len=max_array, max_map_len=64, max_ext_len=0)
+    except Exception as exc:  # msgpack raises many types (ValueError, ExtraData, ...)
+        raise ProtocolError("not-msgpack", f"{type(exc).__name__}: {exc}") from None
+    if type(obj) is not dict:
+        raise ProtocolError("not-a-map", f"top level is {type(obj).__name__}, not a map")
+    return obj
+
+
 def is_exactly(value: Any, expected: int | str) -> bool:
     """True when ``value`` has the very type and value of ``expected`` (``True`` is not ``1``)."""
     return type(value) is type(expected) and value == expected
@@ -62,7 +87,7 @@ def is_exactly(value: Any, expected: int | str) -> bool:
 def as_version(value: Any, known: tuple[int, ...]) -> int:
     """Checks a message's ``v``: exactly one of the integers ``known`` (``True``, ``1.0`` are not
     ``1``)."""
-    if not any(is_exactly(value, k) for k in known):
+    if type(value) is not int or value not in known:  # is_exactly(value, k) for a k
         raise ProtocolError("bad-version", f"version {shown(value)}, this side speaks the "
                                            f"integers {known}")
     return int(value)
@@ -138,6 +163,34 @@ def as_points(value: Any, field: str, max_rows: int, width: int = 2,
     return arr
 
 
+def as_point_list(value: Any, field: str, max_rows: int, width: int = 2,
+                  limit: float = MAX_ABS_COORD) -> list[list[float]]:
+    """``as_points(...).tolist()`` without numpy: the same checks in the same order, the same
+    reasons, the same floats (for a one-robot law's few rows, where numpy's calls cost more
+    than the work; ``tests/test_protocol_rows.py`` holds the two equal).
+
+    Returns:
+        ``k`` lists of ``width`` floats.
+    """
+    if type(value) not in (bytes, bytearray):
+        raise ProtocolError("bad-field",
+                            f"{field} must be bin (float64 LE), got {type(value).__name__}")
+    row = 8 * width
+    if len(value) % row:
+        raise ProtocolError("bad-field",
+                            f"{field} has {len(value)} bytes, not a multiple of {row}")
+    rows = len(value) // row
+    if rows > max_rows:
+        raise ProtocolError("too-many", f"{field} has {rows} rows, max {max_rows}")
+    flat = struct.unpack(f"<{rows * width}d", value)
+    # One sum tells whether all are finite, unless finite values overflowed it.
+    if not math.isfinite(sum(flat)) and not all(map(math.isfinite, flat)):
+        raise ProtocolError("not-finite", f"{field} holds NaN or inf")
+    if rows and max(max(flat), -min(flat)) > limit:
+        raise ProtocolError("out-of-range", f"{field} has a value beyond ±{limit:g}")
+    return [list(flat[i:i + width]) for i in range(0, rows * width, width)]
+
+
 def as_uint_array(value: Any, field: str, dtype: str, max_rows: int) -> np.ndarray:
     """Decodes a little-endian unsigned integer array (``<u4`` or ``u1``) from msgpack bin."""
     if type(value) not in (bytes, bytearray):
@@ -164,6 +217,9 @@ def points_to_bin(points: np.ndarray, width: int = 2) -> bytes:
 def check_fields(data: dict[str, Any], required: tuple[str, ...], optional: tuple[str, ...],
                  what: str) -> None:
     """Raises if ``data`` misses a required key or holds a key that is neither."""
+    keys = data.keys()
+    if keys >= set(required) and keys <= {*required, *optional}:
+        return  # the common case, in one pass; the checks below say what is wrong
     for key in required:
         if key not in data:
             raise ProtocolError("missing-field", f"{what} lacks field {key!r}")
