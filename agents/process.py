@@ -25,6 +25,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -36,6 +37,7 @@ from agents.timing import Schedule, TickLog
 from protocol.errors import LaunchError, ProtocolError
 from protocol.keys import Keys, check_robot_id
 from protocol.messages import Command, SenseReply, SenseRequest, WorldInfo
+from protocol.sense_rows import SenseRows, decode_rows
 
 #: Sense timeout as a fraction of the agent's period when none is given.
 DEFAULT_TIMEOUT_FRACTION = 0.5
@@ -88,26 +90,35 @@ def observation_of(reply: SenseReply) -> Observation:
                        velocity=velocity, neighbour_velocities=reply.neighbour_velocities)
 
 
-def law_of_reply(law: Controller) -> Callable[[SenseReply], tuple[float, float]]:
-    """The robot's law as the loop runs it: a validated reply in, ``(vx, vy)`` out (units/s).
+#: A sense reply as the loop holds it: ``SenseReply``, or ``SenseRows`` for a one-robot law.
+Sensed = SenseReply | SenseRows
+
+
+def law_of_reply(law: Controller) -> tuple[Callable[[bytes], Sensed],
+                                           Callable[[Any], tuple[float, float]]]:
+    """The robot's law as the loop runs it: how to decode a reply, and the law on it.
 
     A law with a one-robot path (``Law.one_robot``: TFA's ``agents.fast.decide``, proven equal
-    to the numpy law, which stays the definition) runs it; every other law runs its numpy
-    ``Controller.decide``.
+    to the numpy law, which stays the definition) runs it on ``protocol.sense_rows``' lists
+    (the same checks as ``SenseReply.decode``, without numpy); every other law runs its numpy
+    ``Controller.decide`` on a ``SenseReply``.
+
+    Returns:
+        ``(decode, decide)``: payload bytes to a validated reply (raises ``ProtocolError``),
+        and that reply to ``(vx, vy)``, units/s.
     """
     one_robot = law.spec.one_robot
     if one_robot is not None:
         params = law.params
 
-        def fast_law(reply: SenseReply) -> tuple[float, float]:
-            return one_robot(reply.neighbours.tolist(), reply.obstacles.tolist(), reply.target,
-                             params)
-        return fast_law
+        def fast_law(reply: SenseRows) -> tuple[float, float]:
+            return one_robot(reply.neighbours, reply.obstacles, reply.target, params)
+        return decode_rows, fast_law
 
     def numpy_law(reply: SenseReply) -> tuple[float, float]:
         out = law.decide(observation_of(reply))
         return float(out[0]), float(out[1])
-    return numpy_law
+    return SenseReply.decode, numpy_law
 
 
 class Agent:
@@ -210,8 +221,8 @@ class Agent:
             stop.wait(INFO_RETRY)
         return None
 
-    def _sense(self, querier: zenoh.Querier, seq: int, now: float,
-               velocities: bool = False) -> SenseReply | None:
+    def _sense(self, querier: zenoh.Querier, seq: int, now: float, velocities: bool,
+               decode: Callable[[bytes], Sensed]) -> Sensed | None:
         rid = self.options.robot_id
         request = SenseRequest(id=rid, seq=seq, t=now, velocities=velocities).encode()
         try:
@@ -220,7 +231,7 @@ class Agent:
                     self.rejected["error-reply"] += 1
                     continue
                 try:
-                    sensed = SenseReply.decode(reply.ok.payload.to_bytes())
+                    sensed = decode(reply.ok.payload.to_bytes())
                 except ProtocolError as exc:
                     self.rejected[exc.reason] += 1
                     continue
@@ -248,7 +259,7 @@ class Agent:
                                               opts.seed, opts.robot_id, time.monotonic())
         self.controller = law = config.controller(sched.period)
         moving = law.spec.uses_velocities
-        decide = law_of_reply(law)
+        decode, decide = law_of_reply(law)
         self.log = log = TickLog(period=sched.period)
         timeout = opts.sense_timeout or DEFAULT_TIMEOUT_FRACTION * sched.period
         self._timeout = timeout
@@ -264,7 +275,7 @@ class Agent:
                     break
                 seq += 1
                 started = time.monotonic()
-                sensed = self._sense(querier, seq, started, moving)
+                sensed = self._sense(querier, seq, started, moving, decode)
                 vel = (0.0, 0.0) if sensed is None else decide(sensed)
                 with contextlib.suppress(Exception):  # no router: the command is lost
                     publisher.put(Command(id=opts.robot_id, seq=seq, t=time.monotonic(),

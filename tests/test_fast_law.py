@@ -67,16 +67,21 @@ def test_agent_runs_tfa_fast_and_other_laws_by_numpy() -> None:
     from agents.laws import Controller
     from agents.process import law_of_reply, observation_of
     from protocol import SenseReply
+    from protocol.sense_rows import decode_rows
 
     reply = SenseReply(id=1, seq=2, t=0.5, neighbours=np.array([[3.0, 1.0], [-1.0, 2.5]]),
                        obstacles=np.array([[0.5, -0.5]]), target=(20.0, 3.0))
     p = Params(d_u=2.0, mode="flock", radius=0.25, safety="barrier", arrival="settle")
     tfa = Controller(law="tfa", params=p)
-    got = law_of_reply(tfa)(reply)  # agents.fast, through the registry's one-robot path
+    decode, decide = law_of_reply(tfa)  # agents.fast on lists, the registry's one-robot path
+    assert decode is decode_rows
+    got = decide(decode(reply.encode()))
     assert isinstance(got[0], float) and isinstance(got[1], float)
     np.testing.assert_allclose(got, tfa.decide(observation_of(reply)), rtol=0, atol=1e-12)
     assert tfa.spec.one_robot is not None
     for name in ("reynolds", "olfati_saber"):  # no fast path: the agent runs the numpy law
         law = Controller(law=name, params=p)
         assert law.spec.one_robot is None
-        assert all(type(x) is float for x in law_of_reply(law)(reply))  # a Command's floats
+        decode, decide = law_of_reply(law)
+        assert decode == SenseReply.decode
+        assert all(type(x) is float for x in decide(decode(reply.encode())))  # a Command's
