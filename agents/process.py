@@ -4,8 +4,9 @@ Rules:
 1. Owns the loop of one robot: ask the world what the robot senses (a query on
    ``Keys.sense(id)``), run the pure law (the scenario's ``control.law`` from ``agents.laws``:
    its one-robot path where the registry has one, ``Law.one_robot``, which for TFA is
-   ``agents.fast.decide``, equal to ``agents.controller.decide``; else its numpy law), publish
-   a ``Command`` with the same seq.
+   ``agents.fast.decide``, equal to ``agents.controller.decide``, on the reply decoded to lists
+   by ``protocol.sense_rows``; else its numpy law on a ``SenseReply``), publish a ``Command``
+   with the same seq.
    A law that uses velocities asks for them (a version-2 ``SenseRequest``); TFA sends version
    1. The laws live in ``agents/``; this module only moves data.
 2. Its rate, phase and jitter are its own (``agents.timing.Schedule`` seeded with (seed, id));
