@@ -50,8 +50,13 @@ def _scenario():
 
 def make_recording(path: Path, laws: dict[int, Law] | None = None, seconds: float = 3.0,
                    clock_scale: dict[int, float] | None = None, seed: int = 4,
-                   with_scenario: bool = True) -> dict[int, float]:
-    """Writes a synthetic spawn-like recording; returns each robot's true period."""
+                   with_scenario: bool = True,
+                   zero_after: dict[int, float] | None = None) -> dict[int, float]:
+    """Writes a synthetic spawn-like recording; returns each robot's true period.
+
+    ``zero_after[i] = f``: at seq 7 robot ``i``'s reply is recorded but its command is zero,
+    published ``f`` periods after the request (f >= 0.5: the agent's hold for a late reply).
+    """
     scen = _scenario()
     rng = np.random.default_rng(seed)
     n = scen.n
@@ -89,6 +94,12 @@ def make_recording(path: Path, laws: dict[int, Law] | None = None, seconds: floa
                                    target=(float(tg[0]), float(tg[1])))
                 ex = SenseExchange(request=SenseRequest(id=i, seq=k, t=agent_t), reply=reply)
                 rec.write(f"tfa/{SWARM}/world/served/{i}", "sense_exchange", ex.encode(), log + 1)
+                if k == 7 and i in (zero_after or {}):
+                    late = agent_t + (zero_after or {})[i] * period[i]
+                    rec.write(f"tfa/{SWARM}/cmd/{i}", "command",
+                              Command(id=i, seq=k, t=late, vel=(0.0, 0.0)).encode(), log + 2)
+                    vel[i] = 0.0
+                    continue
                 obs = Observation(neighbours=nb, obstacles=ob, target=np.asarray(reply.target))
                 v = laws.get(i, honest)(obs, scen.params(period=period[i]))
                 rec.write(f"tfa/{SWARM}/cmd/{i}", "command",
@@ -113,6 +124,20 @@ def test_honest_agents_pass_with_estimated_periods(tmp_path: Path) -> None:
         assert r.pairs >= 25 and r.worst <= 1e-8  # 1e-4 is the tolerance
         assert r.period == pytest.approx(periods[r.robot], rel=0.05)
     assert [r.unpaired for r in result.robots] == [1, 0, 0, 0, 0, 0]
+
+
+def test_a_hold_after_a_late_reply_is_counted_and_a_quick_zero_is_judged(tmp_path: Path) -> None:
+    # Robot 1 waited 0.6 of a period (past the default sense timeout, half a period) and held:
+    # the world's late answer is recorded, but the hold is not judged against it.
+    path = tmp_path / "late.mcap"
+    make_recording(path, zero_after={1: 0.6})
+    result = audit_recording(str(path))
+    assert result.ok, result.deviating
+    assert [r.unpaired for r in result.robots] == [1, 1, 0, 0, 0, 0]
+    # The same zero command 0.1 of a period after its request is no hold: it deviates.
+    make_recording(path, zero_after={1: 0.1})
+    result = audit_recording(str(path))
+    assert [(r.robot, r.bad, r.first_bad_seq) for r in result.deviating] == [(1, 1, 7)]
 
 
 def test_period_estimate_off_by_ten_percent_still_passes(tmp_path: Path) -> None:

@@ -3,7 +3,8 @@
 Rules:
 1. Pairs. A ``command`` (topic ``tfa/<swarm>/cmd/<id>``) is paired with the latest recorded
    ``sense_exchange`` of the same swarm, robot id and seq before it in log time; commands
-   without one (unanswered, so the agent held still) are counted, not judged. Any recording
+   without one (unanswered, so the agent held still), and the agent's holds for a reply that
+   came too late (``deploy.analysis.agent_clock``, rule 2), are counted, not judged. Any recording
    with both channels (``tfa spawn --record``, ``tfa record``; not ``tfa sim``) can be audited.
 2. The law. Each pair's command is recomputed with the scenario's law (``control.law`` of the
    recording's ``scenario`` metadata, through ``agents.laws``: the very code the agent ran) on
@@ -33,7 +34,6 @@ Rules:
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections import defaultdict
 from collections.abc import Callable, Iterable
@@ -55,6 +55,7 @@ from agents.controller import (
 from agents.laws import Controller
 from agents.laws.integrator import step_velocity
 from agents.vec import norm, unit
+from deploy.analysis.agent_clock import estimate_period, is_hold
 from deploy.recording.mcap_io import RecordedMessage, iter_messages, read_scenario
 from protocol.errors import ConfigError, ProtocolError, RecordingError
 from protocol.messages import Command, SenseExchange, SenseReply
@@ -77,6 +78,7 @@ class Pair:
         seq: The agent's tick counter.
         reply: What the robot sensed.
         vel: Shape ``(2,)``, the commanded velocity, units/s.
+        waited: Agent-clock seconds from the request to the command.
     """
 
     swarm: str
@@ -84,6 +86,7 @@ class Pair:
     seq: int
     reply: SenseReply
     vel: NDArray[np.float64]
+    waited: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -94,7 +97,7 @@ class RobotAudit:
         swarm: Swarm name.
         robot: Robot id.
         pairs: Audited pairs.
-        unpaired: Commands without a recorded sense exchange.
+        unpaired: Commands without a recorded sense exchange, and holds (rule 1).
         period: Period used, s (estimated, or given).
         worst: Largest deviation, units/s.
         mean: Mean deviation, units/s.
@@ -154,7 +157,7 @@ def collect_pairs(messages: Iterable[RecordedMessage]
         unpaired commands; and every command's ``(seq, t)`` for the period estimate.
         Undecodable messages are skipped.
     """
-    pending: dict[tuple[str, int, int], SenseReply] = {}
+    pending: dict[tuple[str, int, int], SenseExchange] = {}
     pairs: list[Pair] = []
     unpaired: dict[tuple[str, int], int] = defaultdict(int)
     times: dict[tuple[str, int], list[tuple[int, float]]] = defaultdict(list)
@@ -163,7 +166,7 @@ def collect_pairs(messages: Iterable[RecordedMessage]
         try:
             if msg.tfa_type == "sense_exchange":
                 ex = SenseExchange.decode(msg.data)
-                pending[(swarm, ex.reply.id, ex.reply.seq)] = ex.reply
+                pending[(swarm, ex.reply.id, ex.reply.seq)] = ex
             elif msg.tfa_type == "command":
                 cmd = Command.decode(msg.data)
             else:
@@ -173,20 +176,13 @@ def collect_pairs(messages: Iterable[RecordedMessage]
         if msg.tfa_type != "command":
             continue
         times[(swarm, cmd.id)].append((cmd.seq, cmd.t))
-        reply = pending.pop((swarm, cmd.id, cmd.seq), None)
-        if reply is None:
+        ex = pending.pop((swarm, cmd.id, cmd.seq), None)
+        if ex is None:
             unpaired[(swarm, cmd.id)] += 1
             continue
-        pairs.append(Pair(swarm, cmd.id, cmd.seq, reply, np.asarray(cmd.vel, dtype=np.float64)))
+        pairs.append(Pair(swarm, cmd.id, cmd.seq, ex.reply, np.asarray(cmd.vel, dtype=np.float64),
+                          cmd.t - ex.request.t))
     return pairs, dict(unpaired), dict(times)
-
-
-def estimate_period(seq_t: list[tuple[int, float]]) -> float | None:
-    """Median agent-clock interval between consecutive seqs, s; None with fewer than two."""
-    ordered = sorted(seq_t)
-    steps = [b[1] - a[1] for a, b in itertools.pairwise(ordered)
-             if b[0] == a[0] + 1 and b[1] > a[1]]
-    return float(np.median(steps)) if steps else None
 
 
 def _pad(arrays: list[NDArray[np.float64]]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
@@ -370,11 +366,14 @@ def audit_pairs(pairs: list[Pair], scenario: Scenario, unpaired: dict[tuple[str,
         if est is None:  # one command: the nominal period, widened by the rate spread
             est = nominal
             robot_slack = slack / (1.0 - spread) if spread < 1 else slack * 2
+        held = [is_hold(p.vel, p.waited, est, robot_slack) for p in mine]
+        mine = [p for p, h in zip(mine, held, strict=True) if not h]  # rule 1: holds too
         dev = (pair_deviations(mine, replace(base, period=est), robot_slack, law) if mine
                else np.zeros(0))
         bad = dev > tol
         rows.append(RobotAudit(
-            swarm=key[0], robot=key[1], pairs=len(mine), unpaired=unpaired.get(key, 0),
+            swarm=key[0], robot=key[1], pairs=len(mine),
+            unpaired=unpaired.get(key, 0) + sum(held),
             period=est, worst=float(dev.max()) if len(dev) else 0.0,
             mean=float(dev.mean()) if len(dev) else 0.0, bad=int(bad.sum()),
             first_bad_seq=int(mine[int(np.argmax(bad))].seq) if bad.any() else None))
