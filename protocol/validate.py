@@ -137,13 +137,8 @@ def as_vec2(value: Any, field: str, limit: float = MAX_ABS_COORD) -> tuple[float
     return (as_float(value[0], f"{field}[0]", limit), as_float(value[1], f"{field}[1]", limit))
 
 
-def as_points(value: Any, field: str, max_rows: int, width: int = 2,
-              limit: float = MAX_ABS_COORD) -> np.ndarray:
-    """Decodes a float64 little-endian row-major array of shape ``(k, width)`` from msgpack bin.
-
-    Returns:
-        A read-only array of shape ``(k, width)``, dtype float64.
-    """
+def _point_rows(value: Any, field: str, max_rows: int, width: int) -> int:
+    """The rows of a float64 point array's bin: its type, length and row count checked."""
     if type(value) not in (bytes, bytearray):
         raise ProtocolError("bad-field",
                             f"{field} must be bin (float64 LE), got {type(value).__name__}")
@@ -154,6 +149,17 @@ def as_points(value: Any, field: str, max_rows: int, width: int = 2,
     rows = len(value) // row
     if rows > max_rows:
         raise ProtocolError("too-many", f"{field} has {rows} rows, max {max_rows}")
+    return rows
+
+
+def as_points(value: Any, field: str, max_rows: int, width: int = 2,
+              limit: float = MAX_ABS_COORD) -> np.ndarray:
+    """Decodes a float64 little-endian row-major array of shape ``(k, width)`` from msgpack bin.
+
+    Returns:
+        A read-only array of shape ``(k, width)``, dtype float64.
+    """
+    rows = _point_rows(value, field, max_rows, width)
     arr = np.frombuffer(value, dtype="<f8").reshape(rows, width).astype(np.float64)
     if not np.isfinite(arr).all():
         raise ProtocolError("not-finite", f"{field} holds NaN or inf")
@@ -172,16 +178,7 @@ def as_point_list(value: Any, field: str, max_rows: int, width: int = 2,
     Returns:
         ``k`` lists of ``width`` floats.
     """
-    if type(value) not in (bytes, bytearray):
-        raise ProtocolError("bad-field",
-                            f"{field} must be bin (float64 LE), got {type(value).__name__}")
-    row = 8 * width
-    if len(value) % row:
-        raise ProtocolError("bad-field",
-                            f"{field} has {len(value)} bytes, not a multiple of {row}")
-    rows = len(value) // row
-    if rows > max_rows:
-        raise ProtocolError("too-many", f"{field} has {rows} rows, max {max_rows}")
+    rows = _point_rows(value, field, max_rows, width)
     flat = struct.unpack(f"<{rows * width}d", value)
     # One sum tells whether all are finite, unless finite values overflowed it.
     if not math.isfinite(sum(flat)) and not all(map(math.isfinite, flat)):
