@@ -87,7 +87,7 @@ def is_exactly(value: Any, expected: int | str) -> bool:
 def as_version(value: Any, known: tuple[int, ...]) -> int:
     """Checks a message's ``v``: exactly one of the integers ``known`` (``True``, ``1.0`` are not
     ``1``)."""
-    if type(value) is not int or value not in known:  # is_exactly(value, k) for a k
+    if type(value) is not int or value not in known:  # so True and 1.0 are refused
         raise ProtocolError("bad-version", f"version {shown(value)}, this side speaks the "
                                            f"integers {known}")
     return int(value)
@@ -214,13 +214,10 @@ def points_to_bin(points: np.ndarray, width: int = 2) -> bytes:
 def check_fields(data: dict[str, Any], required: tuple[str, ...], optional: tuple[str, ...],
                  what: str) -> None:
     """Raises if ``data`` misses a required key or holds a key that is neither."""
-    keys = data.keys()
-    if keys >= set(required) and keys <= {*required, *optional}:
-        return  # the common case, in one pass; the checks below say what is wrong
     for key in required:
         if key not in data:
             raise ProtocolError("missing-field", f"{what} lacks field {key!r}")
-    extra = set(data) - set(required) - set(optional)
+    extra = data.keys() - {*required, *optional}
     if extra:
         raise ProtocolError("unknown-field",
                             f"{what} has unknown field(s) {sorted(shown(k) for k in extra)}")
