@@ -68,4 +68,3 @@ def advance(pos: ArrayLike, vel: ArrayLike, dt: float) -> NDArray[np.float64]:
     if new.shape != p.shape:
         return p + new
     return np.add(p, new, out=new)  # the same sum, without a second new array
-
