@@ -34,14 +34,12 @@ import zenoh
 from agents.controller import Observation
 from agents.laws import Controller
 from agents.robot import ConfigReader, RobotConfig
-from agents.timing import Schedule, TickLog
+from agents.timing import DEFAULT_TIMEOUT_FRACTION, Schedule, TickLog
 from protocol.errors import LaunchError, ProtocolError
 from protocol.keys import Keys, check_robot_id
 from protocol.messages import Command, SenseReply, SenseRequest, WorldInfo
 from protocol.sense_rows import SenseRows, decode_rows
 
-#: Sense timeout as a fraction of the agent's period when none is given.
-DEFAULT_TIMEOUT_FRACTION = 0.5
 #: Seconds between WorldInfo queries while waiting for the world to appear.
 INFO_RETRY = 0.5
 #: Seconds between attempts to open the session while the router is not there yet.

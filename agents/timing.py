@@ -6,7 +6,8 @@ Rules:
    read here (times come in as arguments, seconds on a monotonic clock).
 2. No drift: tick ``k`` is due at ``start + phase + k * period + jitter_k``, computed from ``k``,
    never by adding periods to the previous wake-up.
-3. Knows nothing of Zenoh, the world or the control law; ``agents.process`` is the only user.
+3. Knows nothing of Zenoh, the world or the control law; ``agents.process`` is the only user
+   of the schedule.
 
 Definitions used in every timing report:
 
@@ -26,6 +27,9 @@ from typing import Any
 
 import numpy as np
 
+#: Sense timeout as a fraction of the agent's period when none is given (``agents.process``;
+#: the audit reads it to tell a hold from a command, ``deploy.analysis.agent_clock``).
+DEFAULT_TIMEOUT_FRACTION = 0.5
 #: A tick is on time when its command leaves within this fraction of a period of its due time.
 ON_TIME_FRACTION = 0.25
 #: Ticks a ``TickLog`` keeps by default: 7.3 h at 10 Hz, about 6.5 MB.

@@ -19,7 +19,7 @@ import itertools
 
 import numpy as np
 
-from agents.process import DEFAULT_TIMEOUT_FRACTION
+from agents.timing import DEFAULT_TIMEOUT_FRACTION
 
 
 def estimate_period(seq_t: list[tuple[int, float]]) -> float | None:

@@ -86,7 +86,7 @@ class Pair:
     seq: int
     reply: SenseReply
     vel: NDArray[np.float64]
-    waited: float = 0.0
+    waited: float
 
 
 @dataclass(frozen=True)
