@@ -10,13 +10,20 @@ Rules:
    is refused here (``bad-query``; a Zenoh-level check, so it lives in the shell).
 3. Zenoh callbacks run on Zenoh's threads; the core's lock guards the shared state. The physics
    loop runs on its own thread, ticks scheduled at ``t0 + k * dt`` on the monotonic clock (late
-   ticks run at once and are counted, so world time never drifts from the wall).
-4. ``SenseExchange`` is put on ``Keys.served(id)`` only while a subscriber matches
+   ticks run at once and are counted, so world time never drifts from the wall). If it fails
+   (a bug), the service stops and ``failed`` is True.
+4. Commands take no callback: their samples wait in a FIFO channel (``command_queue(n)``
+   deep; when it is full Zenoh holds the next one back, nothing is dropped) that the physics
+   thread empties at the start of each tick, before it moves the bodies. A tick applies each robot's
+   latest command as before; what changes is that a command costs no thread wake-up of its
+   own (about 60 µs of CPU each on this 2-core machine). Each is stamped with its arrival:
+   the router's timestamp of the sample (``arrival``), else the time of the drain.
+5. ``SenseExchange`` is put on ``Keys.served(id)`` only while a subscriber matches
    ``Keys.served_all``: one publisher declared on that wildcard, never put on, whose one
    matching listener keeps a flag; the exchanges are session puts on the concrete keys. So the
    world's threads and declarations do not grow with n (zenoh-python runs each callback on its
    own thread, and declaring a publisher per robot costs time quadratic in n: 8.5 s for 10,000).
-5. ``WorldService`` is a context manager: leaving it stops the loop and closes the session.
+6. ``WorldService`` is a context manager: leaving it stops the loop and closes the session.
 """
 
 from __future__ import annotations
@@ -37,6 +44,31 @@ from world.counters import Counters, encode_stats
 from world.files import write_atomic
 from world.scenario import Scenario
 from world.snapshot import snapshot_toml
+
+
+def command_queue(n: int) -> int:
+    """How many commands the channel holds between two physics ticks (rule 4): 8 a robot,
+    at least 256 and at most 4,096. Enough for every robot's commands of a tick many times
+    over (a tick of 0.05 s empties up to 80,000 a second), and few enough that a flood of
+    hostile payloads queued there stays a few MiB (the RSS bound of ``tests/test_hostile``)."""
+    return min(4096, max(256, 8 * n))
+
+
+def arrival(stamp_ns: int | None, wall_ns: int, now: float, since: float) -> float:
+    """When a drained command arrived, on the monotonic clock (rule 4), s.
+
+    Args:
+        stamp_ns: The sample's Zenoh timestamp (the wall clock of the router that received
+            it), ns since the Unix epoch, or None when it has none.
+        wall_ns: The wall clock at the drain, ns since the Unix epoch.
+        now: The monotonic clock at the drain, s.
+        since: The monotonic time of the previous drain, s: a command drained now arrived
+            after it started, so a stamp is clamped to ``[since, now]`` (a wall clock that
+            stepped, or another host's router, cannot make a command older or newer than that).
+    """
+    if stamp_ns is None:
+        return now
+    return min(now, max(since, now - (wall_ns - stamp_ns) * 1e-9))
 
 
 class WorldService:
@@ -74,6 +106,9 @@ class WorldService:
         self._state_pub: zenoh.Publisher | None = None
         self._late = 0
         self._started = time.monotonic()
+        self._commands: zenoh.Subscriber[Any] | None = None
+        self._drained = -math.inf
+        self.failed = False                 # the physics loop stopped on an error (rule 3)
 
     # ------------------------------------------------------------------------- lifecycle
     def __enter__(self) -> WorldService:
@@ -126,8 +161,10 @@ class WorldService:
         # matching_status is a MatchingStatus object in zenoh-python 1.10 (a bool in the stubs)
         status = served.matching_status
         self._recorded = self._recorded or bool(getattr(status, "matching", status))
+        self._commands = s.declare_subscriber(k.cmd_all,
+                                              zenoh.handlers.FifoChannel(command_queue(self.core.n)))
         self._held += [
-            s.declare_subscriber(k.cmd_all, self._guard("cmd", self._on_cmd)),
+            self._commands,
             s.liveliness().declare_subscriber(k.alive_all, self._guard("alive", self._on_alive),
                                               history=True),
             s.declare_queryable(k.sense_all, self._guard("sense", self._on_sense)),
@@ -139,9 +176,9 @@ class WorldService:
     # ------------------------------------------------------------------------- callbacks
     def _guard(self, channel: str, fn: Any) -> Any:
         """Wraps a callback so that nothing escapes into Zenoh's thread."""
-        def run(item: Any) -> None:
+        def run(*item: Any) -> None:
             try:
-                fn(item)
+                fn(*item)
             except Exception as exc:  # the world never crashes on input
                 if self.counters.reject(channel, ProtocolError("internal", repr(exc))):
                     traceback.print_exc(file=self.log)  # rate-limited like the line above
@@ -150,12 +187,24 @@ class WorldService:
     def _on_matching(self, status: zenoh.MatchingStatus) -> None:
         self._recorded = bool(status.matching)
 
-    def _on_cmd(self, sample: zenoh.Sample) -> None:
+    def _take_commands(self, now: float) -> None:
+        """Empties the command channel at monotonic time ``now`` (rule 4)."""
+        if self._commands is None:
+            return
+        wall, since, self._drained = time.time_ns(), self._drained, now
+        take = self._guard("cmd", self._on_cmd)
+        while (sample := self._commands.try_recv()) is not None:
+            stamp = sample.timestamp
+            at = arrival(None if stamp is None else stamp.get_time_as_ntp64().as_nanos(),
+                         wall, now, since)
+            take(sample, at)
+
+    def _on_cmd(self, sample: zenoh.Sample, at: float) -> None:
         key = str(sample.key_expr)
         if sample.kind != zenoh.SampleKind.PUT:
             return
         try:
-            self.core.handle_command(key, sample.payload.to_bytes(), time.monotonic())
+            self.core.handle_command(key, sample.payload.to_bytes(), at)
         except ProtocolError as exc:
             self.counters.reject("cmd", exc, key)
             return
@@ -236,6 +285,7 @@ class WorldService:
         except Exception:  # a bug, not input: log it and stop the service visibly
             traceback.print_exc(file=self.log)
             print("world: physics loop failed; stopping", file=self.log, flush=True)
+            self.failed = True
             self._stop.set()
 
     def _run_loop(self) -> None:
@@ -257,6 +307,7 @@ class WorldService:
             else:
                 self._late += 1
             now = time.monotonic()
+            self._take_commands(now)
             self.core.step(now)
             if self.core.t >= next_state - 1e-9:
                 self._publish_state()

@@ -50,4 +50,4 @@ def run(args: argparse.Namespace) -> int:
             pass
     stats = bridge.counters.snapshot()
     print(f"FINAL bridge stats={json.dumps(stats, sort_keys=True, default=str)}", flush=True)
-    return 0
+    return 1 if bridge.failed else 0  # the loop's traceback is already on stderr

@@ -5,7 +5,8 @@ Rules:
 2. ``--snapshot FILE`` writes ``world.snapshot`` files (a scenario that resumes the bodies).
 3. Prints exactly one ``READY world swarm=<s> n=<n> listen=<endpoints>`` line on stdout once
    everything is declared, and ``FINAL world stats=<json>`` when it stops.
-4. SIGINT and SIGTERM stop it cleanly: session closed, final counters printed, exit code 0.
+4. SIGINT and SIGTERM stop it cleanly: session closed, final counters printed, exit code 0;
+   a physics loop that failed (a bug, its traceback logged) ends it with exit code 1.
 """
 
 from __future__ import annotations
@@ -80,4 +81,4 @@ def run(args: argparse.Namespace) -> int:
         print(f"world: final {world.status_line()}", file=sys.stderr, flush=True)
         stats = {**world.counters.snapshot(), **world.extra_stats()}
     print(f"FINAL world stats={json.dumps(stats, sort_keys=True)}", flush=True)
-    return 0
+    return 1 if world.failed else 0  # the loop's traceback is already on stderr
