@@ -6,7 +6,8 @@ Rules:
    its one-robot path where the registry has one, ``Law.one_robot``, which for TFA is
    ``agents.fast.decide``, equal to ``agents.controller.decide``, on the reply decoded to lists
    by ``protocol.sense_rows``; else its numpy law on a ``SenseReply``), publish a ``Command``
-   with the same seq.
+   with the same seq. Request and command are spliced by ``protocol.splice``: the bytes of
+   their ``encode()``, for less work a tick.
    A law that uses velocities asks for them (a version-2 ``SenseRequest``); TFA sends version
    1. The laws live in ``agents/``; this module only moves data.
 2. Its rate, phase and jitter are its own (``agents.timing.Schedule`` seeded with (seed, id));
@@ -37,8 +38,9 @@ from agents.robot import ConfigReader, RobotConfig
 from agents.timing import DEFAULT_TIMEOUT_FRACTION, Schedule, TickLog
 from protocol.errors import LaunchError, ProtocolError
 from protocol.keys import Keys, check_robot_id
-from protocol.messages import Command, SenseReply, SenseRequest, WorldInfo
+from protocol.messages import SenseReply, WorldInfo
 from protocol.sense_rows import SenseRows, decode_rows
+from protocol.splice import CommandBytes, RequestBytes
 
 #: Seconds between WorldInfo queries while waiting for the world to appear.
 INFO_RETRY = 0.5
@@ -220,10 +222,10 @@ class Agent:
             stop.wait(INFO_RETRY)
         return None
 
-    def _sense(self, querier: zenoh.Querier, seq: int, now: float, velocities: bool,
+    def _sense(self, querier: zenoh.Querier, seq: int, now: float, request_bytes: RequestBytes,
                decode: Callable[[bytes], Sensed]) -> Sensed | None:
         rid = self.options.robot_id
-        request = SenseRequest(id=rid, seq=seq, t=now, velocities=velocities).encode()
+        request = request_bytes(seq, now)
         try:
             for reply in querier.get(payload=request):
                 if reply.ok is None:
@@ -259,6 +261,7 @@ class Agent:
         self.controller = law = config.controller(sched.period)
         moving = law.spec.uses_velocities
         decode, decide = law_of_reply(law)
+        request, command = RequestBytes(opts.robot_id, moving), CommandBytes(opts.robot_id)
         self.log = log = TickLog(period=sched.period)
         timeout = opts.sense_timeout or DEFAULT_TIMEOUT_FRACTION * sched.period
         self._timeout = timeout
@@ -274,11 +277,10 @@ class Agent:
                     break
                 seq += 1
                 started = time.monotonic()
-                sensed = self._sense(querier, seq, started, moving, decode)
+                sensed = self._sense(querier, seq, started, request, decode)
                 vel = (0.0, 0.0) if sensed is None else decide(sensed)
                 with contextlib.suppress(Exception):  # no router: the command is lost
-                    publisher.put(Command(id=opts.robot_id, seq=seq, t=time.monotonic(),
-                                          vel=vel).encode())
+                    publisher.put(command(seq, time.monotonic(), vel))
                 commanded = time.monotonic()
                 log.add(due, started, commanded, sensed is not None)
                 self._note(sensed is not None)
