@@ -52,15 +52,20 @@ def _core(positions: list[tuple[float, float]], target: bool, dead: str,
 @settings(max_examples=40, deadline=None)
 @given(positions=st.lists(point, min_size=1, max_size=12), target=st.booleans(),
        dead=st.sampled_from(["stay", "remove"]), gone=st.sets(st.integers(0, 11)),
-       seqs=st.lists(st.integers(0, 2**63 - 1), min_size=1, max_size=3), steps=st.integers(0, 2))
+       seqs=st.lists(st.integers(0, 2**63 - 1), min_size=1, max_size=3), steps=st.integers(0, 3),
+       asked=st.sets(st.integers(0, 11)))
 def test_tick_replies_are_the_per_query_bytes(positions: list, target: bool, dead: str,
-                                              gone: set, seqs: list, steps: int) -> None:
+                                              gone: set, seqs: list, steps: int,
+                                              asked: set) -> None:
     core = _core(positions, target, dead)
     n = len(positions)
     for i in sorted(gone):
         if i < n:
             core.set_liveliness(f"tfa/s/alive/{i}", False)
     for k in range(steps):  # a tick in between: the replies follow the new positions
+        for i in sorted(asked)[k::2]:  # asked before the tick: their replies are prepared
+            if i < n:
+                core.answer_sense(f"tfa/s/sense/{i}", SenseRequest(id=i, seq=k, t=0.0).encode())
         for i in range(n):
             core.cmd_vel[i] = (0.5 * (i % 3) - 0.5, 0.25 * k)
             core.cmd_at[i] = 0.0
@@ -115,3 +120,29 @@ def test_blocks_of_robots_give_the_same_bytes(monkeypatch: pytest.MonkeyPatch) -
         payload = SenseRequest(id=i, seq=i, t=0.0).encode()
         assert core.answer_sense(f"tfa/s/sense/{i}", payload)[1] == \
             core.handle_sense(f"tfa/s/sense/{i}", payload)[1].encode()
+
+
+def test_a_tick_prepares_the_replies_of_the_robots_served_in_the_two_ticks_before() -> None:
+    core = _core([(0.0, 0.0), (3.0, 0.0), (0.0, 4.0), (2.0, 2.0)], True, "stay")
+
+    def ask(i: int) -> None:
+        core.answer_sense(f"tfa/s/sense/{i}", SenseRequest(id=i, seq=1, t=0.0).encode())
+
+    def prepared() -> list[int]:
+        tails = [] if core._replies is None else core._replies._tails
+        return [i for i, tail in enumerate(tails) if tail is not None]
+
+    core.step(0.0)
+    assert prepared() == []  # nobody asked yet: nothing is built ahead
+    ask(2)
+    ask(0)
+    core.step(0.05)
+    assert prepared() == [0, 2]
+    assert core._replies is not None and core._replies.served == set()  # built, not asked
+    ask(3)
+    core.step(0.1)
+    assert prepared() == [0, 2, 3]  # the tick before the last still counts
+    core.step(0.15)
+    assert prepared() == [3]
+    core.step(0.2)
+    assert prepared() == []  # robots that stopped asking are not built for

@@ -8,8 +8,10 @@ Rules:
    and changes nothing. Nothing here raises anything else on input.
 3. The spatial index is rebuilt once per physics tick, never per query; a sense query reads the
    snapshot of the last tick (``SenseReply.t`` is that tick's world time). With an exact
-   sensor, a version-1 query is answered from the tick's ``world.replies.TickReplies`` (built
-   on the first such query after the tick, every robot at once, served as encoded bytes);
+   sensor, a version-1 query is answered from the tick's ``world.replies.TickReplies`` (its
+   sensing built for a block of robots at once, served as encoded bytes): ``step`` builds the
+   replies of the robots served in the two ticks before it (each agent asks about once a
+   period, slower than the physics tick), a query of any other robot builds its own;
    a sensor model that draws noise or dropout (in query order, from the run's generator) and
    a velocity request take the per-query path. Both give the same bytes for an exact sensor.
 4. Time comes in as arguments (``now``: the caller's monotonic seconds); no clock, no I/O here.
@@ -100,7 +102,8 @@ class WorldCore:
         self.status = np.full(self.n, WAITING, dtype=np.int8)
         self.tick = int(scenario.runtime.start_tick)  # 0, or a snapshot's tick
         self._info = self._make_info().encode()
-        self._replies: TickReplies | None = None  # this tick's, built on its first query
+        self._replies: TickReplies | None = None  # this tick's (rule 3)
+        self._served_before: set[int] = set()  # robots served in the tick before the last
         self._index = self._make_index()  # (which clears the replies, on every rebuild)
 
     # ----------------------------------------------------------------------------- queries
@@ -194,11 +197,14 @@ class WorldCore:
         if req.velocities or not self.sensor.ideal:
             return req, self._sense(req, i).encode()
         with self.lock:
-            replies = self._replies
-            if replies is None:
-                replies = self._replies = TickReplies(self._index, self.t, self.sr,
-                                                      self.obstacles, self.target)
-            return req, replies.reply(i, req.seq)
+            return req, self._tick_replies().reply(i, req.seq)
+
+    def _tick_replies(self) -> TickReplies:
+        """This tick's replies (rule 3), made on first use; the caller holds the lock."""
+        if self._replies is None:
+            self._replies = TickReplies(self._index, self.t, self.sr, self.obstacles,
+                                        self.target)
+        return self._replies
 
     @staticmethod
     def exchange(req: SenseRequest, reply: bytes) -> bytes:
@@ -249,4 +255,8 @@ class WorldCore:
                                                 self.status != GONE, self.v_max, self.watchdog)
             self.pos = physics.advance(self.pos, self.vel, self.dt)
             self.tick += 1
+            last = set() if self._replies is None else self._replies.served
+            recent, self._served_before = self._served_before | last, last
             self._index = self._make_index()
+            if recent:
+                self._tick_replies().prepare(sorted(recent))

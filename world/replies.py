@@ -7,6 +7,8 @@ Rules:
    ``world.sensing`` and its SR rule), one ``obstacle_points`` call, one subtraction for the
    target, on the first query of the tick that needs the block. Each robot's reply is encoded
    on its first query of the tick and kept as bytes.
+   ``prepare`` does the same ahead of the queries, for the robots the caller names (the
+   world: those served in its two previous ticks), in one warm pass on the physics thread.
 2. Only the ``seq`` differs between two queries of one robot within a tick. A reply map is
    written ``type, v, id, seq, t, ...`` (``protocol/README.md`` section 3), so its bytes are
    kept as the part before seq's value (``reply_head``, cut once per robot from
@@ -23,6 +25,7 @@ Rules:
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import msgpack
@@ -149,6 +152,8 @@ class TickReplies:
         self._target = None if target is None else np.asarray(target, np.float64)
         self._blocks: dict[int, _Block] = {}
         self._tails: list[bytes | None] = [None] * n
+        #: Robots whose reply was asked for this tick (``reply``; ``prepare`` adds none).
+        self.served: set[int] = set()
         self._t_field = _T_KEY + msgpack.packb(float(t))
 
     def _block(self, i: int) -> _Block:
@@ -175,12 +180,22 @@ class TickReplies:
         target = None if b.target is None else b.target[j]
         return b.neighbours[b.offsets[j]:b.offsets[j + 1]], b.obs[j][b.obs_valid[j]], target
 
-    def reply(self, i: int, seq: int) -> bytes:
-        """The encoded reply of robot ``i`` to a query of ``seq``."""
+    def _tail(self, i: int) -> bytes:
         tail = self._tails[i]
         if tail is None:
             nb, ob, tg = self.sensed(i)
             tail = self._tails[i] = reply_tail(
                 self._t_field, nearest_rows(nb, MAX_SENSED), nearest_rows(ob, MAX_OBSTACLES),
                 None if tg is None else (float(tg[0]), float(tg[1])))
-        return b"".join((reply_head(i, self._target is not None), msgpack.packb(seq), tail))
+        return tail
+
+    def prepare(self, robots: Iterable[int]) -> None:
+        """Builds the replies of ``robots`` (indices) now, before their queries (rule 1)."""
+        for i in robots:
+            self._tail(i)
+
+    def reply(self, i: int, seq: int) -> bytes:
+        """The encoded reply of robot ``i`` to a query of ``seq``."""
+        self.served.add(i)
+        return b"".join((reply_head(i, self._target is not None), msgpack.packb(seq),
+                         self._tail(i)))
