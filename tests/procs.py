@@ -17,7 +17,6 @@ import contextlib
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -25,15 +24,15 @@ import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from deploy.launch.part import any_free_port
+
 REPO = Path(__file__).resolve().parent.parent
 _SIGINT = signal.SIGINT  # inside ``Proc`` the name ``signal`` is the method below
 
 
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that the OS just handed out (and released)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+    return any_free_port()
 
 
 def endpoint(port: int) -> str:

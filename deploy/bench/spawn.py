@@ -43,7 +43,8 @@ import numpy as np
 
 from agents.timing import ON_TIME_FRACTION, on_time_fraction, percentiles
 from deploy.bench.floor import cpu_seconds, measure_floor
-from deploy.launch.launcher import Launcher, SwarmSpec, port_free
+from deploy.launch.launcher import Launcher, SwarmSpec
+from deploy.launch.part import any_free_port, port_free
 from protocol.errors import ConfigError
 from protocol.messages import Command, SenseRequest
 from world.scenario import load
@@ -83,13 +84,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agent-nice", type=int, default=0, metavar="K",
                         help="run agents at niceness +K so the world keeps its CPU (default 0)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
-
-
-def _free_port() -> int:
-    import socket
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def memory_kib(pid: int) -> dict[str, float]:
@@ -147,7 +141,7 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
     path.write_text(scen.to_toml(), encoding="utf-8")
     timing = workdir / f"timing-{n}"
     timing.mkdir()
-    port = args.port or _free_port()
+    port = args.port or any_free_port()
     if not port_free(port):
         raise ConfigError(f"--port {port} is in use")
     logs = workdir / f"logs-{n}"
@@ -176,7 +170,7 @@ def bench_one(n: int, args: argparse.Namespace, workdir: Path) -> dict[str, Any]
         early = [p.name for p in launcher.exited()]
         base_out, _ = baseline.communicate(timeout=args.duration + 30)
         reply_bytes = _reply_bytes(launcher, n)
-    floor_port = _free_port()
+    floor_port = any_free_port()
     rate = float(scen.runtime.agent_rate_hz)
     floor = measure_floor(n, rate, args.duration, args.warmup, floor_port,
                           len(SenseRequest(id=n - 1, seq=1 << 20, t=1e4).encode()), reply_bytes,

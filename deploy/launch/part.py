@@ -111,6 +111,14 @@ class Part:
         return "\n".join(self.tail) or "(no output)"
 
 
+def any_free_port() -> int:
+    """A TCP port on 127.0.0.1 that the OS just handed out and released (free until someone
+    binds it: a race is caught when the process that uses it binds)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
 def port_free(port: int) -> bool:
     """True if nothing listens on 127.0.0.1:``port`` (a bind test; a race is still caught later)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
