@@ -8,6 +8,7 @@ sessions putting commands on it.
 from __future__ import annotations
 
 import io
+import math
 import threading
 import time
 
@@ -123,3 +124,45 @@ def test_a_failed_physics_loop_stops_the_service_and_says_so() -> None:
     assert svc.failed
     assert "RuntimeError: a bug in step" in log.getvalue()
     assert "world: physics loop failed; stopping" in log.getvalue()
+
+
+@pytest.mark.integration
+def test_the_service_closes_while_a_flood_of_commands_fills_its_channel() -> None:
+    log = io.StringIO()
+    svc, ep = _world(log)
+    keys = Keys("cmds")
+    closed, done = threading.Event(), threading.Event()
+    last_put = [math.inf]
+    payload = Command(id=0, seq=1, t=0.0, vel=(0.1, 0.0)).encode()
+    svc.__enter__()
+    try:
+        with zenoh.open(session_config("client", connect=[ep])) as s:
+            pub = s.declare_publisher(keys.cmd(0),
+                                      congestion_control=zenoh.CongestionControl.BLOCK)
+            _matched(pub)
+            svc.stop()  # the physics loop ends: nothing empties the channel any more
+
+            def flood() -> None:
+                while not closed.is_set():
+                    try:
+                        pub.put(payload)  # BLOCK: waits while the world's channel is full
+                    except zenoh.ZError:
+                        return
+                    last_put[0] = time.monotonic()
+
+            threading.Thread(target=flood, daemon=True).start()
+            deadline = time.monotonic() + 20.0
+            # The channel is full once a put has waited 0.3 s (the loop drained every 0.05 s).
+            while not time.monotonic() - last_put[0] > 0.3:
+                assert time.monotonic() < deadline, "the flood never filled the channel"
+                time.sleep(0.05)
+            # A Zenoh thread now waits on the full channel: closing must not wait for it.
+            threading.Thread(target=lambda: (svc.__exit__(None, None, None), done.set()),
+                             daemon=True).start()
+            ok = done.wait(10.0)
+            closed.set()
+    finally:
+        if not done.is_set():
+            svc.stop()
+    assert ok, "the world service did not close within 10 s"
+    assert not svc.failed

@@ -23,7 +23,9 @@ Rules:
    matching listener keeps a flag; the exchanges are session puts on the concrete keys. So the
    world's threads and declarations do not grow with n (zenoh-python runs each callback on its
    own thread, and declaring a publisher per robot costs time quadratic in n: 8.5 s for 10,000).
-6. ``WorldService`` is a context manager: leaving it stops the loop and closes the session.
+6. ``WorldService`` is a context manager: leaving it stops the loop, undeclares the command
+   channel (a full one holds a Zenoh thread, and the session would not close) and closes the
+   session.
 """
 
 from __future__ import annotations
@@ -129,6 +131,10 @@ class WorldService:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(10)
+        if self._commands is not None:  # before the session closes (rule 6)
+            commands, self._commands = self._commands, None
+            self._held.remove(commands)
+            commands.undeclare()
         if self._session is not None:
             self._before_close()
         self.write_snapshot()
@@ -189,11 +195,12 @@ class WorldService:
 
     def _take_commands(self, now: float) -> None:
         """Empties the command channel at monotonic time ``now`` (rule 4)."""
-        if self._commands is None:
+        commands = self._commands
+        if commands is None:
             return
         wall, since, self._drained = time.time_ns(), self._drained, now
         take = self._guard("cmd", self._on_cmd)
-        while (sample := self._commands.try_recv()) is not None:
+        while (sample := commands.try_recv()) is not None:
             stamp = sample.timestamp
             at = arrival(None if stamp is None else stamp.get_time_as_ntp64().as_nanos(),
                          wall, now, since)
