@@ -13,9 +13,9 @@ Rules:
    ticks run at once and are counted, so world time never drifts from the wall). If it fails
    (a bug), the service stops and ``failed`` is True.
 4. Commands take no callback: their samples wait in a FIFO channel (``command_queue(n)``
-   deep; when it is full Zenoh holds the next one back, and that link's other traffic with it,
-   until the next tick: nothing is dropped) that the physics thread empties at the start of
-   each tick, before it moves the bodies. A tick applies each robot's
+   deep; when it is full, the Zenoh thread delivering the next one waits for the next tick,
+   and so may the other traffic that thread carries: nothing is dropped) that the physics
+   thread empties at the start of each tick, before it moves the bodies. A tick applies each robot's
    latest command as before; what changes is that a command costs no thread wake-up of its
    own (about 60 µs of CPU each on this 2-core machine). Each is stamped with its arrival:
    the router's timestamp of the sample (``arrival``), else the time of the drain.
