@@ -189,7 +189,8 @@ class TickLog:
         return out
 
 
-def on_time_fraction(lateness: np.ndarray, latency: np.ndarray, period: float) -> float:
+def on_time_fraction(lateness: np.ndarray, latency: np.ndarray,
+                     period: float | np.ndarray) -> float:
     """Fraction of ticks on time (see the module docstring); NaN entries count as not on time.
 
     Args:

@@ -176,12 +176,12 @@ def collect_pairs(messages: Iterable[RecordedMessage]
         if msg.tfa_type != "command":
             continue
         times[(swarm, cmd.id)].append((cmd.seq, cmd.t))
-        ex = pending.pop((swarm, cmd.id, cmd.seq), None)
-        if ex is None:
+        answered = pending.pop((swarm, cmd.id, cmd.seq), None)
+        if answered is None:
             unpaired[(swarm, cmd.id)] += 1
             continue
-        pairs.append(Pair(swarm, cmd.id, cmd.seq, ex.reply, np.asarray(cmd.vel, dtype=np.float64),
-                          cmd.t - ex.request.t))
+        pairs.append(Pair(swarm, cmd.id, cmd.seq, answered.reply,
+                          np.asarray(cmd.vel, dtype=np.float64), cmd.t - answered.request.t))
     return pairs, dict(unpaired), dict(times)
 
 

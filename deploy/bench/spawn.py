@@ -43,8 +43,9 @@ import numpy as np
 
 from agents.timing import ON_TIME_FRACTION, on_time_fraction, percentiles
 from deploy.bench.floor import cpu_seconds, measure_floor
-from deploy.launch.launcher import Launcher, SwarmSpec
+from deploy.launch.launcher import Launcher
 from deploy.launch.part import any_free_port, port_free
+from deploy.launch.spec import SwarmSpec
 from protocol.errors import ConfigError
 from protocol.messages import Command, SenseRequest
 from world.scenario import load

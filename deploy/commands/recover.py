@@ -41,9 +41,11 @@ def run(args: argparse.Namespace) -> int:
     with Progress(TextColumn("recovering"), BarColumn(), DownloadColumn(), console=err,
                   transient=True, disable=not err.is_terminal) as bar:
         task = bar.add_task("recover", total=None)
-        lines = None if err.is_terminal else throttled_lines(
-            lambda read, _wall: f"tfa recover: {read[0]}/{read[1]} bytes read "
-                                f"({100 * read[0] / max(read[1], 1):.0f}%)", PROGRESS_EVERY)
+        def line(read: tuple[int, int], _wall: float) -> str:
+            return (f"tfa recover: {read[0]}/{read[1]} bytes read "
+                    f"({100 * read[0] / max(read[1], 1):.0f}%)")
+
+        lines = None if err.is_terminal else throttled_lines(line, PROGRESS_EVERY)
 
         def tick(done: int, total: int) -> None:
             bar.update(task, completed=done, total=total)

@@ -86,9 +86,10 @@ def run(args: argparse.Namespace) -> int:
               f"{args.speed:g} would need more than {args.max_frames} frames: speed {speed:.3g}")
     err = Console(stderr=True)
     total = len(frames)
-    lines = None if err.is_terminal else throttled_lines(
-        lambda done, wall: f"tfa render: frame {done}/{total} ({100 * done / total:.0f}%), "
-                           f"wall {wall:.0f} s", PROGRESS_EVERY)
+    def line(done: int, wall: float) -> str:
+        return f"tfa render: frame {done}/{total} ({100 * done / total:.0f}%), wall {wall:.0f} s"
+
+    lines = None if err.is_terminal else throttled_lines(line, PROGRESS_EVERY)
     with Progress(TextColumn("render"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                   console=err, transient=True, disable=not err.is_terminal) as bar:
         task = bar.add_task("render", total=len(frames))

@@ -125,8 +125,9 @@ def _status(monitor: SwarmMonitor, title: str, tty: bool,
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.launch.launcher import Launcher, SwarmSpec
+    from deploy.launch.launcher import Launcher
     from deploy.launch.spawn_status import SwarmMonitor
+    from deploy.launch.spec import SwarmSpec
     from deploy.launch.supervise import Supervisor, watch
     from protocol.errors import ConfigError
 

@@ -30,7 +30,9 @@ class Child(Protocol):
 
     pid: int
     returncode: int | None
-    stdout: IO[str] | None
+
+    @property
+    def stdout(self) -> IO[str] | None: ...  # read only: a forked child has none
 
     def poll(self) -> int | None: ...
 

@@ -17,6 +17,7 @@ Rules:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from protocol.keys import Keys, check_robot_id
 
@@ -42,12 +43,14 @@ class Users:
         return f"{self.robot_prefix}{check_robot_id(robot_id)}"
 
 
-def _rule(rule_id: str, messages: list[str], flows: list[str], keys: list[str]) -> dict:
+def _rule(rule_id: str, messages: list[str], flows: list[str],
+          keys: list[str]) -> dict[str, Any]:
     return {"id": rule_id, "messages": messages, "flows": flows, "permission": "allow",
             "key_exprs": keys}
 
 
-def acl_config(swarm: str, n: int, users: Users = Users(), by: str = "usernames") -> dict:
+def acl_config(swarm: str, n: int, users: Users = Users(),
+               by: str = "usernames") -> dict[str, Any]:
     """The ``access_control`` section for a swarm of robots ``0..n-1``.
 
     Args:

@@ -122,7 +122,8 @@ def frame_indices(times: NDArray[np.float64], fps: float, speed: float) -> NDArr
     span = float(times[-1] - times[0])
     count = math.floor(span * fps / speed + 1e-9) + 1
     at = times[0] + np.arange(count) * (speed / fps)
-    idx = np.maximum(np.searchsorted(times, at + 1e-9, side="right") - 1, 0).astype(np.intp)
+    idx: NDArray[np.intp] = np.maximum(np.searchsorted(times, at + 1e-9, side="right") - 1,
+                                       0).astype(np.intp)
     if idx[-1] != len(times) - 1:
         idx = np.append(idx, np.intp(len(times) - 1))
     return idx
@@ -281,7 +282,7 @@ class Renderer:
                                   for j in np.flatnonzero(present)])
         self.robots.set_verts(list(_arrowheads(live, self.heads[k][present], self.size)))
         alive = tr.alive[k][present]
-        self.robots.set_facecolors([ROBOT if a else "white" for a in alive])
+        self.robots.set_facecolor([ROBOT if a else "white" for a in alive])
         self.text.set_text(overlay_text(overlay))
         self._prepare()
         self.canvas.restore_region(self._background)
@@ -332,7 +333,8 @@ class _CanvasFFMpegWriter(animation.FFMpegWriter):
     """matplotlib's FFMpegWriter fed with the blitted canvas instead of a full redraw."""
 
     def grab_frame(self, **savefig_kwargs: object) -> None:
-        self._proc.stdin.write(self.fig.canvas.buffer_rgba())
+        # matplotlib's own pipe to ffmpeg (private, untyped) and the Agg canvas's pixels.
+        self._proc.stdin.write(self.fig.canvas.buffer_rgba())  # type: ignore[attr-defined]
 
 
 def render(renderer: Renderer, frames: NDArray[np.intp], out: Path, fps: float,
@@ -363,7 +365,8 @@ def render(renderer: Renderer, frames: NDArray[np.intp], out: Path, fps: float,
             first.save(part, format="GIF", save_all=True, append_images=stream,
                        duration=round(1000 / fps), loop=0, optimize=False)
         else:
-            writer = _CanvasFFMpegWriter(fps=fps, codec="libx264",
+            # A fractional rate is fine: matplotlib hands ffmpeg str(fps) (its stubs say int).
+            writer = _CanvasFFMpegWriter(fps=fps, codec="libx264",  # type: ignore[arg-type]
                                          extra_args=["-pix_fmt", "yuv420p"])
             with writer.saving(renderer.fig, str(part), renderer.dpi):
                 for done, k in enumerate(frames, start=1):
