@@ -15,10 +15,11 @@ Rules:
 4. Commands take no callback: their samples wait in a FIFO channel (``command_queue(n)``
    deep; when it is full, the Zenoh thread delivering the next one waits for the next tick,
    and so may the other traffic that thread carries: nothing is dropped) that the physics
-   thread empties at the start of each tick, before it moves the bodies. A tick applies each robot's
-   latest command as before; what changes is that a command costs no thread wake-up of its
-   own (about 60 µs of CPU each on this 2-core machine). Each is stamped with its arrival:
-   the router's timestamp of the sample (``arrival``), else the time of the drain.
+   thread empties at the start of each tick, before it moves the bodies; the tick applies
+   each robot's latest. So a command costs no thread wake-up of its own (a callback thread
+   took 78 µs of CPU a command in a 20-agent swarm on this 2-core machine). Each command is
+   stamped with its arrival: the router's timestamp of the sample (``arrival``), else the
+   time of the drain.
 5. ``SenseExchange`` is put on ``Keys.served(id)`` only while a subscriber matches
    ``Keys.served_all``: one publisher declared on that wildcard, never put on, whose one
    matching listener keeps a flag; the exchanges are session puts on the concrete keys. So the
@@ -134,7 +135,6 @@ class WorldService:
             self._thread.join(10)
         if self._commands is not None:  # before the session closes (rule 6)
             commands, self._commands = self._commands, None
-            self._held.remove(commands)
             commands.undeclare()
         if self._session is not None:
             self._before_close()
@@ -168,10 +168,10 @@ class WorldService:
         # matching_status is a MatchingStatus object in zenoh-python 1.10 (a bool in the stubs)
         status = served.matching_status
         self._recorded = self._recorded or bool(getattr(status, "matching", status))
-        self._commands = s.declare_subscriber(k.cmd_all,
-                                              zenoh.handlers.FifoChannel(command_queue(self.core.n)))
+        queue: zenoh.handlers.FifoChannel[zenoh.Sample] = zenoh.handlers.FifoChannel(
+            command_queue(self.core.n))
+        self._commands = s.declare_subscriber(k.cmd_all, queue)  # undeclared first (rule 6)
         self._held += [
-            self._commands,
             s.liveliness().declare_subscriber(k.alive_all, self._guard("alive", self._on_alive),
                                               history=True),
             s.declare_queryable(k.sense_all, self._guard("sense", self._on_sense)),
