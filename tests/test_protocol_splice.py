@@ -20,11 +20,12 @@ floats = st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True)
 @example(rid=MAX_ROBOT_ID, seq=127, t=-0.0, velocities=True)
 @example(rid=5, seq=128, t=1e308, velocities=False)
 @example(rid=5, seq=2**32, t=float("nan"), velocities=False)
+@example(rid=5, seq=2**63, t=1.0, velocities=False)  # encodes; the protocol refuses it
 def test_request_bytes_are_the_encoded_request(rid: int, seq: int, t: float,
                                               velocities: bool) -> None:
     spliced = RequestBytes(rid, velocities)(seq, t)
     assert spliced == SenseRequest(id=rid, seq=seq, t=t, velocities=velocities).encode()
-    if seq >= 0 and t == t and abs(t) < 1e12:  # a message the protocol accepts reads back
+    if 0 <= seq < 2**63 and abs(t) < 1e12:  # a message the protocol accepts reads back
         assert SenseRequest.decode(spliced) == SenseRequest(id=rid, seq=seq, t=t,
                                                             velocities=velocities)
 
