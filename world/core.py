@@ -42,6 +42,7 @@ from protocol.messages import (
     WorldInfo,
     WorldState,
 )
+from protocol.splice import RequestBytes
 from world import physics
 from world.batch import BatchSim
 from world.replies import TickReplies, exchange_bytes, nearest_rows
@@ -104,6 +105,7 @@ class WorldCore:
         self._info = self._make_info().encode()
         self._replies: TickReplies | None = None  # this tick's (rule 3)
         self._served_before: set[int] = set()  # robots served in the tick before the last
+        self._readers: dict[int, RequestBytes] = {}  # each robot's request bytes, once seen
         self._index = self._make_index()  # (which clears the replies, on every rebuild)
 
     # ----------------------------------------------------------------------------- queries
@@ -173,7 +175,15 @@ class WorldCore:
 
     def _request(self, key: str, payload: bytes | None) -> tuple[SenseRequest, int]:
         key_id = self.keys.robot_id_of(key, "sense")
-        req = SenseRequest.decode(payload if payload is not None else b"")
+        data = payload if payload is not None else b""
+        req = None
+        if key_id < self.n:  # an agent's own bytes read back (protocol.splice rule 3)
+            reader = self._readers.get(key_id)
+            if reader is None:
+                reader = self._readers[key_id] = RequestBytes(key_id)
+            req = reader.read(data)
+        if req is None:
+            req = SenseRequest.decode(data)
         if req.id != key_id:
             raise ProtocolError("id-mismatch", f"sense request of robot {req.id} on key {key}")
         return req, self._known(key_id)
