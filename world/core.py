@@ -5,7 +5,9 @@ Rules:
    under one lock; Zenoh callbacks and the physics thread call its methods concurrently.
 2. Input comes in as ``(key, payload bytes)``, exactly as it came off the wire, and is fully
    checked here: a bad message raises ``ProtocolError`` (reason as in ``protocol/README.md``)
-   and changes nothing. Nothing here raises anything else on input.
+   and changes nothing. Nothing here raises anything else on input. A sense request laid out
+   as an agent splices it is read by ``protocol.splice.RequestBytes.read`` (the decoder's own
+   field checks, the same outcome on any bytes); any other by ``SenseRequest.decode``.
 3. The spatial index is rebuilt once per physics tick, never per query; a sense query reads the
    snapshot of the last tick (``SenseReply.t`` is that tick's world time). With an exact
    sensor, a version-1 query is answered from the tick's ``world.replies.TickReplies`` (its
