@@ -11,17 +11,11 @@ Rules:
    from memory), so what a tick costs follows the code it runs. Measured on this 2-core
    machine, a first call 50 ms after the last: ``SenseRequest(...).encode()`` 156 µs of CPU,
    the splice 62 µs (hot: 3.4 and 0.8 µs).
-3. ``RequestBytes.read`` is the splice backwards, for the world: a payload that is the
-   template's bytes for some seq (a msgpack uint) and t (a float64) gives the map
-   ``SenseRequest.decode`` would unpack, which goes through ``SenseRequest.from_map``, so the
-   field checks and their reasons are the decoder's own; any other payload gives None, for
-   the decoder to read (``tests/test_protocol_splice.py`` holds the two equal on any bytes).
-4. Pure: no clock, no I/O.
+3. Pure: no clock, no I/O.
 """
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Sequence
 from typing import Any
 
@@ -62,11 +56,6 @@ class Spliced:
         if self.fill(*(wire[k] for k in varying)) != probe.encode():
             raise ValueError(f"{type(probe).__name__} does not splice into its own encoding")
 
-    @property
-    def parts(self) -> tuple[bytes, ...]:
-        """The fixed bytes: before the first varying value, between two, after the last."""
-        return self._parts
-
     def fill(self, *values: Any) -> bytes:
         """The encoded message with ``values`` (wire values: converted as ``to_map`` does)."""
         pack, parts = self._packer.pack, self._parts
@@ -88,53 +77,9 @@ class RequestBytes:
     def __init__(self, robot_id: int, velocities: bool = False) -> None:
         self._spliced = Spliced(SenseRequest(id=robot_id, seq=0, t=0.0, velocities=velocities),
                                 ("seq", "t"))
-        self._id, self._velocities = robot_id, velocities
-        head, t_key, self._tail = self._spliced.parts
-        self._head, self._t_head = head, t_key + b"\xcb"  # t: a msgpack float64
 
     def __call__(self, seq: int, t: float) -> bytes:
         return self._spliced.fill(seq, float(t))
-
-    def read(self, payload: bytes) -> SenseRequest | None:
-        """The request in ``payload`` when it is this template's bytes (rule 3), else None.
-
-        Raises:
-            ProtocolError: what ``SenseRequest.decode`` raises for such a payload (a seq or t
-                out of range).
-        """
-        head = self._head
-        if not payload.startswith(head):
-            return None
-        at = len(head)
-        seq, at = _uint(payload, at)
-        if seq is None or payload[at:at + 3] != self._t_head:
-            return None
-        at += 3
-        if len(payload) != at + 8 + len(self._tail) or not payload.endswith(self._tail):
-            return None
-        (t,) = _DOUBLE.unpack_from(payload, at)
-        data: dict[str, Any] = {"id": self._id, "seq": seq, "t": t}
-        if self._velocities:
-            data["velocities"] = True
-        return SenseRequest.from_map(data)
-
-
-_DOUBLE = struct.Struct(">d")
-#: msgpack's unsigned integers: the first byte, the width of what follows, its struct code.
-_UINTS = {0xCC: (1, ">B"), 0xCD: (2, ">H"), 0xCE: (4, ">I"), 0xCF: (8, ">Q")}
-
-
-def _uint(payload: bytes, at: int) -> tuple[int | None, int]:
-    """The msgpack unsigned integer at ``at`` and the offset past it; None if there is none."""
-    if at >= len(payload):
-        return None, at
-    first = payload[at]
-    if first < 0x80:  # positive fixint
-        return first, at + 1
-    width = _UINTS.get(first)
-    if width is None or at + 1 + width[0] > len(payload):
-        return None, at
-    return int(struct.unpack_from(width[1], payload, at + 1)[0]), at + 1 + width[0]
 
 
 class CommandBytes:

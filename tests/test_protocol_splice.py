@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-import struct
-from typing import Any
-
-import msgpack
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import example, given
 from hypothesis import strategies as st
 
-from protocol import Command, ProtocolError, SenseRequest
+from protocol import Command, SenseRequest
 from protocol.keys import MAX_ROBOT_ID
 from protocol.splice import CommandBytes, RequestBytes, Spliced
 
@@ -53,64 +49,3 @@ def test_a_field_that_is_not_in_the_map_or_out_of_order_is_refused() -> None:
         Spliced(probe, ("seq", "velocities"))
     with pytest.raises(ValueError, match="not fields"):
         Spliced(probe, ("t", "seq"))
-
-
-def _outcome(read: object) -> object:
-    try:
-        return ("ok", read())  # type: ignore[operator]
-    except ProtocolError as exc:
-        return ("refused", exc.reason, str(exc))
-
-
-@settings(max_examples=300)
-@given(rid=ids, seq=seqs, t=floats, velocities=st.booleans(), data=st.data())
-@example(rid=4, seq=5, t=1.0, velocities=False, data=None)
-def test_reading_request_bytes_back_is_decoding_them(rid: int, seq: int, t: float,
-                                                     velocities: bool, data: Any) -> None:
-    reader = RequestBytes(rid, velocities)
-    payload = reader(seq, t)
-    if data is not None:  # a byte changed, some cut off or added, or a wider seq
-        payload = data.draw(st.one_of(
-            st.just(payload),
-            st.builds(lambda k, b: payload[:k] + bytes([b]) + payload[k + 1:],
-                      st.integers(0, len(payload) - 1), st.integers(0, 255)),
-            st.builds(lambda k: payload[:k], st.integers(0, len(payload))),
-            st.builds(lambda extra: payload + extra, st.binary(min_size=1, max_size=3)),
-            st.just(payload.replace(b"\xa3seq" + msgpack.packb(seq), b"\xa3seq\xcf"
-                                    + struct.pack(">Q", seq)) if 0 <= seq < 2**64 else payload)))
-
-    def fast() -> SenseRequest:
-        got = reader.read(payload)
-        return got if got is not None else SenseRequest.decode(payload)
-
-    assert _outcome(fast) == _outcome(lambda: SenseRequest.decode(payload))
-    if payload == reader(seq, t) and 0 <= seq < 2**63 and abs(t) <= 1e12:
-        assert reader.read(payload) is not None  # the agent's own bytes take the short way
-
-
-@given(payload=st.binary(max_size=80), rid=st.integers(0, 300))
-def test_reading_any_bytes_is_decoding_them(payload: bytes, rid: int) -> None:
-    reader = RequestBytes(rid)
-
-    def fast() -> SenseRequest:
-        got = reader.read(payload)
-        return got if got is not None else SenseRequest.decode(payload)
-
-    assert _outcome(fast) == _outcome(lambda: SenseRequest.decode(payload))
-
-
-@pytest.mark.parametrize("velocities", [False, True])
-def test_every_first_byte_of_the_seq_reads_as_the_decoder_does(velocities: bool) -> None:
-    reader = RequestBytes(7, velocities)
-    good = reader(1, 2.5)
-    at = good.index(b"\xa3seq") + 4  # seq 1 is one byte there
-    for first in range(256):
-        for body in (b"", b"\x01", b"\x00\x02", b"\x00\x00\x00\x03", b"\x00" * 7 + b"\x04"):
-            payload = good[:at] + bytes([first]) + body + good[at + 1:]
-
-            def fast(p: bytes = payload) -> SenseRequest:
-                got = reader.read(p)
-                return got if got is not None else SenseRequest.decode(p)
-
-            assert _outcome(fast) == _outcome(lambda p=payload: SenseRequest.decode(p)), \
-                (hex(first), body)

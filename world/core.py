@@ -5,9 +5,7 @@ Rules:
    under one lock; Zenoh callbacks and the physics thread call its methods concurrently.
 2. Input comes in as ``(key, payload bytes)``, exactly as it came off the wire, and is fully
    checked here: a bad message raises ``ProtocolError`` (reason as in ``protocol/README.md``)
-   and changes nothing. Nothing here raises anything else on input. A sense request laid out
-   as an agent splices it is read by ``protocol.splice.RequestBytes.read`` (the decoder's own
-   field checks, the same outcome on any bytes); any other by ``SenseRequest.decode``.
+   and changes nothing. Nothing here raises anything else on input.
 3. The spatial index is rebuilt once per physics tick, never per query; a sense query reads the
    snapshot of the last tick (``SenseReply.t`` is that tick's world time). With an exact
    sensor, a version-1 query is answered from the tick's ``world.replies.TickReplies`` (its
@@ -44,7 +42,6 @@ from protocol.messages import (
     WorldInfo,
     WorldState,
 )
-from protocol.splice import RequestBytes
 from world import physics
 from world.batch import BatchSim
 from world.replies import TickReplies, exchange_bytes, nearest_rows
@@ -107,7 +104,6 @@ class WorldCore:
         self._info = self._make_info().encode()
         self._replies: TickReplies | None = None  # this tick's (rule 3)
         self._served_before: set[int] = set()  # robots served in the tick before the last
-        self._readers: dict[int, RequestBytes] = {}  # each robot's request bytes, once seen
         self._index = self._make_index()  # (which clears the replies, on every rebuild)
 
     # ----------------------------------------------------------------------------- queries
@@ -177,15 +173,7 @@ class WorldCore:
 
     def _request(self, key: str, payload: bytes | None) -> tuple[SenseRequest, int]:
         key_id = self.keys.robot_id_of(key, "sense")
-        data = payload if payload is not None else b""
-        req = None
-        if key_id < self.n:  # an agent's own bytes read back (protocol.splice rule 3)
-            reader = self._readers.get(key_id)
-            if reader is None:
-                reader = self._readers[key_id] = RequestBytes(key_id)
-            req = reader.read(data)
-        if req is None:
-            req = SenseRequest.decode(data)
+        req = SenseRequest.decode(payload if payload is not None else b"")
         if req.id != key_id:
             raise ProtocolError("id-mismatch", f"sense request of robot {req.id} on key {key}")
         return req, self._known(key_id)
