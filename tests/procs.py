@@ -30,9 +30,8 @@ REPO = Path(__file__).resolve().parent.parent
 _SIGINT = signal.SIGINT  # inside ``Proc`` the name ``signal`` is the method below
 
 
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that the OS just handed out (and released)."""
-    return any_free_port()
+#: A TCP port on 127.0.0.1 that the OS just handed out (and released).
+free_port = any_free_port
 
 
 def endpoint(port: int) -> str:

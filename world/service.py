@@ -112,6 +112,7 @@ class WorldService:
         self._started = time.monotonic()
         self._commands: zenoh.Subscriber[Any] | None = None
         self._drained = -math.inf
+        self._take_command = self._guard("cmd", self._on_cmd)  # rule 2, on the physics thread
         self.failed = False                 # the physics loop stopped on an error (rule 3)
 
     # ------------------------------------------------------------------------- lifecycle
@@ -200,12 +201,11 @@ class WorldService:
         if commands is None:
             return
         wall, since, self._drained = time.time_ns(), self._drained, now
-        take = self._guard("cmd", self._on_cmd)
         while (sample := commands.try_recv()) is not None:
             stamp = sample.timestamp
             at = arrival(None if stamp is None else stamp.get_time_as_ntp64().as_nanos(),
                          wall, now, since)
-            take(sample, at)
+            self._take_command(sample, at)
 
     def _on_cmd(self, sample: zenoh.Sample, at: float) -> None:
         key = str(sample.key_expr)
