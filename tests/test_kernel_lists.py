@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from agents.controller import Params
 from tests.test_kernel_scan import OBSTACLES, laws, numpy_law
+from world import kernel
 from world.kernel import CompiledLaw
 from world.kernel.lists import CAPACITY
 from world.kernel.scan import PARALLEL_FROM
@@ -148,6 +149,31 @@ def test_threads_and_lists_on_a_large_swarm() -> None:
     small = numpy_law(pos, np.sort(np.unique(sub)), 5.0, law, OBSTACLES, None)
     got = kernel.decide(pos, np.sort(np.unique(sub)))[0]
     np.testing.assert_array_equal(got.velocity, small.velocity)  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("n", [400, PARALLEL_FROM + 200])
+def test_fresh_bounds_change_no_result(monkeypatch: pytest.MonkeyPatch, n: int) -> None:
+    """lists rule 7: lists put in order of the distances now on every call (refresh 0), never
+    (inf) or as shipped give the same bytes tick after tick, each equal to the numpy law (to a
+    fresh kernel's ring scan above PARALLEL_FROM, as in the test above: n² is slow in numpy)."""
+    rng = np.random.default_rng(11)
+    pos = rng.uniform(0.0, 80.0, size=(n, 2))
+    law = Params(d_u=2.0)
+    kernels = {}
+    for refresh in (0.0, kernel.REFRESH, np.inf):
+        monkeypatch.setattr(kernel, "REFRESH", refresh)
+        kernels[refresh] = CompiledLaw(law, 5.0, OBSTACLES, None)
+    for tick in range(10):
+        want = (numpy_law(pos, np.arange(n), 5.0, law, OBSTACLES, None).velocity
+                if n < PARALLEL_FROM else CompiledLaw(law, 5.0, OBSTACLES, None).velocity(pos))
+        for refresh, each in kernels.items():
+            monkeypatch.setattr(kernel, "REFRESH", refresh)
+            np.testing.assert_array_equal(each.velocity(pos), want)
+        moved = kernels[0.0]._moved
+        if tick:  # every kept list was put in order now, the others are new: all stamped now
+            assert (kernels[0.0]._stamp[:, 1] == moved).all()
+            assert (kernels[np.inf]._stamp[:, 1] < moved).any()
+        pos = pos + rng.uniform(-0.1, 0.1, size=pos.shape)
 
 
 def test_a_robot_listed_twice_is_refused() -> None:

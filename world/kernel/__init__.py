@@ -34,16 +34,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from agents.controller import Decision, Params
-from world.kernel.lists import (
-    CAPACITY,
-    LIST_SLACK,
-    advance_parallel,
-    advance_serial,
-    decide_parallel,
-    decide_serial,
-    unslot_parallel,
-)
+from world.kernel.lists import CAPACITY, LIST_SLACK, decide_parallel, decide_serial
 from world.kernel.scan import PARALLEL_FROM, build_grid, decide_padded
+from world.kernel.slots import advance_parallel, advance_serial, unslot_parallel
 from world.neighbour_search import SearchStats
 from world.sensing import obstacle_points
 
@@ -59,6 +52,9 @@ REORDER = 4.0
 #: A list made afresh first holds the robots within FIRST·SR + skin (a speed knob): when
 #: that decides the robot (most do) the ring scan is spared.
 FIRST = 0.6
+#: A list is put in order of the distances now once two robots may have come this many skins
+#: closer since its distances were taken (``world.kernel.lists`` rule 7; a speed knob).
+REFRESH = 0.5
 #: The ring scan's cell list is kept until robots may have left their cells by this many h.
 LAG = 0.25
 #: Cells are at least SR / MAX_RINGS wide, so a lone robot scans at most that many rings.
@@ -155,7 +151,7 @@ class CompiledLaw:
         self._dist = np.zeros((0, CAPACITY), dtype=np.float32)
         self._cnt = np.zeros(0, dtype=np.int64)
         self._rad = np.zeros(0)
-        self._stamp = np.zeros(0)
+        self._stamp = np.zeros((0, 2))
         self._moved = self._sorted_at = 0.0
         self._grid: Grid | None = None
         self._scratch: dict[str, NDArray[Any]] = {}
@@ -204,7 +200,7 @@ class CompiledLaw:
         self._dist = np.zeros((n, CAPACITY), dtype=np.float32)
         self._cnt = np.zeros(n, dtype=np.int64)
         self._rad = np.full(n, -1.0)
-        self._stamp = np.zeros(n)
+        self._stamp = np.zeros((n, 2))
         self._moved = self._sorted_at = 0.0
         return xy, cells, self._grid_robot, self._grid_slot, 0.0, 0.0
 
@@ -334,7 +330,8 @@ class CompiledLaw:
         t1 = tick()
         kernel = decide_parallel if r >= PARALLEL_FROM else decide_serial
         renewed = kernel(rowof, xy, self._robot, self._nbr, self._dist, self._cnt, self._rad,
-                         self._stamp, moved, FIRST * self.sr + self.skin, self.skin, g.x0, g.y0,
+                         self._stamp, moved, FIRST * self.sr + self.skin, self.skin,
+                         REFRESH * self.skin, g.x0, g.y0,
                          g.start, g.order, grobot, gslot, sx, sy, g.nx, g.ny, g.h, g.inv,
                          g.slack + lag, sr, flock, tx, ty, fd, d_u, any_side, prop, v_max, gain,
                          period, margin, ox, oy, ook, vel, goal, s1, s2)

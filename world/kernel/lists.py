@@ -9,9 +9,9 @@ Rules:
    ``CAPACITY`` robots are that near, the nearest are kept and R_i shrinks below the nearest
    one left out. A robot left out was farther than R_i then. ``first`` and the skin are speed
    knobs: any values give the same results.
-2. Displacement. Every call bounds every robot's move since the previous call by m, the
-   largest of them rounded upward, and adds it to D (rounded upward too), so D − D_i bounds
-   how far any robot moved since i's list was built, however many calls robot i sat out.
+2. Displacement. D is the total of every call's largest move, rounded upward
+   (``world.kernel.slots`` rule 2), so D − D_i bounds how far any robot moved since i's list
+   was built, however many calls robot i sat out.
 3. Certificate. A robot left out of i's list is now at least L = R_i − 2·(D − D_i) from i
    (minus a relative slack far above rounding). The selection on the list, taken with
    ``world.kernel.scan``'s membership rule on the current positions, is the selection on the
@@ -26,15 +26,19 @@ Rules:
    the tick it was built changes a result, and each robot is decided by one thread.
 5. Plain loops; no clock, no RNG, no I/O; every kernel here writes only its outputs and the
    lists of the robots it decides.
-6. Fewer square roots, same floats. A list also keeps each robot's distance then, rounded
-   down (float32, and 0 below 1e-37, where float32 is subnormal and rounds by up to 7e-46);
-   now that robot is at least that minus 2·(D − D_i) away. ``scan_list`` reads a list in
+6. Fewer square roots, same floats. A list also keeps each robot's distance at D'_i,
+   rounded down (float32, and 0 below 1e-37, where float32 is subnormal and rounds by up to
+   7e-46); now that robot is at least that minus 2·(D − D'_i) away. ``scan_list`` reads a list in
    order and stops once every robot left is surely farther than the nearest seen (for s1),
    then surely farther than (best path + d1)/2 (for s2: a path is at least 2·|p_j| − d1); it
    takes a length only where the squared length can reach the least (s1) or that bound (s2).
    Every comparison that decides is still ``law.pick``'s, on ``law.norm``'s lengths; bounds
    are only used with a relative slack far above rounding, and not at all below 1e-139
    units, where ``law.norm`` reads tiny differences as 0.
+7. Fresh bounds. D'_i is D_i when the list is built. Once 2·(D − D'_i) passes ``refresh``,
+   the list's robots are put in order of their distances now, which become its distances,
+   and D'_i becomes D (``resort``): rule 6 prunes as well as on a new list, while the members,
+   R_i and D_i (rule 3) stay. ``refresh`` is a speed knob: any value gives the same results.
 """
 
 from __future__ import annotations
@@ -46,59 +50,18 @@ from numpy.typing import NDArray
 
 from world.kernel.jit import jit, prange, renamed
 from world.kernel.law import command, norm
-from world.kernel.scan import BUFFER, CHUNK, gather, select, settle
+from world.kernel.scan import BUFFER, CHUNK, gather, lower_bounds, select, settle
 
 #: Robots a list holds at most (rule 1).
 CAPACITY = 32
 #: Relative slack of rule 3's certificate, far above the rounding of its few operations.
 LIST_SLACK = 1e-9
-#: Upward rounding of each move and of D (rule 2), far above a few ulps.
-UP = 1e-12
 #: Squared lengths below this are compared by their lengths (rule 6): far above the subnormal
 #: range, where ``law.norm`` reads a length as 0.
 FLOOR = 1e-280
 #: Below this half path length (units) rule 6 prunes nothing: a length of a difference below
 #: 1.5e-154 reads as 0 (``law.norm``), which the triangle inequality must not meet.
 SMALL = 1e-139
-
-
-def _advance(pos: NDArray[np.float64], robot: NDArray[np.int64], gslot: NDArray[np.int64],
-             xy: NDArray[np.float64], sx: NDArray[np.float64], sy: NDArray[np.float64],
-             total: float) -> float:
-    """D after this call's moves (rule 2): ``total`` plus an upper bound of the largest
-    |p_k − p'_k| over robots, units, where p' are the positions of the previous call.
-
-    ``xy`` (shape ``(n, 2)``, by slot) holds p' and is overwritten with the positions ``pos``
-    (shape ``(n, 2)``, by robot) by slot; ``sx``, ``sy`` (shape ``(n,)``) get them in cell
-    order. ``robot[k]`` is the robot in slot k, ``gslot[k]`` its place in cell order. The
-    largest move is a max over chunks, so the thread count never changes D.
-    """
-    n = robot.shape[0]
-    chunks = (n + CHUNK - 1) // CHUNK
-    most = np.zeros(max(chunks, 1))
-    for c in prange(chunks):
-        m = 0.0
-        for k in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            j = robot[k]
-            x = pos[j, 0]
-            y = pos[j, 1]
-            dx = x - xy[k, 0]
-            dy = y - xy[k, 1]
-            d = dx * dx + dy * dy
-            if d > m:
-                m = d
-            xy[k, 0] = x
-            xy[k, 1] = y
-            g = gslot[k]
-            sx[g] = x
-            sy[g] = y
-        most[c] = m
-    up = math.sqrt(most.max()) * (1.0 + UP) + 1e-150  # squares below the smallest float read as 0
-    return (total + up) * (1.0 + UP)
-
-
-advance_parallel = jit(_advance, parallel=True)
-advance_serial = jit(renamed(_advance, "_advance_serial"))
 
 
 def _take(j: int, xi: float, yi: float, xy: NDArray[np.float64], robot: NDArray[np.int64],
@@ -201,9 +164,31 @@ def _scan_list(k: int, xi: float, yi: float, xy: NDArray[np.float64],
     return count, k1, k2, best
 
 
-# Not inlined: compiled once for both variants of ``decide`` (about 11 s less to compile on a
-# fresh clone here), and no slower in ``tfa bench sim``.
-scan_list = jit(_scan_list)
+# Inlined: a call passes its nine arrays and their reference counts, about 8% of a
+# ``tfa bench sim`` tick at N = 1e5 (compiling takes about 10 s more on a fresh clone).
+scan_list = jit(_scan_list, inline=True)
+
+
+def _resort(k: int, xi: float, yi: float, xy: NDArray[np.float64], nbr: NDArray[np.int32],
+            dist: NDArray[np.float32], m: int, keys: NDArray[np.float64]) -> None:
+    """Slot ``k``'s list in order of the distances now, and those as its distances (rule 7).
+    Its members stay; only their order and their bounds change."""
+    for t in range(m):
+        j = nbr[k, t]
+        rx = xy[j, 0] - xi
+        ry = xy[j, 1] - yi
+        sq = rx * rx + ry * ry
+        at = t  # insertion sort: the order of the build is nearly kept
+        while at > 0 and keys[at - 1] > sq:
+            keys[at] = keys[at - 1]
+            nbr[k, at] = nbr[k, at - 1]
+            at -= 1
+        keys[at] = sq
+        nbr[k, at] = j
+    lower_bounds(keys, m, dist[k])
+
+
+resort = jit(_resort, inline=True)
 
 
 def _fresh(k: int, xi: float, yi: float, x0: float, y0: float, start: NDArray[np.int64],
@@ -230,7 +215,8 @@ def _fresh(k: int, xi: float, yi: float, x0: float, y0: float, start: NDArray[np
     tj = (yi - y0) * inv
     cnt[k], rad[k] = gather(g, xi, yi, ti, tj, first, start, order, sx, sy, nx, ny, h, inv,
                             slack, nbr[k], dist[k], keys)
-    stamp[k] = moved
+    stamp[k, 0] = moved
+    stamp[k, 1] = moved
     count, k1, k2, total = scan_list(k, xi, yi, xy, robot, nbr, dist, cnt[k], 0.0, sr, flock,
                                      ux, uy, bx, by, bd, bj)
     low = rad[k] * (1.0 - LIST_SLACK)
@@ -261,7 +247,7 @@ fresh = jit(_fresh)
 def _decide(rowof: NDArray[np.int64], xy: NDArray[np.float64], robot: NDArray[np.int64],
             nbr: NDArray[np.int32], dist: NDArray[np.float32], cnt: NDArray[np.int64],
             rad: NDArray[np.float64], stamp: NDArray[np.float64], moved: float, first: float,
-            skin: float, x0: float, y0: float, start: NDArray[np.int64],
+            skin: float, refresh: float, x0: float, y0: float, start: NDArray[np.int64],
             order: NDArray[np.int64], grobot: NDArray[np.int64], gslot: NDArray[np.int64],
             sx: NDArray[np.float64], sy: NDArray[np.float64], nx: int, ny: int, h: float,
             inv: float, slack: float, sr: float, flock: bool, tx: float, ty: float,
@@ -280,11 +266,12 @@ def _decide(rowof: NDArray[np.int64], xy: NDArray[np.float64], robot: NDArray[np
             decide now.
         xy: Shape ``(n, 2)``: world positions now by slot, units.
         robot: Shape ``(n,)``: the robot index of each slot.
-        nbr, dist, cnt, rad, stamp: The lists by slot (shape ``(n, CAPACITY)``, slots), the
-            distances then (units, rule 6), their lengths, radii R_i (units, -1 without a
-            list) and stamps D_i (units); rewritten for the robots given a new list.
+        nbr, dist, cnt, rad, stamp: The lists by slot (shape ``(n, CAPACITY)``, slots), their
+            distances (units, rule 6), lengths, radii R_i (units, -1 without a list) and
+            stamps (shape ``(n, 2)``: D_i and D'_i, units); rewritten for the robots given a
+            new list, and by rule 7.
         moved: D now (rule 2), units; first: the radius of a first list, units; skin: rule
-            1's skin, units.
+            1's skin, units; refresh: rule 7's bound, units.
         x0, y0, start, nx, ny, h, inv: ``scan.build_grid``'s cell list over list slots, as
             ``scan.select`` takes it; slack: its slack, units, with its lag (``scan`` rule 2).
         order, grobot: Shape ``(n,)``: the list slot and the robot index of each sorted slot;
@@ -324,12 +311,17 @@ def _decide(rowof: NDArray[np.int64], xy: NDArray[np.float64], robot: NDArray[np
                 ux = rtx / scale
                 uy = rty / scale
             reach = rad[k]
-            apart = 2.0 * (moved - stamp[k]) * (1.0 + LIST_SLACK)
+            apart = 2.0 * (moved - stamp[k, 0]) * (1.0 + LIST_SLACK)
             low = reach * (1.0 - LIST_SLACK) - apart
             kept = False
             if reach >= 0.0 and low > 0.0:
+                near = 2.0 * (moved - stamp[k, 1]) * (1.0 + LIST_SLACK)
+                if near > refresh:
+                    resort(k, xi, yi, xy, nbr, dist, cnt[k], keys)
+                    stamp[k, 1] = moved
+                    near = 0.0
                 count, k1, k2, total = scan_list(k, xi, yi, xy, robot, nbr, dist, cnt[k],
-                                                 apart, sr, flock, ux, uy, bx, by, bq, bj)
+                                                 near, sr, flock, ux, uy, bx, by, bq, bj)
                 kept = low > over_sr or (count >= 2 and low > total * (1.0 + LIST_SLACK))
             if not kept:
                 renewed[c] += 1
@@ -353,18 +345,3 @@ def _decide(rowof: NDArray[np.int64], xy: NDArray[np.float64], robot: NDArray[np
 
 decide_parallel = jit(_decide, parallel=True)
 decide_serial = jit(renamed(_decide, "_decide_serial"))
-
-
-def _unslot(slot: NDArray[np.int64], rows: NDArray[np.float64],
-            out: NDArray[np.float64]) -> None:
-    """Rows by slot (shape ``(n, 2)``) copied into robot order: robot i's row of ``out`` is
-    slot ``slot[i]``'s."""
-    n = slot.shape[0]
-    for c in prange((n + CHUNK - 1) // CHUNK):
-        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            k = slot[i]
-            out[i, 0] = rows[k, 0]
-            out[i, 1] = rows[k, 1]
-
-
-unslot_parallel = jit(_unslot, parallel=True)

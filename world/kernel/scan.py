@@ -241,6 +241,20 @@ def _select(i: int, xi: float, yi: float, ti: float, tj: float, start: NDArray[n
 select = jit(_select, inline=True)
 
 
+def _lower_bounds(keys: NDArray[np.float64], count: int, dist: NDArray[np.float32]) -> None:
+    """Writes into ``dist[:count]`` a lower bound of each length whose square is in ``keys``
+    (rule 1's list distances): rounded down, never above 1e38 (float32), and never
+    decreasing where ``keys`` does not."""
+    for t in range(count):
+        low = math.sqrt(keys[t]) * (1.0 - 1e-6)
+        # float32 rounds to nearest: within 6e-8 of a normal value, far inside the 1e-6 taken
+        # off; below its normal range (1.2e-38) it may round up by half of 1.4e-45, so 0 there
+        dist[t] = np.float32(min(low, 1e38)) if low >= FLOAT32_NORMAL else np.float32(0.0)
+
+
+lower_bounds = jit(_lower_bounds, inline=True)
+
+
 def _gather(slot: int, xi: float, yi: float, ti: float, tj: float, reach: float,
             start: NDArray[np.int64], order: NDArray[np.int64], sx: NDArray[np.float64],
             sy: NDArray[np.float64], nx: int, ny: int, h: float, inv: float, slack: float,
@@ -296,11 +310,7 @@ def _gather(slot: int, xi: float, yi: float, ti: float, tj: float, reach: float,
                 keys[at] = sq
                 out[at] = order[k]
                 count += 1
-    for t in range(count):  # rounded down, never above 1e38 (float32), never decreasing
-        low = math.sqrt(keys[t]) * (1.0 - 1e-6)
-        # float32 rounds to nearest: within 6e-8 of a normal value, far inside the 1e-6 taken
-        # off; below its normal range (1.2e-38) it may round up by half of 1.4e-45, so 0 there
-        dist[t] = np.float32(min(low, 1e38)) if low >= FLOAT32_NORMAL else np.float32(0.0)
+    lower_bounds(keys, count, dist)
     if left < math.inf:
         reach = min(reach, math.sqrt(left) * (1.0 - 1e-6))
     return count, reach

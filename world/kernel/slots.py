@@ -1,0 +1,80 @@
+"""The robots' list slots from call to call: how far they moved, and their results put back.
+
+Rules:
+1. Slots. ``world.kernel.lists`` keeps robots in list slots (a permutation, rule 4 there);
+   ``robot[k]`` is the robot in slot k. Only the functions here read positions by robot into
+   slots, or results by slot back into robot order.
+2. Displacement. ``advance`` bounds every robot's move since the previous call by m, the
+   largest of them rounded upward, and adds it to the total D (rounded upward too), so any
+   later D − D_i bounds how far any robot moved since D_i, however many calls it sat out
+   (``world.kernel.lists`` rule 2). The largest move is a max over chunks, so the thread count
+   never changes D.
+3. Plain loops; no clock, no RNG, no I/O; every kernel here writes only its outputs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from world.kernel.jit import jit, prange, renamed
+from world.kernel.scan import CHUNK
+
+#: Upward rounding of each move and of D (rule 2), far above a few ulps.
+UP = 1e-12
+
+
+def _advance(pos: NDArray[np.float64], robot: NDArray[np.int64], gslot: NDArray[np.int64],
+             xy: NDArray[np.float64], sx: NDArray[np.float64], sy: NDArray[np.float64],
+             total: float) -> float:
+    """D after this call's moves (rule 2): ``total`` plus an upper bound of the largest
+    |p_k − p'_k| over robots, units, where p' are the positions of the previous call.
+
+    ``xy`` (shape ``(n, 2)``, by slot) holds p' and is overwritten with the positions ``pos``
+    (shape ``(n, 2)``, by robot) by slot; ``sx``, ``sy`` (shape ``(n,)``) get them in cell
+    order. ``robot[k]`` is the robot in slot k, ``gslot[k]`` its place in cell order. The
+    largest move is a max over chunks, so the thread count never changes D.
+    """
+    n = robot.shape[0]
+    chunks = (n + CHUNK - 1) // CHUNK
+    most = np.zeros(max(chunks, 1))
+    for c in prange(chunks):
+        m = 0.0
+        for k in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            j = robot[k]
+            x = pos[j, 0]
+            y = pos[j, 1]
+            dx = x - xy[k, 0]
+            dy = y - xy[k, 1]
+            d = dx * dx + dy * dy
+            if d > m:
+                m = d
+            xy[k, 0] = x
+            xy[k, 1] = y
+            g = gslot[k]
+            sx[g] = x
+            sy[g] = y
+        most[c] = m
+    up = math.sqrt(most.max()) * (1.0 + UP) + 1e-150  # squares below the smallest float read as 0
+    return (total + up) * (1.0 + UP)
+
+
+advance_parallel = jit(_advance, parallel=True)
+advance_serial = jit(renamed(_advance, "_advance_serial"))
+
+
+def _unslot(slot: NDArray[np.int64], rows: NDArray[np.float64],
+            out: NDArray[np.float64]) -> None:
+    """Rows by slot (shape ``(n, 2)``) copied into robot order: robot i's row of ``out`` is
+    slot ``slot[i]``'s."""
+    n = slot.shape[0]
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            k = slot[i]
+            out[i, 0] = rows[k, 0]
+            out[i, 1] = rows[k, 1]
+
+
+unslot_parallel = jit(_unslot, parallel=True)
