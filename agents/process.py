@@ -3,9 +3,11 @@
 Rules:
 1. Owns the loop of one robot: ask the world what the robot senses (a query on
    ``Keys.sense(id)``), run the pure law (the scenario's ``control.law`` from ``agents.laws``:
-   its one-robot path where the registry has one, ``Law.one_robot``, which for TFA is
-   ``agents.fast.decide``, equal to ``agents.controller.decide``, on the reply decoded to lists
-   by ``protocol.sense_rows``; else its numpy law on a ``SenseReply``), publish a ``Command``
+   its compiled reply reader where the registry has one, ``Law.one_reply``, which for TFA is
+   ``agents.kernel.reply``: the reply's bytes to the command in one call; else its one-robot
+   path, ``Law.one_robot``, which for TFA is ``agents.fast.decide``, equal to
+   ``agents.controller.decide``, on the reply decoded to lists by ``protocol.sense_rows``;
+   else its numpy law on a ``SenseReply``), publish a ``Command``
    with the same seq. Request and command are spliced by ``protocol.splice``: the bytes of
    their ``encode()``, for less work a tick.
    A law that uses velocities asks for them (a version-2 ``SenseRequest``); TFA sends version
@@ -14,7 +16,8 @@ Rules:
    ticks are scheduled on the monotonic clock and never synchronised with other robots.
 3. When the world does not answer (timeout, error, world gone) it holds still: it publishes a
    zero command and keeps trying, and resumes as soon as replies come back.
-4. Light: imports only numpy, msgpack, zenoh and our pure modules; no scipy, no rich, no mcap.
+4. Light: imports only numpy, msgpack, zenoh and our pure modules (numba too, once a law with
+   a compiled reader runs); no scipy, no rich, no mcap.
 5. Knows nothing of other robots, of the world's physics or of recordings.
 """
 
@@ -91,18 +94,31 @@ def observation_of(reply: SenseReply) -> Observation:
                        velocity=velocity, neighbour_velocities=reply.neighbour_velocities)
 
 
-#: A sense reply as the loop holds it: ``SenseReply``, or ``SenseRows`` for a one-robot law.
-Sensed = SenseReply | SenseRows
+@dataclass(frozen=True)
+class Decided:
+    """A sense reply read and decided by ``Law.one_reply`` in one call: its id and seq, and
+    the command ``vel`` (units/s, compass frame)."""
+
+    id: int
+    seq: int
+    vel: tuple[float, float]
+
+
+#: A sense reply as the loop holds it: ``SenseReply``, ``SenseRows`` for a one-robot law, or
+#: ``Decided`` where the compiled reader took it.
+Sensed = SenseReply | SenseRows | Decided
 
 
 def law_of_reply(law: Controller) -> tuple[Callable[[bytes], Sensed],
                                            Callable[[Any], tuple[float, float]]]:
     """The robot's law as the loop runs it: how to decode a reply, and the law on it.
 
-    A law with a one-robot path (``Law.one_robot``: TFA's ``agents.fast.decide``, proven equal
-    to the numpy law, which stays the definition) runs it on ``protocol.sense_rows``' lists
-    (the same checks as ``SenseReply.decode``, without numpy); every other law runs its numpy
-    ``Controller.decide`` on a ``SenseReply``.
+    A law with a compiled reply reader (``Law.one_reply``: TFA's ``agents.kernel.reply``) reads
+    and decides in one call each reply of the world's layout; any other reply goes the
+    one-robot way. A law with a one-robot path (``Law.one_robot``: TFA's ``agents.fast.decide``,
+    proven equal to the numpy law, which stays the definition) runs it on
+    ``protocol.sense_rows``' lists (the same checks as ``SenseReply.decode``, without numpy);
+    every other law runs its numpy ``Controller.decide`` on a ``SenseReply``.
 
     Returns:
         ``(decode, decide)``: payload bytes to a validated reply (raises ``ProtocolError``),
@@ -114,7 +130,17 @@ def law_of_reply(law: Controller) -> tuple[Callable[[bytes], Sensed],
 
         def fast_law(reply: SenseRows) -> tuple[float, float]:
             return one_robot(reply.neighbours, reply.obstacles, reply.target, params)
-        return decode_rows, fast_law
+        read = None if law.spec.one_reply is None else law.spec.one_reply(params)
+        if read is None:
+            return decode_rows, fast_law
+
+        def decode(payload: bytes) -> Sensed:
+            status, rid, seq, vx, vy = read(payload)
+            return Decided(rid, seq, (vx, vy)) if status == 0 else decode_rows(payload)
+
+        def decide(sensed: Decided | SenseRows) -> tuple[float, float]:
+            return sensed.vel if isinstance(sensed, Decided) else fast_law(sensed)
+        return decode, decide
 
     def numpy_law(reply: SenseReply) -> tuple[float, float]:
         out = law.decide(observation_of(reply))

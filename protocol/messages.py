@@ -132,7 +132,7 @@ class SenseRequest(Message):
         if not isinstance(wants := d.get("velocities", False), bool):
             raise ProtocolError("bad-field", f"velocities must be a boolean, not {wants!r}")
         return cls(id=_id(d["id"]), seq=v.as_int(d["seq"], "seq"),
-                   t=v.as_float(d["t"], "t", 1e12), velocities=wants)
+                   t=v.as_float(d["t"], "t", v.MAX_ABS_TIME), velocities=wants)
 
 
 @dataclass(frozen=True)
@@ -190,7 +190,8 @@ class SenseReply(Message):
         if rel_vel is not None and len(rel_vel) != len(neighbours):
             raise ProtocolError("bad-field", "neighbour_velocities and neighbours differ in rows")
         return dict(
-            id=_id(d["id"]), seq=v.as_int(d["seq"], "seq"), t=v.as_float(d["t"], "t", 1e12),
+            id=_id(d["id"]), seq=v.as_int(d["seq"], "seq"),
+            t=v.as_float(d["t"], "t", v.MAX_ABS_TIME),
             neighbours=neighbours, obstacles=points(d["obstacles"], "obstacles", MAX_OBSTACLES),
             target=None if target is None else v.as_vec2(target, "target"),
             velocity=None if own is None else v.as_vec2(own, "velocity", v.MAX_ABS_SPEED),
@@ -221,7 +222,8 @@ class Command(Message):
 
     @classmethod
     def from_map(cls, d: dict[str, Any]) -> Self:
-        return cls(id=_id(d["id"]), seq=v.as_int(d["seq"], "seq"), t=v.as_float(d["t"], "t", 1e12),
+        return cls(id=_id(d["id"]), seq=v.as_int(d["seq"], "seq"),
+                   t=v.as_float(d["t"], "t", v.MAX_ABS_TIME),
                    vel=v.as_vec2(d["vel"], "vel", v.MAX_ABS_SPEED))
 
 
@@ -266,7 +268,7 @@ class WorldState(Message):
             raise ProtocolError("bad-field", "ids, pos, vel and alive differ in length")
         if len(np.unique(ids)) != len(ids):
             raise ProtocolError("bad-id", "ids are not unique")
-        return cls(t=v.as_float(d["t"], "t", 1e12), tick=v.as_int(d["tick"], "tick"),
+        return cls(t=v.as_float(d["t"], "t", v.MAX_ABS_TIME), tick=v.as_int(d["tick"], "tick"),
                    ids=ids, pos=pos, vel=vel, alive=alive)
 
 
@@ -375,7 +377,7 @@ class LivelinessEvent(Message):
         if kind not in ("put", "delete"):
             raise ProtocolError("bad-field", f"kind must be 'put' or 'delete', got {kind!r}")
         return cls(key=v.as_str(d["key"], "key", 1024), kind=kind,
-                   t=v.as_float(d["t"], "t", 1e12))
+                   t=v.as_float(d["t"], "t", v.MAX_ABS_TIME))
 
 
 #: Every message class by its wire tag, for recorders and generic tools.

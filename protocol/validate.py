@@ -43,6 +43,8 @@ REASONS = (
 #: Largest absolute coordinate (length units) or velocity component accepted on the wire.
 MAX_ABS_COORD = 1e6
 MAX_ABS_SPEED = 1e3
+#: Largest |t| of a message's clock field, s.
+MAX_ABS_TIME = 1e12
 
 
 def shown(value: Any, width: int = 40) -> str:

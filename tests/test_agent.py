@@ -173,9 +173,11 @@ def test_agent_resumes_when_the_world_process_returns() -> None:
                            10, "commands of the resumed agent")
 
                 def alive_stats() -> dict | None:
-                    """The world's stats once it counts a robot alive (a 2 s query each)."""
+                    """The world's stats once it counts a robot alive and a command of it (a
+                    2 s query each): it counts commands on its physics tick, after they came."""
                     got = ask_stats(watch.session, Keys("back"), timeout=2.0)
-                    return got if got and got.get("alive") else None
+                    ok = got and got.get("alive") and got["traffic"].get("commands", 0) > 0
+                    return got if ok else None
                 stats = watch.wait(alive_stats, 10, "stats")
                 assert stats["alive"] == 1 and stats["traffic"]["commands"] > 0
             assert agent.stop() == 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import msgpack
 import numpy as np
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
@@ -63,22 +64,31 @@ def test_fast_law_with_bodies_in_contact(nb: list, ob: list, target: tuple | Non
     np.testing.assert_allclose(quick, slow, rtol=0, atol=1e-12)
 
 
-def test_agent_runs_tfa_fast_and_other_laws_by_numpy() -> None:
+def test_agent_runs_tfa_compiled_or_fast_and_other_laws_by_numpy() -> None:
     from agents.laws import Controller
-    from agents.process import law_of_reply, observation_of
+    from agents.process import Decided, law_of_reply, observation_of
     from protocol import SenseReply
-    from protocol.sense_rows import decode_rows
+    from protocol.sense_rows import SenseRows
 
     reply = SenseReply(id=1, seq=2, t=0.5, neighbours=np.array([[3.0, 1.0], [-1.0, 2.5]]),
                        obstacles=np.array([[0.5, -0.5]]), target=(20.0, 3.0))
     p = Params(d_u=2.0, mode="flock", radius=0.25, safety="barrier", arrival="settle")
     tfa = Controller(law="tfa", params=p)
-    decode, decide = law_of_reply(tfa)  # agents.fast on lists, the registry's one-robot path
-    assert decode is decode_rows
-    got = decide(decode(reply.encode()))
+    want = tfa.decide(observation_of(reply))
+    decode, decide = law_of_reply(tfa)
+    # The world's layout: read and decided in one compiled call (agents.kernel.reply).
+    sensed = decode(reply.encode())
+    assert isinstance(sensed, Decided) and (sensed.id, sensed.seq) == (1, 2)
+    got = decide(sensed)
     assert isinstance(got[0], float) and isinstance(got[1], float)
-    np.testing.assert_allclose(got, tfa.decide(observation_of(reply)), rtol=0, atol=1e-12)
-    assert tfa.spec.one_robot is not None
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    # Another valid layout (keys reordered): decoded to lists, agents.fast decides.
+    fields = msgpack.unpackb(reply.encode())
+    other = msgpack.packb(dict(reversed(list(fields.items()))))
+    sensed = decode(other)
+    assert isinstance(sensed, SenseRows)
+    np.testing.assert_allclose(decide(sensed), want, rtol=0, atol=1e-12)
+    assert tfa.spec.one_robot is not None and tfa.spec.one_reply is not None
     for name in ("reynolds", "olfati_saber"):  # no fast path: the agent runs the numpy law
         law = Controller(law=name, params=p)
         assert law.spec.one_robot is None

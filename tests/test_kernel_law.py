@@ -113,7 +113,7 @@ def test_a_kernel_runs_uncached_where_no_cache_folder_can_be_written(
         monkeypatch: pytest.MonkeyPatch) -> None:
     import numba
 
-    from world.kernel import jit as jit_module
+    from agents.kernel import jit as jit_module
 
     real = numba.njit
 

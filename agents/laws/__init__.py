@@ -15,6 +15,9 @@ Rules:
 5. ``Law.one_robot`` is an optional path for one robot in plain Python floats (TFA's
    ``agents.fast.decide``), proven equal to the law's numpy definition by its own tests; the
    agent process runs it where it exists, and ``decide_batch`` on a batch of one elsewhere.
+   ``Law.one_reply`` is an optional compiled path that reads a sense reply's bytes and gives
+   the command in one call (TFA's ``agents.kernel.reply``, numba, imported only when called);
+   where it reads a reply, the agent runs it instead of decoding and ``one_robot``.
 """
 
 from __future__ import annotations
@@ -39,6 +42,9 @@ LawFn = Callable[..., Decision]
 #: sequences in the robot's compass frame, target or None, units/s out (rule 5).
 OneRobotFn = Callable[[Sequence[fast.Point], Sequence[fast.Point], fast.Point | None, Params],
                       fast.Vec]
+#: ``one_reply(params)``: a reader ``payload -> (status, id, seq, vx, vy)`` (status 0: read and
+#: decided; else the caller decodes the payload), or None for these params (rule 5).
+OneReplyFn = Callable[[Params], Callable[[bytes], tuple[int, int, int, float, float]] | None]
 Gains = OlfatiSaberGains | ReynoldsGains
 
 
@@ -67,6 +73,7 @@ class Law:
         gains: The type of its ``gains``, or None (it takes none).
         source: The paper it comes from.
         one_robot: Its one-robot path in plain floats (rule 5), or None.
+        one_reply: Its compiled reply reader (rule 5), or None.
     """
 
     name: str
@@ -77,11 +84,20 @@ class Law:
     source: str
     dynamics: Callable[..., tuple[NDArray[np.float64], NDArray[np.float64]]] | None = None
     one_robot: OneRobotFn | None = None
+    one_reply: OneReplyFn | None = None
+
+
+def _tfa_reply(params: Params) -> Callable[[bytes], tuple[int, int, int, float, float]] | None:
+    """TFA's ``one_reply``: ``agents.kernel.reply.bind``, imported here so that numba is loaded
+    only by the processes that run a robot."""
+    from agents.kernel.reply import bind
+    return bind(params)
 
 
 LAWS: dict[str, Law] = {law.name: law for law in (
     Law("tfa", tfa, pair_only=True, uses_velocities=False, gains=None,
-        source="the TFA paper (agents.controller)", one_robot=fast.decide),
+        source="the TFA paper (agents.controller)", one_robot=fast.decide,
+        one_reply=_tfa_reply),
     Law("olfati_saber", olfati_saber.decide_batch, pair_only=False, uses_velocities=True,
         gains=OlfatiSaberGains, source="Olfati-Saber 2006, α-lattice with β- and γ-agents",
         dynamics=olfati_saber.dynamics),
@@ -91,7 +107,7 @@ LAWS: dict[str, Law] = {law.name: law for law in (
 )}
 LAW_NAMES: tuple[str, ...] = tuple(LAWS)
 __all__ = ["LAWS", "LAW_NAMES", "Controller", "Gains", "Law", "LawFn", "OlfatiSaberGains",
-           "OneRobotFn",
+           "OneReplyFn", "OneRobotFn",
            "ReynoldsGains", "get", "tfa"]
 
 

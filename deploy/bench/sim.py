@@ -196,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
           f"N = {args.baseline_n}: {base_rate:,.0f} robot-steps/s; agrees with the batch law to "
           f"{base_err:.1e} units/s")
     if "compiled" in args.paths:
-        from world.kernel.jit import CACHE_OK, threads
+        from agents.kernel.jit import CACHE_OK, threads
 
         first = warm_up(args.density, args.seed)
         note = "" if CACHE_OK else "; no writable cache: compiled per process"

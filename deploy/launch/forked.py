@@ -4,8 +4,9 @@ Rules:
 1. ``AgentForker`` starts each agent as a child of the standard library's forkserver (the
    ``multiprocessing`` "forkserver" context): one fresh interpreter, exec'd by the launcher (so
    it holds nothing of the launcher's memory: no credentials, no Zenoh session), imports the
-   agent's modules once (``PRELOAD``: numpy, msgpack, zenoh, the agent and its command line)
-   and forks one child per agent. Importing zenoh starts no thread and no runtime (opening a
+   agent's modules once (``PRELOAD``: numpy, msgpack, zenoh, the agent and its command line,
+   and ``agents.kernel.loaded``: the agent's compiled law, in memory) and forks one child per
+   agent. Importing zenoh starts no thread and no runtime (opening a
    session does), so the fork is safe; each child opens its own session after the fork
    (``tests/test_forked.py`` checks this).
 2. A child becomes the ``python -m deploy.child agent ...`` it replaces, in this order: its own
@@ -57,7 +58,8 @@ from protocol.errors import LaunchError
 #: (the launcher's script, guarded by ``if __name__ == "__main__"``) is multiprocessing's default
 #: preload: without it each child would run the script again.
 PRELOAD = ["__main__", "numpy", "numpy.random", "numpy.ma", "msgpack", "zenoh", "secrets",
-           "protocol.messages", "agents.process", "world.scenario", "deploy.zenoh.config",
+           "protocol.messages", "agents.process", "agents.kernel.loaded", "world.scenario",
+           "deploy.zenoh.config",
            "deploy.cli", "deploy.commands.agent", "deploy.recording.output",
            "deploy.launch.forked"]
 #: The module a child runs as ``__main__``, as ``python -m`` would.

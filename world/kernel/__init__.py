@@ -2,7 +2,7 @@
 
 Rules:
 1. One law. ``agents.controller.decide_batch`` is the definition; this package repeats it as
-   plain loops (``world.kernel.law``, ``world.kernel.scan``) for speed, and the tests prove the
+   plain loops (``agents.kernel.law``, ``world.kernel.scan``) for speed, and the tests prove the
    two equal, bit for bit, on random and degenerate inputs and on whole ``tfa sim`` runs.
 2. What it implements: the law of ``agents.controller.Params`` with the fields in ``KNOWN``
    (aggregate/flock, constant/proportional, both irregular rules, disc obstacles). A field
@@ -19,7 +19,7 @@ Rules:
    in all. Obstacle points come from ``world.sensing.obstacle_points``, the numpy path's own
    function.
 4. Importing this package imports numba; the first call of a kernel compiles it (seconds), and
-   later processes load it from numba's cache (``world.kernel.jit``).
+   later processes load it from numba's cache (``agents.kernel.jit``).
 """
 
 from __future__ import annotations

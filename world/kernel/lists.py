@@ -48,8 +48,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from world.kernel.jit import jit, prange, renamed
-from world.kernel.law import command, norm
+from agents.kernel.jit import jit, prange, renamed
+from agents.kernel.law import command, norm
 from world.kernel.scan import BUFFER, CHUNK, gather, lower_bounds, select, settle
 
 #: Robots a list holds at most (rule 1).

@@ -1,4 +1,4 @@
-"""Compiled SR-limited neighbour scans feeding the compiled law (``world.kernel.law``).
+"""Compiled SR-limited neighbour scans feeding the compiled law (``agents.kernel.law``).
 
 Rules:
 1. The cell list. ``build_grid`` sorts the robots into square cells of side h (a counting
@@ -33,8 +33,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from world.kernel.jit import jit
-from world.kernel.law import command, goal, norm, pick
+from agents.kernel.jit import jit
+from agents.kernel.law import command, goal, norm, pick
 
 #: Below this (units) a kept distance is stored as 0: float32's normal range starts at 1.2e-38.
 FLOAT32_NORMAL = 1e-37

@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from world.kernel.jit import jit, prange, renamed
+from agents.kernel.jit import jit, prange, renamed
 from world.kernel.scan import CHUNK
 
 #: Upward rounding of each move and of D (rule 2), far above a few ulps.

@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from world.kernel.jit import jit
+from agents.kernel.jit import jit
 
 #: Squared lengths below this are subnormal and read as 0 (``agents.vec``).
 TINY = float(np.finfo(np.float64).tiny)
@@ -105,8 +105,9 @@ goal = jit(_goal, inline=True)
 
 def _command(gx: float, gy: float, ox: NDArray[np.float64], oy: NDArray[np.float64],
              ook: NDArray[np.bool_], row: int, proportional: bool, v_max: float, gain: float,
-             period: float, margin: float) -> tuple[float, float]:
-    """The velocity toward p_g = ``(gx, gy)``: the speed model, capped at |p_g|/period, plus
+             period: float, margin: float, step: float = 1.0) -> tuple[float, float]:
+    """The velocity toward p_g = ``(gx, gy)``: the speed model, capped at step·|p_g|/period
+    (``step``: ``agents.motion.SETTLE_STEP`` for ``arrival = "settle"``, else 1), plus
     v_max · repulsion of the obstacle points ``(ox, oy)[row]`` (shape ``(r, m)``, mask
     ``ook``, none when m = 0), clipped to v_max (``decide_batch``'s last lines), units/s."""
     gdist = norm(gx, gy)
@@ -114,7 +115,7 @@ def _command(gx: float, gy: float, ox: NDArray[np.float64], oy: NDArray[np.float
     if proportional:
         g = gain * gdist
         cruise = v_max if v_max <= g else g
-    cap = gdist / period
+    cap = step * gdist / period  # 1·x is x: the same float for the paper's arrival
     speed = cruise if cruise <= cap else cap
     scale = gdist if gdist > 0.0 else 1.0
     vx = gx / scale * speed

@@ -1,10 +1,11 @@
 """The one place numba is imported: ``jit`` compiles a plain-loop function, cached on disk.
 
 Rules:
-1. Every kernel of ``world.kernel`` is ``jit(fn)`` or ``jit(fn, parallel=True)``: nopython,
-   ``cache=True``, numpy's error model (a float division by zero gives inf or nan, as numpy
-   does, instead of raising) and never ``fastmath``: no reassociation and no fused multiply-add,
-   so every floating operation rounds exactly as the numpy law's does.
+1. Every kernel (``agents.kernel``, ``world.kernel``) is ``jit(fn)`` or
+   ``jit(fn, parallel=True)``: nopython, ``cache=True``, numpy's error model (a float
+   division by zero gives inf or nan, as numpy does, instead of raising) and never
+   ``fastmath``: no reassociation and no fused multiply-add, so every floating operation
+   rounds exactly as the numpy law's does.
 2. The cache. numba writes compiled code beside the source (``__pycache__``, so a fresh clone
    compiles once, on its first run); where that folder is read-only (a system install) it uses
    the user's cache (``$XDG_CACHE_HOME/numba`` or ``~/.cache/numba``); ``NUMBA_CACHE_DIR``
