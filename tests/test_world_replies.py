@@ -122,7 +122,7 @@ def test_blocks_of_robots_give_the_same_bytes(monkeypatch: pytest.MonkeyPatch) -
             core.handle_sense(f"tfa/s/sense/{i}", payload)[1].encode()
 
 
-def test_a_tick_prepares_the_replies_of_the_robots_served_in_the_two_ticks_before() -> None:
+def test_a_tick_prepares_the_replies_of_the_robots_due_to_ask_in_it() -> None:
     core = _core([(0.0, 0.0), (3.0, 0.0), (0.0, 4.0), (2.0, 2.0)], True, "stay")
 
     def ask(i: int) -> None:
@@ -141,8 +141,12 @@ def test_a_tick_prepares_the_replies_of_the_robots_served_in_the_two_ticks_befor
     assert core._replies is not None and core._replies.served == set()  # built, not asked
     ask(3)
     core.step(0.1)
-    assert prepared() == [0, 2, 3]  # the tick before the last still counts
+    assert prepared() == [0, 2, 3]  # asked once: the two ticks after it
+    ask(0)  # asked again two ticks after its first query: due two ticks from now
     core.step(0.15)
     assert prepared() == [3]
     core.step(0.2)
+    assert prepared() == [0]
+    core.step(0.25)
     assert prepared() == []  # robots that stopped asking are not built for
+    assert core._asked == {}

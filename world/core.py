@@ -10,8 +10,9 @@ Rules:
    snapshot of the last tick (``SenseReply.t`` is that tick's world time). With an exact
    sensor, a version-1 query is answered from the tick's ``world.replies.TickReplies`` (its
    sensing built for a block of robots at once, served as encoded bytes): ``step`` builds the
-   replies of the robots served in the two ticks before it (each agent asks about once a
-   period, slower than the physics tick), a query of any other robot builds its own;
+   replies of the robots whose query is due in it (each agent asks about once a period, on
+   its own clock: due one gap of ticks after its last query, the gap between its last two),
+   a query of any other robot builds its own;
    a sensor model that draws noise or dropout (in query order, from the run's generator) and
    a velocity request take the per-query path. Both give the same bytes for an exact sensor.
 4. Time comes in as arguments (``now``: the caller's monotonic seconds); no clock, no I/O here.
@@ -103,7 +104,9 @@ class WorldCore:
         self.tick = int(scenario.runtime.start_tick)  # 0, or a snapshot's tick
         self._info = self._make_info().encode()
         self._replies: TickReplies | None = None  # this tick's (rule 3)
-        self._served_before: set[int] = set()  # robots served in the tick before the last
+        #: Per robot served: the tick of its last query and the ticks between its last two
+        #: (0 until it asked twice), to build its reply on the tick it is due (rule 3).
+        self._asked: dict[int, tuple[int, int]] = {}
         self._index = self._make_index()  # (which clears the replies, on every rebuild)
 
     # ----------------------------------------------------------------------------- queries
@@ -255,8 +258,21 @@ class WorldCore:
                                                 self.status != GONE, self.v_max, self.watchdog)
             self.pos = physics.advance(self.pos, self.vel, self.dt)
             self.tick += 1
-            last = set() if self._replies is None else self._replies.served
-            recent, self._served_before = self._served_before | last, last
+            due = self._due(set() if self._replies is None else self._replies.served)
             self._index = self._make_index()
-            if recent:
-                self._tick_replies().prepare(sorted(recent))
+            if due:
+                self._tick_replies().prepare(due)
+
+    def _due(self, served: set[int]) -> list[int]:
+        """The robots whose query is due in the tick just begun (rule 3), having noted those
+        ``served`` in the tick before it: a robot asked twice is due one gap after its last
+        query; a robot asked once, in each of the two ticks after it."""
+        now, asked = self.tick, self._asked
+        for i in served:
+            last = asked.get(i)
+            asked[i] = (now - 1, 0 if last is None else now - 1 - last[0])
+        due = [i for i, (last, gap) in asked.items()
+               if (now - last == gap if gap else now - last <= 2)]
+        for i in [i for i, (last, gap) in asked.items() if now - last > max(gap, 2)]:
+            del asked[i]  # stopped asking (or slower than this): built on its own query
+        return sorted(due)
