@@ -46,7 +46,7 @@ KNOWN = frozenset({"d_u", "mode", "speed_model", "v_max", "gain", "period", "mar
 #: Robots per cell on average over the swarm's bounding box (a speed knob, never a result).
 ROBOTS_PER_CELL = 1.0
 #: The lists' skin, in units of SR (``world.kernel.lists`` rule 1; a speed knob, never a result).
-SKIN = 0.2
+SKIN = 0.5
 #: The list slots are put in cell order again once D grew this many SR (a speed knob).
 REORDER = 4.0
 #: A list made afresh first holds the robots within FIRST·SR + skin (a speed knob): when
@@ -54,7 +54,7 @@ REORDER = 4.0
 FIRST = 0.6
 #: A list is put in order of the distances now once two robots may have come this many skins
 #: closer since its distances were taken (``world.kernel.lists`` rule 7; a speed knob).
-REFRESH = 0.5
+REFRESH = 0.2
 #: The ring scan's cell list is kept until robots may have left their cells by this many h.
 LAG = 0.25
 #: Cells are at least SR / MAX_RINGS wide, so a lone robot scans at most that many rings.
