@@ -160,6 +160,20 @@ def _gap(t: float, a: int) -> float:
 gap = jit(_gap, inline=True)
 
 
+def _cell(t: float, top: int) -> int:
+    """``int(t)`` (toward zero) limited to [-1, top]: a cell index bound from a coordinate in
+    cell units that may lie far beyond int64 (a huge slack: far offsets, a tiny SR), where a
+    plain ``int`` would wrap."""
+    if t >= top:
+        return top
+    if not t > -1.0:  # also NaN
+        return -1
+    return int(t)
+
+
+cell = jit(_cell, inline=True)
+
+
 def _select(i: int, xi: float, yi: float, ti: float, tj: float, start: NDArray[np.int64],
             order: NDArray[np.int64], sx: NDArray[np.float64], sy: NDArray[np.float64],
             nx: int, ny: int, h: float, inv: float, slack: float, sr: float, flock: bool,
@@ -210,12 +224,12 @@ def _select(i: int, xi: float, yi: float, ti: float, tj: float, start: NDArray[n
     reach = (min(sr, total) + slack) * inv * (1.0 + RING_SLACK)  # in cells
     s1a = ti + s1x * inv
     s1b = tj + s1y * inv
-    for b in range(max(int(tj - reach), 0), min(int(tj + reach), ny - 1) + 1):
+    for b in range(max(cell(tj - reach, ny - 1), 0), cell(tj + reach, ny - 1) + 1):
         gb = gap(tj, b)
         gs = gap(s1b, b)
         row = b * nx
         inner = abs(b - cb) <= rho
-        for a in range(max(int(ti - reach), 0), min(int(ti + reach), nx - 1) + 1):
+        for a in range(max(cell(ti - reach, nx - 1), 0), cell(ti + reach, nx - 1) + 1):
             if inner and abs(a - ca) <= rho:
                 continue  # scanned in phase 1
             ga = gap(ti, a)
@@ -280,14 +294,14 @@ def _gather(slot: int, xi: float, yi: float, ti: float, tj: float, reach: float,
     span = math.sqrt(lim)
     count = 0
     left = math.inf  # the least squared distance left out for want of room
-    for b in range(max(int(tj - span), 0), min(int(tj + span), ny - 1) + 1):
+    for b in range(max(cell(tj - span, ny - 1), 0), cell(tj + span, ny - 1) + 1):
         gb = gap(tj, b)
         rest = lim - gb * gb
         if rest < 0.0:
             continue
         w = math.sqrt(rest) * (1.0 + 1e-9)  # the row's cells within the disc, one range
-        a0 = max(int(ti - w), 0)
-        a1 = min(int(ti + w), nx - 1)
+        a0 = max(cell(ti - w, nx - 1), 0)
+        a1 = cell(ti + w, nx - 1)
         if a0 <= a1:
             row = b * nx
             for k in range(start[row + a0], start[row + a1 + 1]):
