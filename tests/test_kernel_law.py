@@ -8,6 +8,7 @@ Exact equality is asserted (it implies the issue's 1e-12).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -130,3 +131,33 @@ def test_a_kernel_runs_uncached_where_no_cache_folder_can_be_written(
 
     assert jit_module.jit(twice)(3.0) == 6.0
     assert jit_module.CACHE_OK is False
+
+
+def test_a_kernels_cache_folder_follows_every_file_of_its_package(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """agents.kernel.jit rule 2: numba would keep running a kernel whose inlined helper, in
+    another file, changed; the folder named by the package's sources changes with any edit."""
+    from agents.kernel import jit as jit_module
+
+    package = tmp_path / "pkg"
+    package.mkdir()
+    (package / "kernel.py").write_text("def f(x):\n    return x\n")
+    (package / "helper.py").write_text("def g(x):\n    return x\n")
+    namespace: dict[str, object] = {}
+    exec(compile((package / "kernel.py").read_text(), str(package / "kernel.py"), "exec"),
+         namespace)
+    f = namespace["f"]
+    assert callable(f)
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    jit_module._stamp.cache_clear()
+    first = jit_module.cache_dir(f)
+    assert first.startswith(str(package / "__pycache__" / "tfa-kernels-"))
+    (package / "helper.py").write_text("def g(x):\n    return 2 * x\n")
+    jit_module._stamp.cache_clear()
+    assert jit_module.cache_dir(f) != first
+    (package / "helper.py").write_text("def g(x):\n    return x\n")
+    jit_module._stamp.cache_clear()
+    assert jit_module.cache_dir(f) == first
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert jit_module.cache_dir(f) == str(tmp_path / "elsewhere" / Path(first).name)
+    jit_module._stamp.cache_clear()

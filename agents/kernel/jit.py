@@ -6,12 +6,16 @@ Rules:
    division by zero gives inf or nan, as numpy does, instead of raising) and never
    ``fastmath``: no reassociation and no fused multiply-add, so every floating operation
    rounds exactly as the numpy law's does.
-2. The cache. numba writes compiled code beside the source (``__pycache__``, so a fresh clone
-   compiles once, on its first run); where that folder is read-only (a system install) it uses
-   the user's cache (``$XDG_CACHE_HOME/numba`` or ``~/.cache/numba``); ``NUMBA_CACHE_DIR``
-   overrides both. Where nothing can be written, the kernel still runs, compiled once per
-   process, and ``CACHE_OK`` is False. On this 2-core machine, loaded: compiling takes about
-   20–40 s, loading from the cache well under 1 s.
+2. The cache, keyed by source. numba keys a cached function by its own file only, so a change
+   in a helper it inlines from another file would leave the old code cached and running. So
+   each kernel's cache folder is named by a hash of every ``.py`` file of its own package and
+   of this one (``agents/kernel``): any edit there compiles afresh. The folder is beside the
+   source (``__pycache__/tfa-kernels-<hash>``, so a fresh clone compiles once, on its first
+   run), else under ``$NUMBA_CACHE_DIR`` when that is set, else under the user's cache
+   (``$XDG_CACHE_HOME`` or ``~/.cache``, ``tfa-swarm``) where the source folder is read-only
+   (a system install). Where nothing can be written, the kernel still runs, compiled once
+   per process, and ``CACHE_OK`` is False. On this 2-core machine, loaded: compiling takes
+   about 20–40 s, loading from the cache well under 1 s.
 3. ``parallel=True`` kernels split work over robots only (``prange``, from here): every
    robot's result, and the kept state of that robot alone (its neighbour list), is computed
    by one thread from inputs no thread writes, so the thread count never changes a result.
@@ -19,8 +23,12 @@ Rules:
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import os
 import types
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar, cast
 
 import numba
@@ -29,8 +37,32 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 #: False when numba could not find a writable cache folder for some kernel (rule 2).
 CACHE_OK = True
+#: numba's settings (untyped in its stubs); ``CACHE_DIR`` is set around each decoration (rule 2).
+_CONFIG: Any = numba.config
 #: numba's parallel range, for the ``parallel=True`` kernels' outer loops (rule 3).
 prange = numba.prange
+
+
+@functools.cache
+def _stamp(folders: tuple[str, ...]) -> str:
+    """A hash of the names and bytes of every ``.py`` file in ``folders`` (rule 2)."""
+    digest = hashlib.sha256()
+    for folder in folders:
+        for path in sorted(Path(folder).glob("*.py")):
+            digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def cache_dir(fn: Callable[..., Any]) -> str:
+    """The cache folder of kernel ``fn`` (rule 2)."""
+    home = Path(fn.__code__.co_filename).resolve().parent
+    name = "tfa-kernels-" + _stamp(tuple(sorted({str(home), str(Path(__file__).resolve().parent)})))
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return os.path.join(os.environ["NUMBA_CACHE_DIR"], name)
+    if os.access(home, os.W_OK):
+        return str(home / "__pycache__" / name)
+    user = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(user, "tfa-swarm", name)
 
 
 def jit(fn: F, *, parallel: bool = False, inline: bool = False) -> F:
@@ -45,11 +77,15 @@ def jit(fn: F, *, parallel: bool = False, inline: bool = False) -> F:
     global CACHE_OK
     options: dict[str, Any] = {"error_model": "numpy", "parallel": parallel,
                                "inline": "always" if inline else "never"}
+    shared = _CONFIG.CACHE_DIR
+    _CONFIG.CACHE_DIR = cache_dir(fn)  # read once, by the cache made here (rule 2)
     try:
         compiled = numba.njit(cache=True, **options)(fn)
     except RuntimeError:  # "cannot cache function ...: no locator available"
         CACHE_OK = False
         compiled = numba.njit(cache=False, **options)(fn)
+    finally:
+        _CONFIG.CACHE_DIR = shared
     return cast(F, compiled)
 
 
