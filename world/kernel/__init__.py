@@ -35,7 +35,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from agents.controller import Decision, Params
 from world.kernel.lists import CAPACITY, LIST_SLACK, decide_parallel, decide_serial
-from world.kernel.scan import PARALLEL_FROM, build_grid, decide_padded
+from world.kernel.padded import decide_padded
+from world.kernel.scan import PARALLEL_FROM, build_grid
 from world.kernel.slots import advance_parallel, advance_serial, unslot_parallel
 from world.neighbour_search import SearchStats
 from world.sensing import obstacle_points

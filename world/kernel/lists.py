@@ -278,7 +278,7 @@ def _decide(rowof: NDArray[np.int64], xy: NDArray[np.float64], robot: NDArray[np
             gslot: the sorted slot of each list slot.
         sx, sy: Shape ``(n,)``: positions now in cell order, units.
         ox, oy, ook: Shape ``(r, m)``: obstacle points of row ``q`` in its frame, and mask.
-        vel, goal_out, s1, s2: Outputs as ``scan.decide_padded``'s, by row (s1, s2 are robot
+        vel, goal_out, s1, s2: Outputs as ``padded.decide_padded``'s, by row (s1, s2 are robot
             indices).
         The rest are the scalars of ``agents.controller.Params`` and the target (world frame).
 

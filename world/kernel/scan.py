@@ -19,9 +19,7 @@ Rules:
 4. Selection breaks ties by the lowest robot index (``law.pick``), so the order in which cells
    are scanned never changes a result; each robot is decided by one thread, so neither does
    the thread count.
-5. ``decide_padded`` is the same per-robot code on ``decide_batch``'s own padded inputs: what
-   the property tests compare with the numpy law.
-6. ``gather`` lists the robots within a radius of a robot from the cell list, nearest first:
+5. ``gather`` lists the robots within a radius of a robot from the cell list, nearest first:
    the neighbour lists of ``world.kernel.lists`` (its rule 1), which decides robots with
    ``select`` where their lists cannot.
 """
@@ -34,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.kernel.jit import jit
-from agents.kernel.law import command, goal, norm, pick
+from agents.kernel.law import goal, norm, pick
 
 #: Below this (units) a kept distance is stored as 0: float32's normal range starts at 1.2e-38.
 FLOAT32_NORMAL = 1e-37
@@ -357,53 +355,3 @@ def _settle_py(bx: NDArray[np.float64], by: NDArray[np.float64], bj: NDArray[np.
 
 _settle = jit(_settle_py, inline=True)
 settle = _settle
-
-
-def _decide_padded(pts: NDArray[np.float64], ok: NDArray[np.bool_], flock: bool,
-                   tgt: NDArray[np.float64], flock_distance: float, d_u: float,
-                   any_side: bool, proportional: bool, v_max: float, gain: float,
-                   period: float, margin: float, ox: NDArray[np.float64],
-                   oy: NDArray[np.float64], ook: NDArray[np.bool_], vel: NDArray[np.float64],
-                   goal_out: NDArray[np.float64], i1: NDArray[np.int64],
-                   i2: NDArray[np.int64]) -> None:
-    """The law on ``decide_batch``'s padded inputs (rule 4): candidates ``pts`` (n, K, 2) with
-    mask ``ok`` (n, K), targets ``tgt`` (n, 2) relative (read when ``flock``), obstacle points
-    ``ox, oy`` (n, M) with mask ``ook``; outputs as ``world.kernel.lists.decide``'s, i1/i2
-    column indices."""
-    n, width = ok.shape
-    bx = np.empty(max(width, 1))
-    by = np.empty(max(width, 1))
-    bd = np.empty(max(width, 1))
-    bj = np.empty(max(width, 1), np.int64)
-    for i in range(n):
-        ux = 0.0
-        uy = 0.0
-        if flock:
-            length = norm(tgt[i, 0], tgt[i, 1])
-            scale = length if length > 0.0 else 1.0
-            ux = tgt[i, 0] / scale
-            uy = tgt[i, 1] / scale
-        count = 0
-        for k in range(width):
-            rx = pts[i, k, 0]
-            ry = pts[i, k, 1]
-            if not ok[i, k] or (flock and not rx * ux + ry * uy > 0.0):
-                continue
-            bx[count] = rx
-            by[count] = ry
-            bd[count] = norm(rx, ry)
-            bj[count] = k
-            count += 1
-        k1, k2, _ = pick(bx, by, bd, bj, count)
-        gx, gy, j1, j2 = _settle(bx, by, bj, k1, k2, count, flock, 0.0, 0.0, tgt[i, 0],
-                                 tgt[i, 1], ux, uy, flock_distance, d_u, any_side)
-        vx, vy = command(gx, gy, ox, oy, ook, i, proportional, v_max, gain, period, margin)
-        vel[i, 0] = vx
-        vel[i, 1] = vy
-        goal_out[i, 0] = gx
-        goal_out[i, 1] = gy
-        i1[i] = j1
-        i2[i] = j2
-
-
-decide_padded = jit(_decide_padded)
