@@ -1,6 +1,9 @@
-"""agents.fast: the one-robot TFA law in Python floats equals the numpy law (the definition)."""
+"""agents.fast and agents.kernel.one: the one-robot TFA law in Python floats and in numba loops
+equals the numpy law (the definition)."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import msgpack
 import numpy as np
@@ -9,6 +12,7 @@ from hypothesis import strategies as st
 
 from agents import fast
 from agents.controller import Observation, Params, decide
+from agents.kernel.one import decide_points, law_of
 
 # Half-unit grid points give ties, collinear triples, the robot on a segment's line and sides of
 # exactly 2·d_u (d_u in {1, 2, 2.5}); the floats give generic cases and near-zero lengths.
@@ -31,14 +35,20 @@ params = st.builds(
     arrival=st.sampled_from(["paper", "settle"]), rest_tolerance=st.sampled_from([0.0, 0.04]))
 
 
-def _both(nb: list, ob: list, target: tuple | None, p: Params) -> tuple[np.ndarray, tuple]:
-    obs = Observation(neighbours=np.array(nb, dtype=np.float64).reshape(-1, 2),
-                      obstacles=np.array(ob, dtype=np.float64).reshape(-1, 2),
-                      target=None if target is None else np.array(target, dtype=np.float64))
-    return decide(obs, p), fast.decide(nb, ob, target, p)
+def _check(nb: list, ob: list, target: tuple | None, p: Params) -> None:
+    """``agents.fast.decide`` and ``agents.kernel.one.decide`` against the numpy law."""
+    pts = np.array(nb, dtype=np.float64).reshape(-1, 2)
+    obs = np.array(ob, dtype=np.float64).reshape(-1, 2)
+    slow = decide(Observation(neighbours=pts, obstacles=obs, target=None if target is None
+                              else np.array(target, dtype=np.float64)), p)
+    law = law_of(p)
+    assert law is not None
+    for quick in (fast.decide(nb, ob, target, p), decide_points(pts, obs, target, law)):
+        assert all(type(x) is float for x in quick)
+        np.testing.assert_allclose(quick, slow, rtol=0, atol=1e-12)
 
 
-@settings(max_examples=200)
+@settings(max_examples=300)
 @given(nb=points, ob=st.lists(st.one_of(point, near), max_size=3),
        target=st.one_of(st.none(), point), p=params)
 @example(nb=[], ob=[], target=None, p=Params(d_u=2.0))
@@ -46,22 +56,30 @@ def _both(nb: list, ob: list, target: tuple | None, p: Params) -> tuple[np.ndarr
 @example(nb=[(2.0, 0.0), (-2.0, 0.0)], ob=[], target=None, p=Params(d_u=2.0))  # collinear
 @example(nb=[(2.0, 0.0), (0.0, 2.0), (-2.0, 0.0)], ob=[(0.0, 0.0)], target=(0.0, 0.0),
          p=Params(d_u=1.0, mode="flock", safety="barrier", radius=0.5, arrival="settle"))
-def test_fast_law_is_the_numpy_law(nb: list, ob: list, target: tuple | None,
-                                   p: Params) -> None:
-    slow, quick = _both(nb, ob, target, p)
-    np.testing.assert_allclose(quick, slow, rtol=0, atol=1e-12)
+@example(nb=[(1.0, 0.0), (1.0, 0.0), (0.0, 1.0)], ob=[], target=None, p=Params(d_u=2.0))  # tie
+def test_one_robot_laws_are_the_numpy_law(nb: list, ob: list, target: tuple | None,
+                                          p: Params) -> None:
+    _check(nb, ob, target, p)
 
 
-@settings(max_examples=100)
+@settings(max_examples=150)
 @given(nb=st.lists(st.tuples(st.floats(-1.2, 1.2), st.floats(-1.2, 1.2)), min_size=2,
                    max_size=6),
        ob=st.lists(st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)), max_size=2),
        target=st.one_of(st.none(), point), p=params)
-def test_fast_law_with_bodies_in_contact(nb: list, ob: list, target: tuple | None,
-                                         p: Params) -> None:
+def test_one_robot_laws_with_bodies_in_contact(nb: list, ob: list, target: tuple | None,
+                                               p: Params) -> None:
     # Crowded bodies: several barrier constraints active at once, infeasible sets included.
-    slow, quick = _both(nb, ob, target, p)
-    np.testing.assert_allclose(quick, slow, rtol=0, atol=1e-12)
+    _check(nb, ob, target, p)
+
+
+def test_a_params_field_the_kernel_does_not_know_leaves_the_law_to_python() -> None:
+    @dataclasses.dataclass(frozen=True)
+    class Later(Params):
+        new_option: float = 0.0
+
+    assert law_of(Params(d_u=2.0)) is not None
+    assert law_of(Later(d_u=2.0)) is None
 
 
 def test_agent_runs_tfa_compiled_or_fast_and_other_laws_by_numpy() -> None:

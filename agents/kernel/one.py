@@ -6,7 +6,7 @@ Rules:
    for operation and in the same order, and takes its selection, goal, speed and clip from
    ``agents.kernel.law`` (the batch kernel's, bit for bit the numpy law's), so the results
    agree with the numpy law to rounding and every discrete choice is its choice.
-   ``tests/test_kernel_one.py`` checks it against the numpy law and ``agents.fast`` with
+   ``tests/test_fast_law.py`` checks it, beside ``agents.fast``, against the numpy law with
    hypothesis, on random and degenerate inputs, for every option of ``Params``, to 1e-12.
 2. ``Law`` is every ``Params`` field as a float (``law_of``): the modes and options become
    0/1, the safety ranges are computed once by ``agents.safety``'s own functions.
@@ -217,35 +217,37 @@ def _project(u0x: float, u0y: float, a: NDArray[np.float64], b: NDArray[np.float
 project = jit(_project, inline=True)
 
 
-def _safe(vx: float, vy: float, pts: NDArray[np.float64], obs: NDArray[np.float64],
-          law: Law) -> tuple[float, float]:
-    """``agents.fast._safe``: ``(vx, vy)`` through the barrier (``_constraints`` inline:
-    robots first, then obstacle points), then clipped to v_max."""
-    if not law.safety:
-        return vx, vy
-    k = pts.shape[0]
-    m = obs.shape[0]
-    a = np.empty((k + m, 2))
-    b = np.empty(k + m)
-    c = 0
-    for j in range(k):
+def _half_planes(pts: NDArray[np.float64], reach2: float, d: float, share: float, gain: float,
+                 a: NDArray[np.float64], b: NDArray[np.float64], c: int) -> int:
+    """``agents.fast._constraints``' loop over one kind of points: a row ``a·u <= b`` for each
+    point nearer than sqrt(reach2), written from row ``c``; gives the rows written so far.
+    ``share`` is ``agents.safety``'s divisor: 4 for a robot, 2 for an obstacle point."""
+    for j in range(pts.shape[0]):
         x = pts[j, 0]
         y = pts[j, 1]
         sq = x * x + y * y
-        if sq < law.reach2:
+        if sq < reach2:
             a[c, 0] = x
             a[c, 1] = y
-            b[c] = law.safety_gain * (sq - law.d * law.d) / 4.0
+            b[c] = gain * (sq - d * d) / share
             c += 1
-    for j in range(m):
-        x = obs[j, 0]
-        y = obs[j, 1]
-        sq = x * x + y * y
-        if sq < law.reach_o2:
-            a[c, 0] = x
-            a[c, 1] = y
-            b[c] = law.safety_gain * (sq - law.d_o * law.d_o) / 2.0
-            c += 1
+    return c
+
+
+half_planes = jit(_half_planes, inline=True)
+
+
+def _safe(vx: float, vy: float, pts: NDArray[np.float64], obs: NDArray[np.float64],
+          law: Law) -> tuple[float, float]:
+    """``agents.fast._safe``: ``(vx, vy)`` through the barrier (robots' half-planes first,
+    then the obstacle points'), then clipped to v_max."""
+    if not law.safety:
+        return vx, vy
+    size = pts.shape[0] + obs.shape[0]
+    a = np.empty((size, 2))
+    b = np.empty(size)
+    c = half_planes(pts, law.reach2, law.d, 4.0, law.safety_gain, a, b, 0)
+    c = half_planes(obs, law.reach_o2, law.d_o, 2.0, law.safety_gain, a, b, c)
     ux, uy = project(vx, vy, a, b, c)
     speed = math.sqrt(ux * ux + uy * uy)
     ratio = law.v_max / (speed if speed > 0.0 else 1.0)
