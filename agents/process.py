@@ -30,7 +30,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import zenoh
@@ -94,10 +94,9 @@ def observation_of(reply: SenseReply) -> Observation:
                        velocity=velocity, neighbour_velocities=reply.neighbour_velocities)
 
 
-@dataclass(frozen=True)
-class Decided:
+class Decided(NamedTuple):
     """A sense reply read and decided by ``Law.one_reply`` in one call: its id and seq, and
-    the command ``vel`` (units/s, compass frame)."""
+    the command ``vel`` (units/s, compass frame). A tuple: one is made every tick."""
 
     id: int
     seq: int

@@ -11,12 +11,15 @@ Rules:
    accepts or refuses it with the protocol's own reason. So status 0 implies that the
    protocol accepts the payload with those values (``tests/test_kernel_reply.py`` checks it
    with hypothesis on valid and corrupted payloads).
-2. A bound reader (``ReplyLaw``) is made once per agent; ``load`` compiles or loads the
+2. A bound reader (``bind``) is made once per agent; ``load`` compiles or loads the
    kernel from numba's cache, which the agent forkserver does once before forking.
 3. Pure: no clock, no RNG, no I/O.
 """
 
 from __future__ import annotations
+
+import functools
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -118,8 +121,8 @@ f64 = jit(_f64, inline=True)
 points = jit(_points, inline=True)
 
 
-def _reply_law(b: bytes, scratch: NDArray[np.uint64],
-               law: Law) -> tuple[int, int, int, float, float]:
+def _reply_law(scratch: NDArray[np.uint64], law: Law,
+               b: bytes) -> tuple[int, int, int, float, float]:
     """``(status, id, seq, vx, vy)`` of payload ``b`` (rule 1); ``scratch`` has one entry."""
     n = len(b)
     if n > MAX_BYTES or n < 1 or (b[0] != 0x87 and b[0] != 0x88):
@@ -163,26 +166,17 @@ def _reply_law(b: bytes, scratch: NDArray[np.uint64],
 reply_law = jit(_reply_law)
 
 
-class ReplyLaw:
-    """``reply_law`` bound to one robot's law: ``payload -> (status, id, seq, vx, vy)``.
-
-    Args:
-        law: The kernel's view of the robot's ``Params`` (``agents.kernel.one.law_of``).
-    """
-
-    def __init__(self, law: Law) -> None:
-        self._law = law
-        self._scratch = np.empty(1, np.uint64)
-
-    def __call__(self, payload: bytes) -> tuple[int, int, int, float, float]:
-        return reply_law(payload, self._scratch, self._law)
+#: ``payload -> (status, id, seq, vx, vy)``: ``reply_law`` bound to one robot's law.
+ReplyLaw = Callable[[bytes], tuple[int, int, int, float, float]]
 
 
 def bind(params: Params) -> ReplyLaw | None:
-    """The compiled reader for a robot of ``params``, or None when the kernel does not know
-    one of its fields (``law_of``): the agent then decodes and decides in Python."""
+    """The compiled reader for a robot of ``params`` (``reply_law`` with its scratch and
+    ``Law`` bound, no Python frame between the agent and the kernel), or None when the kernel
+    does not know one of its fields (``law_of``): the agent then decodes and decides in
+    Python."""
     law = law_of(params)
-    return None if law is None else ReplyLaw(law)
+    return None if law is None else functools.partial(reply_law, np.empty(1, np.uint64), law)
 
 
 def load() -> None:
