@@ -34,6 +34,16 @@ def _norm(x: float, y: float) -> float:
 norm = jit(_norm, inline=True)
 
 
+def _wins(value: float, index: int, best: float, best_index: int, held: bool) -> bool:
+    """Rule 3 for one candidate against the one ``held`` so far: it wins when nothing is held,
+    when its value is less, or when equal with a lower index (every selection here and in
+    ``world.kernel`` decides by this)."""
+    return not held or value < best or (value == best and index < best_index)
+
+
+wins = jit(_wins, inline=True)
+
+
 def _pick(bx: NDArray[np.float64], by: NDArray[np.float64], bd: NDArray[np.float64],
           bj: NDArray[np.int64], count: int) -> tuple[int, int, float]:
     """``select_pairs`` on ``count`` candidates (robot frame ``bx, by``, lengths ``bd``,
@@ -45,7 +55,7 @@ def _pick(bx: NDArray[np.float64], by: NDArray[np.float64], bd: NDArray[np.float
     """
     k1 = -1
     for k in range(count):
-        if k1 < 0 or bd[k] < bd[k1] or (bd[k] == bd[k1] and bj[k] < bj[k1]):
+        if wins(bd[k], bj[k], bd[k1], bj[k1], k1 >= 0):
             k1 = k
     if count < 2:
         return k1, -1, math.inf
@@ -57,7 +67,7 @@ def _pick(bx: NDArray[np.float64], by: NDArray[np.float64], bd: NDArray[np.float
         if k == k1 or bd[k] > best:  # the path is at least |p_j|: it cannot win
             continue
         total = bd[k] + norm(bx[k] - sx, by[k] - sy)
-        if k2 < 0 or total < best or (total == best and bj[k] < bj[k2]):
+        if wins(total, bj[k], best, bj[k2], k2 >= 0):
             k2 = k
             best = total
     return k1, k2, best

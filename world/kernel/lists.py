@@ -49,7 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.kernel.jit import jit, prange, renamed
-from agents.kernel.law import command, norm
+from agents.kernel.law import command, norm, wins
 from world.kernel.scan import BUFFER, CHUNK, gather, lower_bounds, select, settle
 
 #: Robots a list holds at most (rule 1).
@@ -123,7 +123,7 @@ def _scan_list(k: int, xi: float, yi: float, xy: NDArray[np.float64],
         sq = bq[count]
         if sq <= (low if low >= FLOOR else FLOOR) * (1.0 + LIST_SLACK):
             d = norm(bx[count], by[count])  # else its length is surely above the least seen
-            if k1 < 0 or d < d1 or (d == d1 and bj[count] < bj[k1]):
+            if wins(d, bj[count], d1, bj[k1], k1 >= 0):
                 k1 = count
                 d1 = d
                 edge = (d1 if d1 >= SMALL else SMALL) * (1.0 + LIST_SLACK)
@@ -154,7 +154,7 @@ def _scan_list(k: int, xi: float, yi: float, xy: NDArray[np.float64],
         if kk == k1 or bq[kk] > far:
             continue  # its path is at least 2·|p| − d1 > best
         total = norm(bx[kk], by[kk]) + norm(bx[kk] - sx, by[kk] - sy)
-        if k2 < 0 or total < best or (total == best and bj[kk] < bj[k2]):
+        if wins(total, bj[kk], best, bj[k2], k2 >= 0):
             k2 = kk
             best = total
             half = 0.5 * (best + d1) * (1.0 + LIST_SLACK)

@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.kernel.jit import jit
-from agents.kernel.law import goal, norm, pick
+from agents.kernel.law import goal, norm, pick, wins
 
 #: Below this (units) a kept distance is stored as 0: float32's normal range starts at 1.2e-38.
 FLOAT32_NORMAL = 1e-37
@@ -204,7 +204,7 @@ def _select(i: int, xi: float, yi: float, ti: float, tj: float, start: NDArray[n
         if count > cap:
             return count, -1, -1
         for k in range(before, count):  # the nearest, lowest index on ties (law.pick)
-            if k1 < 0 or bd[k] < bd[k1] or (bd[k] == bd[k1] and bj[k] < bj[k1]):
+            if wins(bd[k], bj[k], bd[k1], bj[k1], k1 >= 0):
                 k1 = k
         bound = rho * step - slack  # nobody left out is nearer (rule 2)
         if (bound > sr or (ca - rho <= 0 and cb - rho <= 0 and ca + rho >= nx - 1
@@ -244,7 +244,7 @@ def _select(i: int, xi: float, yi: float, ti: float, tj: float, start: NDArray[n
                 return count, -1, -1
             for k in range(before, count):  # s1 is settled: only s2 can change (law.pick)
                 t = bd[k] + norm(bx[k] - s1x, by[k] - s1y)
-                if k2 < 0 or t < total or (t == total and bj[k] < bj[k2]):
+                if wins(t, bj[k], total, bj[k2], k2 >= 0):
                     k2 = k
                     total = t
     return count, k1, k2
