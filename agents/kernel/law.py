@@ -44,6 +44,26 @@ def _wins(value: float, index: int, best: float, best_index: int, held: bool) ->
 wins = jit(_wins, inline=True)
 
 
+def _second(bx: NDArray[np.float64], by: NDArray[np.float64], bd: NDArray[np.float64],
+            bj: NDArray[np.int64], lo: int, hi: int, k1: int, k2: int,
+            best: float) -> tuple[int, float]:
+    """s2 over the candidates ``lo..hi`` (s1 at slot ``k1``) against ``(k2, best)`` so far:
+    the least path |p_j| + |p_j − p_s1| by ``wins``; gives the new ``(k2, best)``."""
+    sx = bx[k1]
+    sy = by[k1]
+    for k in range(lo, hi):
+        if k == k1 or bd[k] > best:  # the path is at least |p_j|: it cannot win
+            continue
+        total = bd[k] + norm(bx[k] - sx, by[k] - sy)
+        if wins(total, bj[k], best, bj[k2], k2 >= 0):
+            k2 = k
+            best = total
+    return k2, best
+
+
+second = jit(_second, inline=True)
+
+
 def _pick(bx: NDArray[np.float64], by: NDArray[np.float64], bd: NDArray[np.float64],
           bj: NDArray[np.int64], count: int) -> tuple[int, int, float]:
     """``select_pairs`` on ``count`` candidates (robot frame ``bx, by``, lengths ``bd``,
@@ -59,17 +79,7 @@ def _pick(bx: NDArray[np.float64], by: NDArray[np.float64], bd: NDArray[np.float
             k1 = k
     if count < 2:
         return k1, -1, math.inf
-    sx = bx[k1]
-    sy = by[k1]
-    k2 = -1
-    best = math.inf
-    for k in range(count):
-        if k == k1 or bd[k] > best:  # the path is at least |p_j|: it cannot win
-            continue
-        total = bd[k] + norm(bx[k] - sx, by[k] - sy)
-        if wins(total, bj[k], best, bj[k2], k2 >= 0):
-            k2 = k
-            best = total
+    k2, best = second(bx, by, bd, bj, 0, count, k1, -1, math.inf)
     return k1, k2, best
 
 

@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.kernel.jit import jit
-from agents.kernel.law import goal, norm, pick, wins
+from agents.kernel.law import goal, norm, pick, second, wins
 
 #: Below this (units) a kept distance is stored as 0: float32's normal range starts at 1.2e-38.
 FLOAT32_NORMAL = 1e-37
@@ -242,11 +242,8 @@ def _select(i: int, xi: float, yi: float, ti: float, tj: float, start: NDArray[n
                           sr2, flock, ux, uy, bx, by, bd, bj, count)
             if count > cap:
                 return count, -1, -1
-            for k in range(before, count):  # s1 is settled: only s2 can change (law.pick)
-                t = bd[k] + norm(bx[k] - s1x, by[k] - s1y)
-                if wins(t, bj[k], total, bj[k2], k2 >= 0):
-                    k2 = k
-                    total = t
+            # s1 is settled: only s2 can change, by law.pick's own rule
+            k2, total = second(bx, by, bd, bj, before, count, k1, k2, total)
     return count, k1, k2
 
 
