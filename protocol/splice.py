@@ -11,17 +11,29 @@ Rules:
    from memory), so what a tick costs follows the code it runs. Measured on this 2-core
    machine, a first call 50 ms after the last: ``SenseRequest(...).encode()`` 156 µs of CPU,
    the splice 62 µs (hot: 3.4 and 0.8 µs).
-3. Pure: no clock, no I/O.
+3. Read back. ``read_request`` and ``read_command`` take a payload in exactly the bytes
+   ``encode()`` gives for a version-1 request or a command (the parts cut here from its own
+   packing, each number in msgpack's shortest form, floats as float 64) whose values the
+   protocol accepts, and give its values; anything else gives None, and the caller decodes
+   it (``Message.decode``), which accepts or refuses it with the protocol's reason. So a
+   value read implies that ``decode`` accepts the payload with it, and that the payload is
+   its ``encode()`` (``tests/test_protocol_splice.py``, with hypothesis on valid and
+   corrupted payloads). Why: the world wakes for each query with its caches cold; a read
+   costs a third of a decode there (rule 2's measure: 61 against 159 µs of CPU).
+4. Pure: no clock, no I/O.
 """
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Sequence
 from typing import Any
 
 import msgpack
 
+from protocol.keys import MAX_ROBOT_ID
 from protocol.messages import Command, Message, SenseRequest
+from protocol.validate import MAX_ABS_SPEED, MAX_ABS_TIME
 
 
 class Spliced:
@@ -52,13 +64,13 @@ class Spliced:
             else:
                 chunk += pack(value)
         parts.append(chunk)
-        self._parts = tuple(parts)
+        self.parts = tuple(parts)  # the fixed bytes around the varying values (rule 3)
         if self.fill(*(wire[k] for k in varying)) != probe.encode():
             raise ValueError(f"{type(probe).__name__} does not splice into its own encoding")
 
     def fill(self, *values: Any) -> bytes:
         """The encoded message with ``values`` (wire values: converted as ``to_map`` does)."""
-        pack, parts = self._packer.pack, self._parts
+        pack, parts = self._packer.pack, self.parts
         out = [parts[0]]
         for value, part in zip(values, parts[1:], strict=True):
             out += (pack(value), part)
@@ -96,3 +108,78 @@ class CommandBytes:
 
     def __call__(self, seq: int, t: float, vel: tuple[float, float]) -> bytes:
         return self._spliced.fill(seq, float(t), [float(vel[0]), float(vel[1])])
+
+
+#: A float 64 with its msgpack tag (0xcb), and a list of two (0x92, then two of them).
+_F64 = struct.Struct(">Bd")
+_VEC2 = struct.Struct(">BBdBd")
+_TAG_F64, _TAG_VEC2 = 0xCB, 0x92
+#: msgpack's uint tags: the width of each and the least value it holds in msgpack's own
+#: (shortest) packing.
+_UINT = {0xCC: (1, 0x80), 0xCD: (2, 0x100), 0xCE: (4, 0x10000), 0xCF: (8, 0x100000000)}
+#: The largest seq the protocol takes (``validate.as_int``'s bound).
+_MAX_SEQ = 2**63 - 1
+_REQUEST = Spliced(SenseRequest(id=0, seq=0, t=0.0), ("id", "seq", "t")).parts
+_COMMAND = Spliced(Command(id=0, seq=0, t=0.0, vel=(0.0, 0.0)), ("id", "seq", "t", "vel")).parts
+
+
+def _uint(b: bytes, at: int) -> tuple[int, int]:
+    """``(value, next)`` of the unsigned integer at ``at`` in msgpack's shortest packing;
+    next is -1 when there is none there."""
+    if at >= len(b):
+        return 0, -1
+    tag = b[at]
+    if tag < 0x80:
+        return tag, at + 1
+    width = _UINT.get(tag)
+    if width is None or at + 1 + width[0] > len(b):
+        return 0, -1
+    end = at + 1 + width[0]
+    value = int.from_bytes(b[at + 1:end], "big")
+    return (value, end) if value >= width[1] else (0, -1)
+
+
+def _id_seq(b: bytes, parts: tuple[bytes, ...]) -> tuple[int, int, int]:
+    """``(id, seq, next)`` of a payload that starts with ``parts[0]``, id, ``parts[1]``, seq
+    and ``parts[2]``, both in the protocol's ranges; next (-1 when not) is after ``parts[2]``."""
+    if not b.startswith(parts[0]):
+        return 0, 0, -1
+    rid, at = _uint(b, len(parts[0]))
+    if at < 0 or rid > MAX_ROBOT_ID or not b.startswith(parts[1], at):
+        return 0, 0, -1
+    seq, at = _uint(b, at + len(parts[1]))
+    if at < 0 or seq > _MAX_SEQ or not b.startswith(parts[2], at):
+        return 0, 0, -1
+    return rid, seq, at + len(parts[2])
+
+
+def read_request(b: bytes) -> tuple[int, int, float] | None:
+    """``(id, seq, t)`` of a version-1 ``SenseRequest`` in its ``encode()`` bytes (rule 3).
+
+    Returns:
+        The values, or None: the payload may still be a valid request (decode it).
+    """
+    rid, seq, at = _id_seq(b, _REQUEST)
+    if at < 0 or len(b) != at + _F64.size:
+        return None
+    tag, t = _F64.unpack_from(b, at)
+    return (rid, seq, t) if tag == _TAG_F64 and abs(t) <= MAX_ABS_TIME else None
+
+
+def read_command(b: bytes) -> tuple[int, int, float, float, float] | None:
+    """``(id, seq, t, vx, vy)`` of a ``Command`` in its ``encode()`` bytes (rule 3).
+
+    Returns:
+        The values (velocity in units/s), or None: the payload may still be a valid
+        command (decode it).
+    """
+    rid, seq, at = _id_seq(b, _COMMAND)
+    vel = at + _F64.size + len(_COMMAND[3])
+    if at < 0 or len(b) != vel + _VEC2.size or not b.startswith(_COMMAND[3], at + _F64.size):
+        return None
+    tag, t = _F64.unpack_from(b, at)
+    head, tag_x, vx, tag_y, vy = _VEC2.unpack_from(b, vel)
+    if not (tag == tag_x == tag_y == _TAG_F64 and head == _TAG_VEC2 and abs(t) <= MAX_ABS_TIME
+            and abs(vx) <= MAX_ABS_SPEED and abs(vy) <= MAX_ABS_SPEED):
+        return None
+    return rid, seq, t, vx, vy

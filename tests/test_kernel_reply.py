@@ -120,8 +120,8 @@ def test_the_world_service_writes_the_layout_it_reads() -> None:
     read = bind(law)
     assert read is not None
     for i in range(scenario.n):
-        _, reply = core.answer_sense(f"tfa/default/sense/{i}",
-                                     SenseRequest(id=i, seq=5 + i, t=0.0).encode())
+        reply = core.answer_sense(f"tfa/default/sense/{i}",
+                                  SenseRequest(id=i, seq=5 + i, t=0.0).encode()).reply
         status, rid, seq, vx, vy = read(reply)
         assert (status, rid, seq) == (0, i, 5 + i)
         np.testing.assert_allclose((vx, vy), _law(SenseReply.decode(reply), law), rtol=0,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import math
 
+import msgpack
 import numpy as np
 import pytest
 from hypothesis import given
@@ -153,6 +154,28 @@ def test_core_step_zero_order_hold_then_watchdog() -> None:
     assert not core.vel.any() and core.tick == 4
     with pytest.raises(ProtocolError, match="id-mismatch"):
         core.handle_command("tfa/s/cmd/1", Command(id=2, seq=1, t=0, vel=(1, 0)).encode(), 0)
+
+
+def test_a_command_read_and_one_decoded_are_taken_alike() -> None:
+    """A command in ``encode()``'s layout is read (``protocol.splice``); one packed another
+    way is decoded: both set the robot's command; a wrong key or robot is still refused."""
+    core = WorldCore(parse(SCEN), "s", 0)
+    canonical = Command(id=2, seq=300, t=0.0, vel=(0.5, -0.25)).encode()
+    other = msgpack.packb({"vel": [0.5, -0.25], "t": 0, "seq": 300, "id": 2, "v": 1,
+                           "type": "command"})
+    for payload, now in ((canonical, 1.0), (other, 2.0)):
+        core.cmd_vel[2], core.cmd_at[2] = 0.0, -np.inf
+        core.handle_command("tfa/s/cmd/2", payload, now)
+        assert tuple(core.cmd_vel[2]) == (0.5, -0.25) and core.cmd_at[2] == now
+    for key, reason in (("tfa/s/cmd/1", "id-mismatch"), ("tfa/t/cmd/2", "bad-key"),
+                        ("tfa/s/cmd/2/x", "bad-key")):
+        with pytest.raises(ProtocolError, match=reason):
+            core.handle_command(key, canonical, 3.0)
+    n = core.n
+    with pytest.raises(ProtocolError, match="unknown-robot"):
+        core.handle_command(f"tfa/s/cmd/{n}", Command(id=n, seq=1, t=0.0, vel=(0, 0)).encode(),
+                            3.0)
+    assert core.cmd_at[2] == 2.0 and np.isneginf(np.delete(core.cmd_at, 2)).all()
 
 
 def test_dense_crowd_reply_keeps_the_nearest_and_stays_valid() -> None:

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol import SenseReply, SenseRequest
+from protocol import ProtocolError, SenseReply, SenseRequest
 from protocol.messages import SenseExchange
 from world import replies
 from world.core import WorldCore
@@ -73,13 +73,14 @@ def test_tick_replies_are_the_per_query_bytes(positions: list, target: bool, dea
     for i in range(n):
         for seq in seqs:
             payload = SenseRequest(id=i, seq=seq, t=1.5).encode()
-            req, fast = core.answer_sense(f"tfa/s/sense/{i}", payload)
-            _, slow = core.handle_sense(f"tfa/s/sense/{i}", payload)
-            assert fast == slow.encode()
+            answer = core.answer_sense(f"tfa/s/sense/{i}", payload)
+            req, slow = core.handle_sense(f"tfa/s/sense/{i}", payload)
+            fast = answer.reply
+            assert fast == slow.encode() and (answer.robot, answer.request) == (i, payload)
             back = SenseReply.decode(fast)
             assert back.seq == seq and back.id == i
             np.testing.assert_array_equal(back.neighbours, slow.neighbours)
-            assert core.exchange(req, fast) == SenseExchange(request=req, reply=slow).encode()
+            assert core.exchange(answer) == SenseExchange(request=req, reply=slow).encode()
 
 
 def test_velocity_requests_and_noisy_sensors_take_the_per_query_path() -> None:
@@ -87,14 +88,35 @@ def test_velocity_requests_and_noisy_sensors_take_the_per_query_path() -> None:
     noisy, twin = _core(positions, True, "stay", 0.5), _core(positions, True, "stay", 0.5)
     for i in (0, 1, 2, 0):  # same query order, same generator: the same draws, so equal bytes
         payload = SenseRequest(id=i, seq=9, t=0.0).encode()
-        assert noisy.answer_sense(f"tfa/s/sense/{i}", payload)[1] == \
+        assert noisy.answer_sense(f"tfa/s/sense/{i}", payload).reply == \
             twin.handle_sense(f"tfa/s/sense/{i}", payload)[1].encode()
     exact = _core(positions, True, "stay")
     payload = SenseRequest(id=1, seq=3, t=0.0, velocities=True).encode()
-    req, fast = exact.answer_sense("tfa/s/sense/1", payload)
-    _, slow = exact.handle_sense("tfa/s/sense/1", payload)
-    assert fast == slow.encode() and SenseReply.decode(fast).velocity == (0.0, 0.0)
-    assert exact.exchange(req, fast) == SenseExchange(request=req, reply=slow).encode()
+    answer = exact.answer_sense("tfa/s/sense/1", payload)
+    req, slow = exact.handle_sense("tfa/s/sense/1", payload)
+    assert answer.reply == slow.encode() and SenseReply.decode(answer.reply).velocity == (0.0, 0.0)
+    assert exact.exchange(answer) == SenseExchange(request=req, reply=slow).encode()
+
+
+def test_a_request_read_and_one_decoded_get_the_same_answer() -> None:
+    """A request in ``encode()``'s layout is read (``protocol.splice``); the same request
+    packed another way (fields in another order, a seq not in its shortest form) is decoded:
+    the answer is the same, its request the encoded one, and a wrong key is still refused."""
+    core = _core([(0.0, 0.0), (3.0, 0.0), (0.0, 4.0)], True, "stay")
+    core.step(0.0)
+    for seq in (0, 200, 2**40):
+        canonical = SenseRequest(id=2, seq=seq, t=0.5).encode()
+        other = msgpack.packb({"t": 0.5, "seq": seq, "id": 2, "v": 1, "type": "sense_request"})
+        assert other != canonical
+        assert core.answer_sense("tfa/s/sense/2", other) == \
+            core.answer_sense("tfa/s/sense/2", canonical) == \
+            (2, canonical, 1, core.handle_sense("tfa/s/sense/2", canonical)[1].encode())
+    for key, reason in (("tfa/s/sense/1", "id-mismatch"), ("tfa/t/sense/2", "bad-key"),
+                        ("tfa/s/sense/02", "bad-key")):
+        with pytest.raises(ProtocolError, match=reason):
+            core.answer_sense(key, SenseRequest(id=2, seq=1, t=0.0).encode())
+    with pytest.raises(ProtocolError, match="unknown-robot"):
+        core.answer_sense("tfa/s/sense/3", SenseRequest(id=3, seq=1, t=0.0).encode())
 
 
 @given(robot_id=st.integers(0, 999_999_999), seq=st.integers(0, 2**63 - 1),
@@ -118,7 +140,7 @@ def test_blocks_of_robots_give_the_same_bytes(monkeypatch: pytest.MonkeyPatch) -
     core.set_liveliness("tfa/s/alive/4", False)
     for i in (10, 0, 5, 4, 9, 3):
         payload = SenseRequest(id=i, seq=i, t=0.0).encode()
-        assert core.answer_sense(f"tfa/s/sense/{i}", payload)[1] == \
+        assert core.answer_sense(f"tfa/s/sense/{i}", payload).reply == \
             core.handle_sense(f"tfa/s/sense/{i}", payload)[1].encode()
 
 

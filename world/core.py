@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,6 +44,7 @@ from protocol.messages import (
     WorldInfo,
     WorldState,
 )
+from protocol.splice import read_command, read_request
 from world import physics
 from world.batch import BatchSim
 from world.replies import TickReplies, exchange_bytes, nearest_rows
@@ -56,6 +58,17 @@ WAITING, ALIVE, GONE = 0, 1, 2
 #: Reasons the world adds to the decoders' (``protocol.validate.REASONS``); ``bad-query`` is
 #: given by the service shell (``world.service``), the others by the core.
 WORLD_REASONS = ("unknown-robot", "internal", "bad-query")
+
+
+class Answer(NamedTuple):
+    """An answered sense query (``WorldCore.answer_sense``): the robot, its request as
+    ``SenseRequest.encode`` gives it, the version of the exchange (a v2 request, a v2
+    reply) and the encoded reply. A tuple: one is made for every query."""
+
+    robot: int
+    request: bytes
+    version: int
+    reply: bytes
 
 
 def start_positions(scenario: Scenario, seed: int, n: int) -> NDArray[np.float64]:
@@ -83,6 +96,7 @@ class WorldCore:
         check_runner(scenario, "world")
         self.scenario = scenario
         self.keys = Keys(swarm)
+        self._sense_prefix, self._cmd_prefix = self.keys.sense(0)[:-1], self.keys.cmd(0)[:-1]
         self.seed = seed
         self.n = scenario.n
         self.sr = float(scenario.swarm.sr)
@@ -158,21 +172,27 @@ class WorldCore:
                                                  f"(ids 0..{self.n - 1})")
         return robot_id
 
-    def handle_command(self, key: str, payload: bytes, now: float) -> Command:
+    def handle_command(self, key: str, payload: bytes, now: float) -> None:
         """Takes a ``Command`` put on ``tfa/<swarm>/cmd/<id>`` as the robot's latest.
+
+        A payload in the layout ``Command.encode`` writes is read by ``protocol.splice``
+        (rule 2: the same values, for less work); any other is decoded.
 
         Raises:
             ProtocolError: bad-key, any decode reason, id-mismatch or unknown-robot.
         """
-        key_id = self.keys.robot_id_of(key, "cmd")
-        cmd = Command.decode(payload)
-        if cmd.id != key_id:
-            raise ProtocolError("id-mismatch", f"command for robot {cmd.id} on key {key}")
-        i = self._known(key_id)
+        read = read_command(payload)
+        if read is not None and read[0] < self.n and key == f"{self._cmd_prefix}{read[0]}":
+            i, vel = read[0], read[3:]
+        else:
+            key_id = self.keys.robot_id_of(key, "cmd")
+            cmd = Command.decode(payload)
+            if cmd.id != key_id:
+                raise ProtocolError("id-mismatch", f"command for robot {cmd.id} on key {key}")
+            i, vel = self._known(key_id), cmd.vel
         with self.lock:
-            self.cmd_vel[i] = cmd.vel
+            self.cmd_vel[i] = vel
             self.cmd_at[i] = now
-        return cmd
 
     def _request(self, key: str, payload: bytes | None) -> tuple[SenseRequest, int]:
         key_id = self.keys.robot_id_of(key, "sense")
@@ -190,17 +210,27 @@ class WorldCore:
         req, i = self._request(key, payload)
         return req, self._sense(req, i)
 
-    def answer_sense(self, key: str, payload: bytes | None) -> tuple[SenseRequest, bytes]:
-        """``handle_sense`` with the reply encoded: ``(request, reply bytes)`` (rule 3).
+    def answer_sense(self, key: str, payload: bytes | None) -> Answer:
+        """``handle_sense`` with the reply encoded (rule 3).
+
+        A version-1 request in the layout ``SenseRequest.encode`` writes is read by
+        ``protocol.splice`` (rule 2: the same values, for less work); any other is decoded.
 
         Raises:
             ProtocolError: as ``handle_sense``.
         """
+        read = None if payload is None or not self.sensor.ideal else read_request(payload)
+        if read is not None and read[0] < self.n and key == f"{self._sense_prefix}{read[0]}":
+            assert payload is not None  # read
+            with self.lock:
+                return Answer(read[0], payload, 1, self._tick_replies().reply(read[0], read[1]))
         req, i = self._request(key, payload)
         if req.velocities or not self.sensor.ideal:
-            return req, self._sense(req, i).encode()
-        with self.lock:
-            return req, self._tick_replies().reply(i, req.seq)
+            reply = self._sense(req, i).encode()
+        else:
+            with self.lock:
+                reply = self._tick_replies().reply(i, req.seq)
+        return Answer(i, req.encode(), req.version(), reply)
 
     def _tick_replies(self) -> TickReplies:
         """This tick's replies (rule 3), made on first use; the caller holds the lock."""
@@ -210,9 +240,9 @@ class WorldCore:
         return self._replies
 
     @staticmethod
-    def exchange(req: SenseRequest, reply: bytes) -> bytes:
-        """The encoded ``SenseExchange`` of a request and the reply bytes sent for it."""
-        return exchange_bytes(req.encode(), reply, req.version())  # a v2 request, a v2 reply
+    def exchange(answer: Answer) -> bytes:
+        """The encoded ``SenseExchange`` of an answered query."""
+        return exchange_bytes(answer.request, answer.reply, answer.version)
 
     def _sense(self, req: SenseRequest, i: int) -> SenseReply:
         with self.lock:

@@ -235,18 +235,17 @@ class WorldService:
         key = str(query.key_expr)
         payload = query.payload
         try:
-            req, reply = self.core.answer_sense(key, None if payload is None
-                                                else payload.to_bytes())
+            answer = self.core.answer_sense(key, None if payload is None else payload.to_bytes())
         except ProtocolError as exc:
             self.counters.reject("sense", exc, key)
             query.reply_err(str(exc).encode())
             return
-        # The core checked that the key is the concrete tfa/<swarm>/sense/<id> of req.id, so the
-        # query's own key expression is the reply's key (no string to parse again).
-        query.reply(query.key_expr, reply)
+        # The core checked that the key is the concrete tfa/<swarm>/sense/<id> of the robot, so
+        # the query's own key expression is the reply's key (no string to parse again).
+        query.reply(query.key_expr, answer.reply)
         self.counters.count("served")
         if self._recorded and self._session is not None:
-            self._session.put(self.keys.served(req.id), self.core.exchange(req, reply))
+            self._session.put(self.keys.served(answer.robot), self.core.exchange(answer))
             self.counters.count("exchanges_published")
 
     def _plain(self, channel: str, query: zenoh.Query) -> bool:
