@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from protocol import ProtocolError, SenseReply, SenseRequest
 from protocol.messages import SenseExchange
-from world import replies
+from world import replies, sensing
 from world.core import WorldCore
 from world.replies import exchange_bytes, split_at_seq
 from world.scenario import parse
@@ -172,3 +172,29 @@ def test_a_tick_prepares_the_replies_of_the_robots_due_to_ask_in_it() -> None:
     core.step(0.25)
     assert prepared() == []  # robots that stopped asking are not built for
     assert core._asked == {}
+
+
+@settings(max_examples=60)
+@given(cells=st.lists(st.tuples(st.integers(-4, 4), st.integers(-4, 4)), min_size=1,
+                      max_size=30),
+       gone=st.sets(st.integers(0, 29)), sr=st.sampled_from([0.0, 1.0, 2.0, 2.5]))
+def test_an_index_without_a_tree_senses_the_same_bodies(cells: list[tuple[int, int]],
+                                                       gone: set[int], sr: float) -> None:
+    """``world.sensing`` rule 6: proposing every present body gives the tree's bodies, in
+    the same order (integer positions: many bodies at exactly SR, several on one spot)."""
+    pos = np.array(cells, dtype=np.float64).reshape(-1, 2)
+    present = np.array([i not in gone for i in range(len(pos))], dtype=bool)
+    indexes = []
+    for limit in (-1, 10**9):  # always a tree, never one
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(sensing, "PROPOSE_ALL", limit)
+            indexes.append(sensing.SpatialIndex(pos, present))
+    tree, flat = indexes
+    assert tree._tree is not None or not present.any()
+    assert flat._tree is None
+    _, by_tree = tree.within_all(sr)
+    _, by_all = flat.within_all(sr)
+    for i in range(len(pos)):
+        np.testing.assert_array_equal(tree.within(i, sr), flat.within(i, sr))
+        np.testing.assert_array_equal(by_tree.rel[i][by_tree.valid[i]],
+                                      by_all.rel[i][by_all.valid[i]])

@@ -13,6 +13,12 @@ Rules:
    ``agents.vec.norm``). The world's replies, the batch simulator, the ensemble, the metrics
    and the views all call it; a spatial index only proposes bodies, it never decides who is
    within SR. The flocking half disc SA_d is the law's (``agents.controller.half_disc``).
+6. ``SpatialIndex`` builds a tree only over more than ``PROPOSE_ALL`` present bodies; over
+   fewer it proposes every one of them to every robot, in increasing index, and ``candidates``
+   decides as always: the same bodies, in the same order. Why: the world rebuilds its index
+   every tick, and at 20 bodies building and querying the tree cost 690 µs of CPU a tick
+   with the caches cold (the tick's first touch), the SR rule over every body 495 µs
+   (``within_all`` for all; the crossover is near 100 bodies).
 """
 
 from __future__ import annotations
@@ -29,6 +35,8 @@ from agents.vec import norm
 
 #: Relative slack of a spatial index's ball query: it proposes, ``candidates`` decides.
 BALL_SLACK = 1e-9
+#: Up to this many present bodies a ``SpatialIndex`` proposes them all (rule 6).
+PROPOSE_ALL = 64
 
 
 @dataclass(frozen=True)
@@ -107,17 +115,19 @@ class SpatialIndex:
         n = len(self.positions)
         self.present = np.ones(n, bool) if present is None else np.asarray(present, bool)
         self._rows = np.flatnonzero(self.present)
-        self._tree = cKDTree(self.positions[self._rows]) if len(self._rows) else None
+        self._tree = (cKDTree(self.positions[self._rows]) if len(self._rows) > PROPOSE_ALL
+                      else None)  # else every present body is proposed (rule 6)
 
     def within(self, i: int, sr: float) -> NDArray[np.intp]:
         """Indices of the present bodies other than ``i`` within ``sr`` of body ``i``, sorted
         (the tree proposes within a hair more than SR; ``candidates`` decides). One point's
         query, not ``within_all``'s batched one: this is the per-query sense path."""
         if self._tree is None:
-            return np.zeros(0, dtype=np.intp)
-        near = self._tree.query_ball_point(self.positions[i], sr * (1.0 + BALL_SLACK))
-        hits = self._rows[np.asarray(near, dtype=np.intp)]
-        hits.sort()
+            hits = self._rows
+        else:
+            near = self._tree.query_ball_point(self.positions[i], sr * (1.0 + BALL_SLACK))
+            hits = self._rows[np.asarray(near, dtype=np.intp)]
+            hits.sort()
         keep = candidates(self.positions, [i], hits[None, :], sr).valid[0]
         within: NDArray[np.intp] = hits[keep]
         return within
@@ -138,8 +148,10 @@ class SpatialIndex:
         """
         me = (np.arange(len(self.positions)) if rows is None
               else np.asarray(rows, dtype=np.intp).reshape(-1))
-        if self._tree is None or not len(me):
+        if not len(self._rows) or not len(me):
             index = np.full((len(me), 1), -1, dtype=np.intp)
+        elif self._tree is None:  # rule 6
+            index = np.broadcast_to(self._rows, (len(me), len(self._rows)))
         else:  # sorted tree rows map to sorted bodies: self._rows increases
             near = self._tree.query_ball_point(self.positions[me], sr * (1.0 + BALL_SLACK),
                                                return_sorted=True)
