@@ -6,11 +6,14 @@ Rules:
    is made, and only the fields that change from tick to tick (seq, t, vel) are packed per
    call, by msgpack, after the conversion the message's ``to_map`` applies (``float``). Its
    bytes are ``encode()``'s, byte for byte: checked when it is made (``ValueError`` if not),
-   and with hypothesis in ``tests/test_protocol_splice.py``.
+   and with hypothesis in ``tests/test_protocol_splice.py``. ``RequestBytes`` and
+   ``CommandBytes`` write their floats themselves, as msgpack writes a Python ``float``
+   (float 64: tag 0xcb and the big-endian double, ``struct``), in one join.
 2. Why: an agent wakes on its clock with its caches cold (every line its tick touches comes
    from memory), so what a tick costs follows the code it runs. Measured on this 2-core
    machine, a first call 50 ms after the last: ``SenseRequest(...).encode()`` 156 µs of CPU,
-   the splice 62 µs (hot: 3.4 and 0.8 µs).
+   the splice 62 µs (hot: 3.4 and 0.8 µs); a command by ``Spliced.fill`` 132 µs, by
+   ``CommandBytes`` 68 (a request: 103 and 67).
 3. Read back. ``read_request`` and ``read_command`` take a payload in exactly the bytes
    ``encode()`` gives for a version-1 request or a command (the parts cut here from its own
    packing, each number in msgpack's shortest form, floats as float 64) whose values the
@@ -34,6 +37,11 @@ import msgpack
 from protocol.keys import MAX_ROBOT_ID
 from protocol.messages import Command, Message, SenseRequest
 from protocol.validate import MAX_ABS_SPEED, MAX_ABS_TIME
+
+#: A float 64 with its msgpack tag (0xcb), and a list of two (0x92, then two of them).
+_F64 = struct.Struct(">Bd")
+_VEC2 = struct.Struct(">BBdBd")
+_TAG_F64, _TAG_VEC2 = 0xCB, 0x92
 
 
 class Spliced:
@@ -87,11 +95,14 @@ class RequestBytes:
     """
 
     def __init__(self, robot_id: int, velocities: bool = False) -> None:
-        self._spliced = Spliced(SenseRequest(id=robot_id, seq=0, t=0.0, velocities=velocities),
-                                ("seq", "t"))
+        spliced = Spliced(SenseRequest(id=robot_id, seq=0, t=0.0, velocities=velocities),
+                          ("seq", "t"))
+        self._head, self._t, self._end = spliced.parts
+        self._pack = msgpack.Packer(use_bin_type=True).pack
 
     def __call__(self, seq: int, t: float) -> bytes:
-        return self._spliced.fill(seq, float(t))
+        return b"".join((self._head, self._pack(seq), self._t, _F64.pack(_TAG_F64, float(t)),
+                         self._end))
 
 
 class CommandBytes:
@@ -103,17 +114,16 @@ class CommandBytes:
     """
 
     def __init__(self, robot_id: int) -> None:
-        self._spliced = Spliced(Command(id=robot_id, seq=0, t=0.0, vel=(0.0, 0.0)),
-                                ("seq", "t", "vel"))
+        spliced = Spliced(Command(id=robot_id, seq=0, t=0.0, vel=(0.0, 0.0)),
+                          ("seq", "t", "vel"))
+        self._head, self._t, self._vel, self._end = spliced.parts
+        self._pack = msgpack.Packer(use_bin_type=True).pack
 
     def __call__(self, seq: int, t: float, vel: tuple[float, float]) -> bytes:
-        return self._spliced.fill(seq, float(t), [float(vel[0]), float(vel[1])])
+        return b"".join((self._head, self._pack(seq), self._t, _F64.pack(_TAG_F64, float(t)),
+                         self._vel, _VEC2.pack(_TAG_VEC2, _TAG_F64, float(vel[0]), _TAG_F64,
+                                               float(vel[1])), self._end))
 
-
-#: A float 64 with its msgpack tag (0xcb), and a list of two (0x92, then two of them).
-_F64 = struct.Struct(">Bd")
-_VEC2 = struct.Struct(">BBdBd")
-_TAG_F64, _TAG_VEC2 = 0xCB, 0x92
 #: msgpack's uint tags: the width of each and the least value it holds in msgpack's own
 #: (shortest) packing.
 _UINT = {0xCC: (1, 0x80), 0xCD: (2, 0x100), 0xCE: (4, 0x10000), 0xCF: (8, 0x100000000)}
