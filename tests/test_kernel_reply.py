@@ -3,15 +3,17 @@ law; what it does not read (other layouts, refused values) it leaves to protocol
 
 from __future__ import annotations
 
+import functools
 import math
 
 import msgpack
 import numpy as np
+import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from agents.controller import Observation, Params, decide
-from agents.kernel.reply import bind
+from agents.kernel.reply import bind, reply_law
 from protocol import SenseReply
 from protocol.errors import ProtocolError
 from protocol.keys import MAX_ROBOT_ID
@@ -126,3 +128,18 @@ def test_the_world_service_writes_the_layout_it_reads() -> None:
         assert (status, rid, seq) == (0, i, 5 + i)
         np.testing.assert_allclose((vx, vy), _law(SenseReply.decode(reply), law), rtol=0,
                                    atol=1e-12)
+
+
+def test_the_bound_reader_is_the_kernels_entry_point_and_reads_as_the_dispatcher() -> None:
+    """``agents.kernel.jit`` rule 4: the agent calls the compiled entry point, not numba's
+    dispatcher; both give the same values, and the entry point takes only its types."""
+    law = Params(d_u=1.0, mode="flock")
+    read = bind(law)
+    assert isinstance(read, functools.partial)
+    assert read.func is not reply_law and read.func.__name__ == reply_law.py_func.__name__
+    payload = SenseReply(id=4, seq=9, t=0.5, neighbours=np.array([[1.0, 0.5], [-0.5, 2.0]]),
+                         target=(3.0, -1.0)).encode()
+    got = read(payload)
+    assert got[0] == 0 and got == reply_law(*read.args, payload)
+    with pytest.raises(TypeError):
+        read("not bytes")  # type: ignore[arg-type]

@@ -19,6 +19,13 @@ Rules:
 3. ``parallel=True`` kernels split work over robots only (``prange``, from here): every
    robot's result, and the kept state of that robot alone (its neighbour list), is computed
    by one thread from inputs no thread writes, so the thread count never changes a result.
+4. ``entry`` gives a kernel's compiled entry point for one set of argument types, to call
+   it without numba's dispatcher, which types every argument again on every call. For the
+   agent's reply reader (``agents.kernel.reply``), whose ``Law`` is a 17-field tuple, a call
+   took 2.8 µs through the dispatcher and 1.4 through the entry point, and with cold caches
+   (a call 50 ms after the last) 130 against 78 µs of CPU. The entry point takes exactly
+   those types (another raises ``TypeError``); where numba keeps no such entry point, the
+   dispatcher itself is given.
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ F = TypeVar("F", bound=Callable[..., Any])
 CACHE_OK = True
 #: numba's settings (untyped in its stubs); ``CACHE_DIR`` is set around each decoration (rule 2).
 _CONFIG: Any = numba.config
+_TYPEOF: Callable[[Any], Any] = numba.typeof  # untyped in numba's stubs
 #: numba's parallel range, for the ``parallel=True`` kernels' outer loops (rule 3).
 prange = numba.prange
 
@@ -87,6 +95,18 @@ def jit(fn: F, *, parallel: bool = False, inline: bool = False) -> F:
     finally:
         _CONFIG.CACHE_DIR = shared
     return cast(F, compiled)
+
+
+def entry(kernel: F, *args: Any) -> F:
+    """``kernel``'s compiled entry point for the types of ``args`` (rule 4), compiled or
+    loaded from the cache by calling it once on ``args``; the dispatcher ``kernel`` itself
+    when numba keeps none."""
+    kernel(*args)
+    try:
+        key = tuple(_TYPEOF(a) for a in args)
+        return cast(F, cast(Any, kernel).overloads[key].entry_point)
+    except (AttributeError, KeyError, ValueError):  # another numba, or untyped arguments
+        return kernel
 
 
 def renamed(fn: F, name: str) -> F:

@@ -11,8 +11,9 @@ Rules:
    accepts or refuses it with the protocol's own reason. So status 0 implies that the
    protocol accepts the payload with those values (``tests/test_kernel_reply.py`` checks it
    with hypothesis on valid and corrupted payloads).
-2. A bound reader (``bind``) is made once per agent; ``load`` compiles or loads the
-   kernel from numba's cache, which the agent forkserver does once before forking.
+2. A bound reader (``bind``) is made once per agent: the kernel's compiled entry point
+   (``agents.kernel.jit`` rule 4) with its scratch and ``Law``; ``load`` compiles or loads
+   the kernel from numba's cache, which the agent forkserver does once before forking.
 3. Pure: no clock, no RNG, no I/O.
 """
 
@@ -25,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.controller import Params
-from agents.kernel.jit import jit
+from agents.kernel.jit import entry, jit
 from agents.kernel.one import Law, decide, law_of
 from protocol import validate as v
 from protocol.keys import MAX_ROBOT_ID
@@ -171,12 +172,16 @@ ReplyLaw = Callable[[bytes], tuple[int, int, int, float, float]]
 
 
 def bind(params: Params) -> ReplyLaw | None:
-    """The compiled reader for a robot of ``params`` (``reply_law`` with its scratch and
-    ``Law`` bound, no Python frame between the agent and the kernel), or None when the kernel
+    """The compiled reader for a robot of ``params`` (``reply_law``'s entry point with its
+    scratch and ``Law`` bound, rule 2: no Python frame between the agent and the kernel, and
+    no dispatcher), or None when the kernel
     does not know one of its fields (``law_of``): the agent then decodes and decides in
     Python."""
     law = law_of(params)
-    return None if law is None else functools.partial(reply_law, np.empty(1, np.uint64), law)
+    if law is None:
+        return None
+    scratch = np.empty(1, np.uint64)
+    return functools.partial(entry(reply_law, scratch, law, b""), scratch, law)
 
 
 def load() -> None:
