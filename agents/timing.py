@@ -8,6 +8,9 @@ Rules:
    never by adding periods to the previous wake-up.
 3. Knows nothing of Zenoh, the world or the control law; ``agents.process`` is the only user
    of the schedule.
+4. The jitter is drawn ``JITTER_BLOCK`` ticks at a time: numpy gives the same numbers for
+   one draw of k as for k draws of one, and a tick then costs a list's ``pop``, not a call
+   into numpy's generator (cold, as an agent's tick is, that call is tens of µs).
 
 Definitions used in every timing report:
 
@@ -34,6 +37,8 @@ DEFAULT_TIMEOUT_FRACTION = 0.5
 ON_TIME_FRACTION = 0.25
 #: Ticks a ``TickLog`` keeps by default: 7.3 h at 10 Hz, about 6.5 MB.
 TICK_CAPACITY = 1 << 18
+#: Jitter draws made at once (rule 4).
+JITTER_BLOCK = 64
 
 
 @dataclass
@@ -54,6 +59,7 @@ class Schedule:
     start: float
     phase: float
     rng: np.random.Generator = field(repr=False)
+    _drawn: list[float] = field(default_factory=list, repr=False)  # next draw last (rule 4)
 
     @classmethod
     def draw(cls, base_rate_hz: float, rate_spread: float, jitter: float, seed: int,
@@ -91,7 +97,9 @@ class Schedule:
 
     def due(self, k: int) -> float:
         """Due time of tick ``k`` with a fresh jitter draw, s (monotonic); call once per tick."""
-        return self.nominal(k) + self.jitter * self.period * float(self.rng.random())
+        if not self._drawn:
+            self._drawn = self.rng.random(JITTER_BLOCK)[::-1].tolist()
+        return self.nominal(k) + self.jitter * self.period * self._drawn.pop()
 
     def next_index(self, k: int, now: float) -> int:
         """The first tick index ``>= k`` whose nominal time is not already a period past."""

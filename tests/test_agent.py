@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from agents.controller import Observation, Params, decide
 from agents.process import AgentOptions, observation_of
-from agents.timing import ON_TIME_FRACTION, Schedule, TickLog
+from agents.timing import JITTER_BLOCK, ON_TIME_FRACTION, Schedule, TickLog
 from protocol import Keys, SenseReply, SenseRequest
 from tests.procs import Proc, endpoint, free_port, start_agents, start_world
 from tests.swarm_helpers import Watch, ask_stats
@@ -49,6 +49,16 @@ def test_schedule_is_reproducible_per_seed_and_id_and_differs_across_ids() -> No
     assert (a.rate_hz, a.phase) == (b.rate_hz, b.phase)
     assert [a.due(k) for k in range(20)] == [b.due(k) for k in range(20)]
     assert (a.rate_hz, a.phase) != (c.rate_hz, c.phase)
+
+
+def test_jitter_drawn_in_blocks_is_the_generators_stream_tick_by_tick() -> None:
+    """``agents.timing`` rule 4: the jitter of tick k is the generator's (k + 3)-th number
+    (after the rate and the phase), across block boundaries."""
+    s = Schedule.draw(10.0, 0.1, 0.3, seed=11, robot_id=2, start=1.0)
+    rng = np.random.default_rng([11, 2])
+    rng.random(2)  # the rate and the phase
+    for k in range(3 * JITTER_BLOCK + 5):
+        assert s.due(k) == s.nominal(k) + 0.3 * s.period * float(rng.random())
 
 
 def test_schedule_does_not_drift_and_skips_ticks_a_period_behind() -> None:
