@@ -23,7 +23,6 @@ Rules:
 
 from __future__ import annotations
 
-import contextlib
 import threading
 import time
 from collections import Counter
@@ -304,8 +303,10 @@ class Agent:
                 started = time.monotonic()
                 sensed = self._sense(querier, seq, started, request, decode)
                 vel = (0.0, 0.0) if sensed is None else decide(sensed)
-                with contextlib.suppress(Exception):  # no router: the command is lost
+                try:  # noqa: SIM105 (contextlib.suppress makes an object a tick)
                     publisher.put(command(seq, time.monotonic(), vel))
+                except Exception:  # no router: the command is lost
+                    pass
                 commanded = time.monotonic()
                 log.add(due, started, commanded, sensed is not None)
                 self._note(sensed is not None)
