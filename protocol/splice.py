@@ -23,7 +23,11 @@ Rules:
    its ``encode()`` (``tests/test_protocol_splice.py``, with hypothesis on valid and
    corrupted payloads). Why: the world wakes for each query with its caches cold; a read
    costs a third of a decode there (rule 2's measure: 61 against 159 µs of CPU).
-4. Pure: no clock, no I/O.
+4. Awaited requests. ``request_head(id, seq)`` is what ``SenseRequest(id, seq, t).encode()``
+   (version 1) holds before t's 8 bytes, whatever t is; ``awaits(payload, head)`` says whether
+   a payload is that head and a t the protocol accepts, so that a reply built ahead for a
+   robot's next seq can be served on one comparison (``world.core`` rule 3).
+5. Pure: no clock, no I/O.
 """
 
 from __future__ import annotations
@@ -174,6 +178,20 @@ def read_request(b: bytes) -> tuple[int, int, float] | None:
         return None
     tag, t = _F64.unpack_from(b, at)
     return (rid, seq, t) if tag == _TAG_F64 and abs(t) <= MAX_ABS_TIME else None
+
+
+def request_head(robot_id: int, seq: int) -> bytes:
+    """The bytes of ``SenseRequest(id=robot_id, seq=seq, t=t).encode()`` before t's value
+    (rule 4), for ids and seqs in the protocol's ranges."""
+    pack = msgpack.packb
+    return b"".join((_REQUEST[0], pack(robot_id), _REQUEST[1], pack(seq), _REQUEST[2],
+                     bytes((_TAG_F64,))))
+
+
+def awaits(b: bytes, head: bytes) -> bool:
+    """Whether ``b`` is ``head`` (``request_head``) and a t the protocol accepts (rule 4)."""
+    return (len(b) == len(head) + 8 and b.startswith(head)
+            and abs(_F64.unpack_from(b, len(head) - 1)[1]) <= MAX_ABS_TIME)
 
 
 def read_command(b: bytes) -> tuple[int, int, float, float, float] | None:

@@ -13,7 +13,15 @@ from hypothesis import strategies as st
 from protocol import Command, SenseRequest
 from protocol.errors import ProtocolError
 from protocol.keys import MAX_ROBOT_ID
-from protocol.splice import CommandBytes, RequestBytes, Spliced, read_command, read_request
+from protocol.splice import (
+    CommandBytes,
+    RequestBytes,
+    Spliced,
+    awaits,
+    read_command,
+    read_request,
+    request_head,
+)
 
 ids = st.integers(0, MAX_ROBOT_ID)
 seqs = st.integers(-(2**63), 2**64 - 1)  # every int msgpack packs, each width and sign
@@ -177,3 +185,18 @@ def test_every_byte_set_or_cut_reads_only_what_decode_accepts(payload: bytes) ->
                                                                          *msg.vel)
         assert values == got
     assert read_some > 0  # some set bytes are still valid (a value's own bytes)
+
+
+@given(rid=ids, seq=seq_ok, t=floats, other=seq_ok)
+@example(rid=0, seq=127, t=1e12, other=128)
+@example(rid=0, seq=128, t=float("nan"), other=128)
+def test_an_awaited_request_is_its_head_and_an_accepted_time(rid: int, seq: int, t: float,
+                                                             other: int) -> None:
+    """Rule 4: a request awaits its head, with any t the protocol takes and no other."""
+    head = request_head(rid, seq)
+    payload = SenseRequest(id=rid, seq=seq, t=t).encode()
+    assert payload.startswith(head) and len(payload) == len(head) + 8
+    assert awaits(payload, head) == (_decoded(SenseRequest, payload) is not None)
+    assert awaits(payload, request_head(rid, other)) == (other == seq and awaits(payload, head))
+    assert not awaits(payload[:-1], head) and not awaits(payload + b"\x00", head)
+    assert not awaits(SenseRequest(id=rid, seq=seq, t=0.0, velocities=True).encode(), head)

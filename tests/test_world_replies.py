@@ -198,3 +198,32 @@ def test_an_index_without_a_tree_senses_the_same_bodies(cells: list[tuple[int, i
         np.testing.assert_array_equal(tree.within(i, sr), flat.within(i, sr))
         np.testing.assert_array_equal(by_tree.rel[i][by_tree.valid[i]],
                                       by_all.rel[i][by_all.valid[i]])
+
+
+def test_a_reply_built_for_the_next_seq_is_served_for_that_request_only() -> None:
+    """``world.core`` rule 3: a due robot's reply to its last seq + 1 is built ahead and
+    served for exactly that request (any valid t): the same bytes as the per-query path.
+    Another seq, a bad t or another layout goes the other ways, which answer or refuse it."""
+    core = _core([(0.0, 0.0), (3.0, 0.0), (0.0, 4.0)], True, "stay")
+    core.step(0.0)
+    key = "tfa/s/sense/1"
+    core.answer_sense(key, SenseRequest(id=1, seq=7, t=0.0).encode())
+    core.step(0.05)  # asked once: due in the next two ticks, awaited at seq 8
+    awaited = core._awaited[key]
+    assert (awaited.robot, awaited.seq) == (1, 8) and list(core._awaited) == [key]
+    for t in (0.25, -1e12, 5e-324):
+        payload = SenseRequest(id=1, seq=8, t=t).encode()
+        answer = core.answer_sense(key, payload)
+        assert answer.reply is awaited.reply  # served from the table
+        assert answer == (1, payload, 1, core.handle_sense(key, payload)[1].encode())
+    assert core._replies is not None and core._replies.served == {1}
+    other = SenseRequest(id=1, seq=9, t=0.25).encode()
+    assert core.answer_sense(key, other).reply == core.handle_sense(key, other)[1].encode()
+    with pytest.raises(ProtocolError, match="not-finite"):
+        core.answer_sense(key, SenseRequest(id=1, seq=8, t=float("nan")).encode())
+    with pytest.raises(ProtocolError, match="id-mismatch"):  # the head is robot 1's, not 2's
+        core.answer_sense("tfa/s/sense/2", SenseRequest(id=1, seq=8, t=0.0).encode())
+    core.step(0.1)
+    assert core._awaited[key].seq == 10  # the last seq served was 9
+    core.set_liveliness("tfa/s/alive/0", False)  # the index changes: nothing is awaited
+    assert core._awaited == {}

@@ -15,6 +15,9 @@ Rules:
    a query of any other robot builds its own;
    a sensor model that draws noise or dropout (in query order, from the run's generator) and
    a velocity request take the per-query path. Both give the same bytes for an exact sensor.
+   A due robot's reply is also built for its next seq (its last one + 1: an agent counts its
+   ticks), with that request's head (``protocol.splice.request_head``); a query that is
+   that head and a valid t (``awaits``) is answered with it on one comparison, else as above.
 4. Time comes in as arguments (``now``: the caller's monotonic seconds); no clock, no I/O here.
    The sensor model's generator is seeded from the run's seed.
 5. Liveliness: a robot is ``waiting`` until its token is first seen, ``alive`` while it is
@@ -44,7 +47,7 @@ from protocol.messages import (
     WorldInfo,
     WorldState,
 )
-from protocol.splice import read_command, read_request
+from protocol.splice import awaits, read_command, read_request, request_head
 from world import physics
 from world.batch import BatchSim
 from world.replies import TickReplies, exchange_bytes, nearest_rows
@@ -55,9 +58,23 @@ from world.sensing import SpatialIndex, relative_velocities, sense_one_rows
 from world.sensor_model import SensorModel
 
 WAITING, ALIVE, GONE = 0, 1, 2
+#: The largest seq the protocol takes.
+MAX_SEQ = 2**63 - 1
 #: Reasons the world adds to the decoders' (``protocol.validate.REASONS``); ``bad-query`` is
 #: given by the service shell (``world.service``), the others by the core.
 WORLD_REASONS = ("unknown-robot", "internal", "bad-query")
+
+
+class Awaited(NamedTuple):
+    """A reply built ahead for a robot's next query (rule 3): the robot, the seq, the head of
+    the request it answers (``protocol.splice.request_head``), the reply, and the tick's set
+    of robots served, to note it in."""
+
+    robot: int
+    seq: int
+    head: bytes
+    reply: bytes
+    served: set[int]
 
 
 class Answer(NamedTuple):
@@ -121,6 +138,8 @@ class WorldCore:
         #: Per robot served: the tick of its last query and the ticks between its last two
         #: (0 until it asked twice), to build its reply on the tick it is due (rule 3).
         self._asked: dict[int, tuple[int, int]] = {}
+        self._seqs: dict[int, int] = {}  # per robot served: the seq of its last query
+        self._awaited: dict[str, Awaited] = {}  # by sense key: this tick's (rule 3)
         self._index = self._make_index()  # (which clears the replies, on every rebuild)
 
     # ----------------------------------------------------------------------------- queries
@@ -138,6 +157,7 @@ class WorldCore:
 
     def _make_index(self) -> SpatialIndex:
         self._replies = None  # the index changes: so do the replies
+        self._awaited = {}
         return SpatialIndex(self.pos.copy(), self.present())
 
     def _make_info(self) -> WorldInfo:
@@ -219,17 +239,25 @@ class WorldCore:
         Raises:
             ProtocolError: as ``handle_sense``.
         """
+        awaited = self._awaited.get(key)  # one read: the tick swaps the whole table
+        if awaited is not None and payload is not None and awaits(payload, awaited.head):
+            awaited.served.add(awaited.robot)
+            self._seqs[awaited.robot] = awaited.seq
+            return Answer(awaited.robot, payload, 1, awaited.reply)
         read = None if payload is None or not self.sensor.ideal else read_request(payload)
         if read is not None and read[0] < self.n and key == f"{self._sense_prefix}{read[0]}":
             assert payload is not None  # read
             with self.lock:
-                return Answer(read[0], payload, 1, self._tick_replies().reply(read[0], read[1]))
+                reply = self._tick_replies().reply(read[0], read[1])
+            self._seqs[read[0]] = read[1]
+            return Answer(read[0], payload, 1, reply)
         req, i = self._request(key, payload)
         if req.velocities or not self.sensor.ideal:
             reply = self._sense(req, i).encode()
         else:
             with self.lock:
                 reply = self._tick_replies().reply(i, req.seq)
+            self._seqs[i] = req.seq
         return Answer(i, req.encode(), req.version(), reply)
 
     def _tick_replies(self) -> TickReplies:
@@ -291,14 +319,29 @@ class WorldCore:
             due = self._due(set() if self._replies is None else self._replies.served)
             self._index = self._make_index()
             if due:
-                self._tick_replies().prepare(due)
+                self._await(due)
+
+    def _await(self, due: list[int]) -> None:
+        """Builds the replies of the robots ``due`` in this tick, and for those whose last
+        seq is known, the reply to their next one (rule 3); the caller holds the lock."""
+        replies = self._tick_replies()
+        replies.prepare(due)
+        if not self.sensor.ideal:
+            return
+        awaited = {}
+        for i in due:
+            seq = self._seqs.get(i, -1) + 1
+            if 0 < seq < MAX_SEQ:
+                awaited[f"{self._sense_prefix}{i}"] = Awaited(
+                    i, seq, request_head(i, seq), replies.encoded(i, seq), replies.served)
+        self._awaited = awaited
 
     def _due(self, served: set[int]) -> list[int]:
         """The robots whose query is due in the tick just begun (rule 3), having noted those
         ``served`` in the tick before it: a robot asked twice is due one gap after its last
         query; a robot asked once, in each of the two ticks after it."""
         now, asked = self.tick, self._asked
-        for i in served:
+        for i in tuple(served):  # a copy: an awaited reply notes its robot without the lock
             last = asked.get(i)
             asked[i] = (now - 1, 0 if last is None else now - 1 - last[0])
         due = [i for i, (last, gap) in asked.items()

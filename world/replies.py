@@ -195,7 +195,11 @@ class TickReplies:
             self._tail(i)
 
     def reply(self, i: int, seq: int) -> bytes:
-        """The encoded reply of robot ``i`` to a query of ``seq``."""
+        """The encoded reply of robot ``i`` to a query of ``seq``, noted as served."""
         self.served.add(i)
+        return self.encoded(i, seq)
+
+    def encoded(self, i: int, seq: int) -> bytes:
+        """The encoded reply of robot ``i`` to a query of ``seq`` (not noted as served)."""
         return b"".join((reply_head(i, self._target is not None), msgpack.packb(seq),
                          self._tail(i)))
