@@ -36,9 +36,16 @@ Rules:
    are only used with a relative slack far above rounding, and not at all below 1e-139
    units, where ``law.norm`` reads tiny differences as 0.
 7. Fresh bounds. D'_i is D_i when the list is built. Once 2·(D − D'_i) passes ``refresh``,
-   the list's robots are put in order of their distances now, which become its distances,
-   and D'_i becomes D (``resort``): rule 6 prunes as well as on a new list, while the members,
-   R_i and D_i (rule 3) stay. ``refresh`` is a speed knob: any value gives the same results.
+   the list's distances are taken now (``resort``): two passes of exchanges of neighbours in
+   the list (entries 0 and 1, 2 and 3, ..., then 1 and 2, ...) put robots that passed each
+   other back in order,
+   each distance becomes a bound as in rule 6, lowered to the least bound after it, and D'_i
+   becomes D. So the bounds never decrease along the list (rule 6 stops on that), rule 6
+   prunes about as well as on a new list, and the members, R_i and D_i (rule 3) stay. Why
+   not a full insertion sort: its branches mispredict, and at N = 1e5 it took 12 ms a tick
+   for all lists ten ticks after their build against 3.3 ms right after one (lists of 24
+   robots with 13 pairs out of order on average). ``refresh`` is a speed knob: any value
+   gives the same results.
 """
 
 from __future__ import annotations
@@ -171,21 +178,29 @@ scan_list = jit(_scan_list, inline=True)
 
 def _resort(k: int, xi: float, yi: float, xy: NDArray[np.float64], nbr: NDArray[np.int32],
             dist: NDArray[np.float32], m: int, keys: NDArray[np.float64]) -> None:
-    """Slot ``k``'s list in order of the distances now, and those as its distances (rule 7).
-    Its members stay; only their order and their bounds change."""
+    """Slot ``k``'s list nearly in order of the distances now, with those as its bounds
+    (rule 7). Its members stay; only their order and their bounds change."""
     for t in range(m):
         j = nbr[k, t]
         rx = xy[j, 0] - xi
         ry = xy[j, 1] - yi
-        sq = rx * rx + ry * ry
-        at = t  # insertion sort: the order of the build is nearly kept
-        while at > 0 and keys[at - 1] > sq:
-            keys[at] = keys[at - 1]
-            nbr[k, at] = nbr[k, at - 1]
-            at -= 1
-        keys[at] = sq
-        nbr[k, at] = j
+        keys[t] = rx * rx + ry * ry
+    row = nbr[k]
+    for odd in range(2):  # adjacent exchanges, written as selects: no branch to mispredict
+        for t in range(odd, m - 1, 2):
+            a = keys[t]
+            b = keys[t + 1]
+            ja = row[t]
+            jb = row[t + 1]
+            swap = a > b
+            keys[t] = b if swap else a
+            keys[t + 1] = a if swap else b
+            row[t] = jb if swap else ja
+            row[t + 1] = ja if swap else jb
     lower_bounds(keys, m, dist[k])
+    bound = dist[k]
+    for t in range(m - 2, -1, -1):  # never decreasing along the list (rule 6's stops)
+        bound[t] = min(bound[t], bound[t + 1])
 
 
 resort = jit(_resort, inline=True)
