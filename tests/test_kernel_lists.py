@@ -16,6 +16,7 @@ from world import kernel
 from world.kernel import CompiledLaw
 from world.kernel.lists import CAPACITY
 from world.kernel.scan import PARALLEL_FROM
+from world.physics import advance
 
 
 def same(kernel: CompiledLaw, pos: np.ndarray, rows: np.ndarray | None, sr: float, law: Params,
@@ -25,6 +26,10 @@ def same(kernel: CompiledLaw, pos: np.ndarray, rows: np.ndarray | None, sr: floa
     want = numpy_law(pos, want_rows, sr, law, obstacles, target)
     if rows is None:  # velocity() is decide()'s velocity, on the kept lists too
         np.testing.assert_array_equal(kernel.velocity(pos), want.velocity)  # type: ignore[attr-defined]
+        vel, new, finite = kernel.move(pos, 0.1)  # and move() moves by it as physics does
+        assert vel.tobytes() == want.velocity.tobytes()  # type: ignore[attr-defined]
+        assert new.tobytes() == advance(pos, want.velocity, 0.1).tobytes()  # type: ignore[attr-defined]
+        assert finite
     got, s1, s2 = kernel.decide(pos, rows)
     np.testing.assert_array_equal(got.velocity, want.velocity)  # type: ignore[attr-defined]
     np.testing.assert_array_equal(got.goal, want.goal)  # type: ignore[attr-defined]
@@ -184,3 +189,15 @@ def test_a_robot_listed_twice_is_refused() -> None:
     got = kernel.decide(pos, np.array([3, 7]))[0]  # the kernel is still usable, and exact
     want = numpy_law(pos, np.array([3, 7]), 5.0, Params(d_u=2.0), OBSTACLES, None)
     np.testing.assert_array_equal(got.velocity, want.velocity)  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("n", [40, PARALLEL_FROM + 7])
+def test_move_says_when_a_position_is_not_finite(n: int) -> None:
+    """``world.kernel.slots`` rule 4, serial and parallel: finite moves are finite, and a move
+    for a dt beyond the floats (0·inf is nan) is reported."""
+    law = Params(d_u=1.0, v_max=1.0)
+    pos = np.column_stack([np.arange(n) * 0.7, np.zeros(n)])
+    vel, new, finite = CompiledLaw(law, 5.0, np.zeros((0, 3)), None).move(pos, 1.0)
+    assert finite and np.isfinite(new).all() and np.abs(vel).max() > 0
+    _, new, finite = CompiledLaw(law, 5.0, np.zeros((0, 3)), None).move(pos, float("inf"))
+    assert not finite and np.isnan(new).any()

@@ -119,8 +119,7 @@ class BatchSim:
         geometry = scenario.geometry()
         self.obstacles = geometry.obstacles
         self.target = geometry.target
-        self.t = 0.0
-        self.tick = 0
+        self.t, self.tick = 0.0, 0
         self.k0: int | tuple[int, ...] | None = None
         self.last_stats = SearchStats()
         self.clock: Callable[[], float] | None = None
@@ -145,8 +144,7 @@ class BatchSim:
     def sense(self, i: int, velocities: bool = False) -> SenseReply:
         """What robot ``i`` senses now (``world.sensing.sense_one``), as a reply with seq = tick;
         with ``velocities`` the version-2 reply, as ``world.core`` gives it."""
-        # The index is rebuilt whenever the positions differ from those it was built on (also
-        # after a caller edits ``positions`` in place).
+        # Rebuilt whenever the positions differ from its own (also after an in-place edit).
         if self._index is None or not np.array_equal(self._index[0], self.positions):
             self._index = (self.positions.copy(), SpatialIndex(self.positions.copy()))
         seen, nb, ob, tg = sense_one_rows(self._index[1], int(i), self.sr, self.obstacles,
@@ -155,8 +153,7 @@ class BatchSim:
         if velocities:
             rel = relative_velocities(self.velocities, int(i), seen)
             own = (float(self.velocities[i, 0]), float(self.velocities[i, 1]))
-        return SenseReply(id=int(self.ids[i]), seq=self.tick, t=self.t, neighbours=nb,
-                          obstacles=ob,
+        return SenseReply(id=int(self.ids[i]), seq=self.tick, t=self.t, neighbours=nb, obstacles=ob,
                           target=None if tg is None else (float(tg[0]), float(tg[1])),
                           velocity=own, neighbour_velocities=rel)
 
@@ -235,10 +232,6 @@ class BatchSim:
     def _law(self, rows: NDArray[np.intp]) -> NDArray[np.float64]:
         """Commands of ``rows``, a new array of shape ``(r, 2)``: with a ``[sensor]`` model,
         robot by robot through the world's sense path (``world.sensed``), else vectorised."""
-        if self.sensor.ideal and self._compiled is not None and len(rows) == self.n:
-            vel = self._compiled.velocity(self._sensed_positions(), clock=self.clock)
-            self.last_stats = self._compiled.stats(self.n)
-            return vel
         if self.sensor.ideal:
             return np.array(self._decide_rows(rows)[0].velocity)
         index = SpatialIndex(self.positions.copy())
@@ -271,6 +264,7 @@ class BatchSim:
             SimulationError: on non-finite commands or positions.
         """
         n = self.n
+        new, finite = None, None
         if velocities is not None:
             vel = np.asarray(velocities, dtype=np.float64)
             if vel.shape != (n, 2):
@@ -278,6 +272,10 @@ class BatchSim:
             if not np.isfinite(vel).all():
                 raise SimulationError(f"tick {self.tick}: non-finite velocity command")
             vel = clamp_speed(vel, self.v_max)
+        elif self.update_fraction >= 1.0 and self.sensor.ideal and self._compiled is not None:
+            vel, new, finite = self._compiled.move(self._sensed_positions(), self.dt,
+                                                   clock=self.clock)  # and moves them
+            self.last_stats = self._compiled.stats(n)
         else:
             if self.update_fraction < 1.0:
                 rows = np.flatnonzero(self.rng.random(n) < self.update_fraction)
@@ -289,13 +287,16 @@ class BatchSim:
                 vel = self.velocities.copy()
                 if rows.size:
                     vel[rows] = self._law(rows)
-        self._move(vel)
+        self._move(vel, new, finite)
 
-    def _move(self, vel: NDArray[np.float64]) -> None:
+    def _move(self, vel: NDArray[np.float64], new: NDArray[np.float64] | None = None,
+              finite: bool | None = None) -> None:
         """The tick's end: robots move by ``vel`` ((n, 2), units/s) for dt; SimulationError
-        when a position becomes non-finite."""
-        new = advance(self.positions, vel, self.dt)
-        if not np.isfinite(new).all():
+        when a position becomes non-finite. ``new`` and ``finite``: those positions, and
+        whether they are finite, when the compiled law computed them."""
+        if new is None:
+            new = advance(self.positions, vel, self.dt)
+        if not (np.isfinite(new).all() if finite is None else finite):
             bad = int(np.flatnonzero(~np.isfinite(new).all(axis=1))[0])
             raise SimulationError(f"tick {self.tick}: robot {bad} position became non-finite")
         self.positions, self.velocities = new, vel

@@ -37,7 +37,13 @@ from agents.controller import Decision, Params
 from world.kernel.lists import CAPACITY, LIST_SLACK, decide_parallel, decide_serial
 from world.kernel.padded import decide_padded
 from world.kernel.scan import PARALLEL_FROM, build_grid
-from world.kernel.slots import advance_parallel, advance_serial, unslot_parallel
+from world.kernel.slots import (
+    advance_parallel,
+    advance_serial,
+    unslot_move_parallel,
+    unslot_move_serial,
+    unslot_parallel,
+)
 from world.neighbour_search import SearchStats
 from world.sensing import obstacle_points
 
@@ -276,6 +282,30 @@ class CompiledLaw:
         out = self._unslot(vel)
         self.seconds["grid"] += tick() - t
         return out
+
+    def move(self, positions: ArrayLike, dt: float, *,
+             clock: Callable[[], float] | None = None
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
+        """A batch tick: every robot's command, and its position after moving by it for ``dt``
+        (``world.kernel.slots`` rule 4: as ``world.physics.advance``).
+
+        Args:
+            positions: Shape ``(n, 2)``, finite, world frame, units.
+            dt: The tick, s.
+            clock: A timer for ``seconds``.
+
+        Returns:
+            ``(velocity, positions, finite)``: new arrays of shape ``(n, 2)`` (units/s,
+            units), and whether every new position is finite."""
+        tick = clock or _clock
+        pos = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).reshape(-1, 2))
+        rows = self._run(pos, None, tick)[0]
+        t = tick()
+        vel, new = np.empty_like(rows), np.empty_like(rows)
+        step = unslot_move_parallel if len(rows) >= PARALLEL_FROM else unslot_move_serial
+        finite = bool(step(self._slot, rows, pos, float(dt), vel, new))
+        self.seconds["grid"] += tick() - t
+        return vel, new, finite
 
     def stats(self, rows: int) -> SearchStats:
         """The last call's work as ``NeighbourCache`` reports it, for ``rows`` deciding robots:

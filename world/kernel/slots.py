@@ -10,6 +10,10 @@ Rules:
    (``world.kernel.lists`` rule 2). The largest move is a max over chunks, so the thread count
    never changes D.
 3. Plain loops; no clock, no RNG, no I/O; every kernel here writes only its outputs.
+4. The tick's end. ``unslot_move`` puts the velocities back in robot order and moves each
+   robot by them for dt as ``world.physics.advance`` does (p + v·dt, the same two roundings:
+   no fused multiply-add, ``agents.kernel.jit`` rule 1), in one pass: the batch simulator's
+   tick then reads and writes its (n, 2) arrays once, not in four numpy passes.
 """
 
 from __future__ import annotations
@@ -78,3 +82,32 @@ def _unslot(slot: NDArray[np.int64], rows: NDArray[np.float64],
 
 
 unslot_parallel = jit(_unslot, parallel=True)
+
+
+def _unslot_move(slot: NDArray[np.int64], rows: NDArray[np.float64],
+                 pos: NDArray[np.float64], dt: float, vel: NDArray[np.float64],
+                 new: NDArray[np.float64]) -> bool:
+    """Rule 4: ``vel`` gets ``rows`` (shape ``(n, 2)``, by slot) in robot order, and ``new``
+    each robot's position ``pos`` (shape ``(n, 2)``, by robot, units) moved by it for ``dt``
+    (s). Says whether every new position is finite."""
+    n = slot.shape[0]
+    chunks = (n + CHUNK - 1) // CHUNK
+    bad = np.zeros(max(chunks, 1), np.bool_)
+    for c in prange(chunks):
+        for i in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            k = slot[i]
+            vx = rows[k, 0]
+            vy = rows[k, 1]
+            vel[i, 0] = vx
+            vel[i, 1] = vy
+            x = pos[i, 0] + vx * dt
+            y = pos[i, 1] + vy * dt
+            new[i, 0] = x
+            new[i, 1] = y
+            if not (math.isfinite(x) and math.isfinite(y)):
+                bad[c] = True
+    return not bad.any()
+
+
+unslot_move_parallel = jit(_unslot_move, parallel=True)
+unslot_move_serial = jit(renamed(_unslot_move, "_unslot_move_serial"))
