@@ -239,9 +239,10 @@ def run(args: argparse.Namespace) -> int:
           "K-nearest lists (compiled: ticks where some robot's list was rebuilt)")
     print("phases: index = KD-tree build; query = K-nearest query (K = 24, within SR + SR/8); "
           "select = cached-list scan, pair and certificate; grid = cell list and obstacle "
-          "points (compiled: also list slots, and the velocities put back in robot order); "
+          "points (compiled: also list slots, and the velocities put back in robot order with "
+          "p += v·dt); "
           "law = decide_batch on the pairs (compiled: "
           "lists, ring scan + law); "
           "fallback = K-nearest queries (K doubled) + decide_batch on full SR sets; "
-          "integrate = the rest of the tick (obstacles, target, p += v·dt)")
+          "integrate = the rest of the tick (obstacles, target, p += v·dt on the numpy path)")
     return 0
