@@ -3,7 +3,7 @@
 Rules:
 1. The world's state changes only on its physics tick, so what the robots sense is computed
    once per tick, vectorised over blocks of ``BLOCK`` robots (all of a swarm of up to BLOCK):
-   one tree query (``SpatialIndex.within_all``, so the one candidates pipeline of
+   one index query (``SpatialIndex.within_all``, so the one candidates pipeline of
    ``world.sensing`` and its SR rule), one ``obstacle_points`` call, one subtraction for the
    target, on the first query of the tick that needs the block. Each robot's reply is encoded
    on its first query of the tick and kept as bytes.
