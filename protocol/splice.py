@@ -40,7 +40,7 @@ import msgpack
 
 from protocol.keys import MAX_ROBOT_ID
 from protocol.messages import Command, Message, SenseRequest
-from protocol.validate import MAX_ABS_SPEED, MAX_ABS_TIME
+from protocol.validate import MAX_ABS_SPEED, MAX_ABS_TIME, MAX_INT
 
 #: A float 64 with its msgpack tag (0xcb), and a list of two (0x92, then two of them).
 _F64 = struct.Struct(">Bd")
@@ -128,11 +128,10 @@ class CommandBytes:
                          self._vel, _VEC2.pack(_TAG_VEC2, _TAG_F64, float(vel[0]), _TAG_F64,
                                                float(vel[1])), self._end))
 
+
 #: msgpack's uint tags: the width of each and the least value it holds in msgpack's own
 #: (shortest) packing.
 _UINT = {0xCC: (1, 0x80), 0xCD: (2, 0x100), 0xCE: (4, 0x10000), 0xCF: (8, 0x100000000)}
-#: The largest seq the protocol takes (``validate.as_int``'s bound).
-_MAX_SEQ = 2**63 - 1
 _REQUEST = Spliced(SenseRequest(id=0, seq=0, t=0.0), ("id", "seq", "t")).parts
 _COMMAND = Spliced(Command(id=0, seq=0, t=0.0, vel=(0.0, 0.0)), ("id", "seq", "t", "vel")).parts
 
@@ -162,7 +161,7 @@ def _id_seq(b: bytes, parts: tuple[bytes, ...]) -> tuple[int, int, int]:
     if at < 0 or rid > MAX_ROBOT_ID or not b.startswith(parts[1], at):
         return 0, 0, -1
     seq, at = _uint(b, at + len(parts[1]))
-    if at < 0 or seq > _MAX_SEQ or not b.startswith(parts[2], at):
+    if at < 0 or seq > MAX_INT or not b.startswith(parts[2], at):
         return 0, 0, -1
     return rid, seq, at + len(parts[2])
 

@@ -45,6 +45,8 @@ MAX_ABS_COORD = 1e6
 MAX_ABS_SPEED = 1e3
 #: Largest |t| of a message's clock field, s.
 MAX_ABS_TIME = 1e12
+#: Largest integer field (seq, tick) accepted on the wire: msgpack's signed 64-bit range.
+MAX_INT = 2**63 - 1
 
 
 def shown(value: Any, width: int = 40) -> str:
@@ -95,7 +97,7 @@ def as_version(value: Any, known: tuple[int, ...]) -> int:
     return int(value)
 
 
-def as_int(value: Any, field: str, lo: int = 0, hi: int = 2**63 - 1) -> int:
+def as_int(value: Any, field: str, lo: int = 0, hi: int = MAX_INT) -> int:
     """Checks an integer field: exactly ``int``, within ``[lo, hi]``."""
     if type(value) is not int:
         raise ProtocolError("bad-field", f"{field} must be an integer, got {type(value).__name__}")
