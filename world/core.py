@@ -48,6 +48,7 @@ from protocol.messages import (
     WorldState,
 )
 from protocol.splice import awaits, read_command, read_request, request_head
+from protocol.validate import MAX_INT
 from world import physics
 from world.batch import BatchSim
 from world.replies import TickReplies, exchange_bytes, nearest_rows
@@ -58,8 +59,6 @@ from world.sensing import SpatialIndex, relative_velocities, sense_one_rows
 from world.sensor_model import SensorModel
 
 WAITING, ALIVE, GONE = 0, 1, 2
-#: The largest seq the protocol takes.
-MAX_SEQ = 2**63 - 1
 #: Reasons the world adds to the decoders' (``protocol.validate.REASONS``); ``bad-query`` is
 #: given by the service shell (``world.service``), the others by the core.
 WORLD_REASONS = ("unknown-robot", "internal", "bad-query")
@@ -247,18 +246,16 @@ class WorldCore:
         read = None if payload is None or not self.sensor.ideal else read_request(payload)
         if read is not None and read[0] < self.n and key == f"{self._sense_prefix}{read[0]}":
             assert payload is not None  # read
-            with self.lock:
-                reply = self._tick_replies().reply(read[0], read[1])
-            self._seqs[read[0]] = read[1]
-            return Answer(read[0], payload, 1, reply)
-        req, i = self._request(key, payload)
-        if req.velocities or not self.sensor.ideal:
-            reply = self._sense(req, i).encode()
+            i, seq, request = read[0], read[1], payload
         else:
-            with self.lock:
-                reply = self._tick_replies().reply(i, req.seq)
-            self._seqs[i] = req.seq
-        return Answer(i, req.encode(), req.version(), reply)
+            req, i = self._request(key, payload)
+            if req.velocities or not self.sensor.ideal:
+                return Answer(i, req.encode(), req.version(), self._sense(req, i).encode())
+            seq, request = req.seq, req.encode()
+        with self.lock:  # a version-1 request of an exact sensor: the tick's replies
+            reply = self._tick_replies().reply(i, seq)
+        self._seqs[i] = seq
+        return Answer(i, request, 1, reply)
 
     def _tick_replies(self) -> TickReplies:
         """This tick's replies (rule 3), made on first use; the caller holds the lock."""
@@ -324,14 +321,12 @@ class WorldCore:
     def _await(self, due: list[int]) -> None:
         """Builds the replies of the robots ``due`` in this tick, and for those whose last
         seq is known, the reply to their next one (rule 3); the caller holds the lock."""
-        replies = self._tick_replies()
+        replies = self._tick_replies()  # due robots were served from it: an exact sensor
         replies.prepare(due)
-        if not self.sensor.ideal:
-            return
         awaited = {}
         for i in due:
             seq = self._seqs.get(i, -1) + 1
-            if 0 < seq < MAX_SEQ:
+            if 0 < seq <= MAX_INT:
                 awaited[f"{self._sense_prefix}{i}"] = Awaited(
                     i, seq, request_head(i, seq), replies.encoded(i, seq), replies.served)
         self._awaited = awaited
