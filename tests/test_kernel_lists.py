@@ -24,9 +24,8 @@ def same(kernel: CompiledLaw, pos: np.ndarray, rows: np.ndarray | None, sr: floa
     """``kernel`` (with whatever lists it holds) against the numpy law, bit for bit."""
     want_rows = np.arange(len(pos)) if rows is None else rows
     want = numpy_law(pos, want_rows, sr, law, obstacles, target)
-    if rows is None:  # velocity() is decide()'s velocity, on the kept lists too
-        np.testing.assert_array_equal(kernel.velocity(pos), want.velocity)  # type: ignore[attr-defined]
-        vel, new, finite = kernel.move(pos, 0.1)  # and move() moves by it as physics does
+    if rows is None:  # move() has decide()'s velocity, on the kept lists too, and moves by it
+        vel, new, finite = kernel.move(pos, 0.1)  # as physics does
         assert vel.tobytes() == want.velocity.tobytes()  # type: ignore[attr-defined]
         assert new.tobytes() == advance(pos, want.velocity, 0.1).tobytes()  # type: ignore[attr-defined]
         assert finite
@@ -131,14 +130,14 @@ def test_threads_and_lists_on_a_large_swarm() -> None:
     pos = rng.uniform(0.0, 160.0, size=(n, 2))
     law = Params(d_u=2.0)
     kernel = CompiledLaw(law, 5.0, OBSTACLES, None)
-    alone = CompiledLaw(law, 5.0, OBSTACLES, None)  # velocity() on the same ticks
+    alone = CompiledLaw(law, 5.0, OBSTACLES, None)  # move() on the same ticks
     for tick in range(8):
         rows = None if tick != 5 else np.flatnonzero(rng.random(n) < 0.7)
         got, s1, s2 = kernel.decide(pos, rows)
         want, w1, w2 = CompiledLaw(law, 5.0, OBSTACLES, None).decide(pos, rows)
         assert got.velocity.tobytes() == want.velocity.tobytes()
         if rows is None:
-            assert alone.velocity(pos).tobytes() == want.velocity.tobytes()
+            assert alone.move(pos, 0.1)[0].tobytes() == want.velocity.tobytes()
         else:
             alone.decide(pos, rows)
         assert got.goal.tobytes() == want.goal.tobytes()
@@ -170,10 +169,10 @@ def test_fresh_bounds_change_no_result(monkeypatch: pytest.MonkeyPatch, n: int) 
         kernels[refresh] = CompiledLaw(law, 5.0, OBSTACLES, None)
     for tick in range(10):
         want = (numpy_law(pos, np.arange(n), 5.0, law, OBSTACLES, None).velocity
-                if n < PARALLEL_FROM else CompiledLaw(law, 5.0, OBSTACLES, None).velocity(pos))
+                if n < PARALLEL_FROM else CompiledLaw(law, 5.0, OBSTACLES, None).move(pos, 0.1)[0])
         for refresh, each in kernels.items():
             monkeypatch.setattr(kernel, "REFRESH", refresh)
-            np.testing.assert_array_equal(each.velocity(pos), want)
+            np.testing.assert_array_equal(each.move(pos, 0.1)[0], want)
         moved = kernels[0.0]._moved
         if tick:  # every kept list was put in order now, the others are new: all stamped now
             assert (kernels[0.0]._stamp[:, 1] == moved).all()

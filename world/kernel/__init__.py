@@ -129,7 +129,7 @@ class CompiledLaw:
         target: Shape ``(2,)``, world frame, or None.
 
     Attributes:
-        seconds: Wall time of the last ``decide`` or ``velocity`` by phase (``grid``: cells,
+        seconds: Wall time of the last ``decide`` or ``move`` by phase (``grid``: cells,
             list slots, obstacle points and the results put back in robot order, ``law``:
             the lists, the scan and the law), from the clock handed to it.
         rescanned: How many robots of the last ``decide`` got a new list (a first list that
@@ -265,23 +265,6 @@ class CompiledLaw:
             self.seconds["grid"] += tick() - t
         i1, i2 = s1.astype(np.intp, copy=False), s2.astype(np.intp, copy=False)
         return Decision(velocity=vel, goal=goal, i1=i1, i2=i2), i1, i2
-
-    def velocity(self, positions: ArrayLike, *,
-                 clock: Callable[[], float] | None = None) -> NDArray[np.float64]:
-        """The commands of every robot, shape ``(n, 2)``, units/s: ``decide``'s velocity
-        alone, without putting the goals and the pairs in robot order (the batch simulator's
-        tick needs only this).
-
-        Args:
-            positions: Shape ``(n, 2)``, finite, world frame, units.
-            clock: A timer for ``seconds``.
-        """
-        tick = clock or _clock
-        vel = self._run(positions, None, tick)[0]
-        t = tick()
-        out = self._unslot(vel)
-        self.seconds["grid"] += tick() - t
-        return out
 
     def move(self, positions: ArrayLike, dt: float, *,
              clock: Callable[[], float] | None = None
