@@ -123,4 +123,7 @@ def test_mutual_tls_admits_only_the_swarms_certificates(tmp_path: Path) -> None:
         router2.wait_for(r"^READY router profile=tls", 60)
         with pytest.raises(zenoh.ZError):
             _client(ep2, elsewhere)
-        assert router2.stop() == 0, router2.output
+        # A router whose client just failed its TLS handshake may close only after zenoh's
+        # handshake timeout (10 s) and its close timeout (10 s): once, in a full suite on 2
+        # cores, this took more than the default 20 s. A hang still fails here.
+        assert router2.stop(timeout=60.0) == 0, router2.output
