@@ -25,7 +25,11 @@ Rules:
    so ties still go to the lowest robot index (``law.pick``): neither the order of a list nor
    the tick it was built changes a result, and each robot is decided by one thread.
 5. Plain loops; no clock, no RNG, no I/O; every kernel here writes only its outputs and the
-   lists of the robots it decides.
+   lists of the robots it decides. No array variable is rebound in ``decide``'s loop over
+   robots (a crowd's larger buffers live in ``fresh`` alone): numba counts the references
+   of such an array with atomic operations at every robot, which took half of a one-thread
+   tick at N = 1e5 (a debugger on numba's ``NRT_incref``/``NRT_decref`` counted 4
+   increments and 7 decrements a robot). For the same reason ``scan_list`` is inlined.
 6. Fewer square roots, same floats. A list also keeps each robot's distance at D'_i,
    rounded down (float32, and 0 below 1e-37, where float32 is subnormal and rounds by up to
    7e-46); now that robot is at least that minus 2·(D − D'_i) away. ``scan_list`` reads a list in
@@ -214,15 +218,15 @@ def _fresh(k: int, xi: float, yi: float, x0: float, y0: float, start: NDArray[np
            rad: NDArray[np.float64], stamp: NDArray[np.float64], moved: float, first: float,
            skin: float, sr: float, flock: bool, ux: float, uy: float, keys: NDArray[np.float64],
            bx: NDArray[np.float64], by: NDArray[np.float64], bd: NDArray[np.float64],
-           bj: NDArray[np.int64]) -> tuple[int, int, int, NDArray[np.float64],
-                                           NDArray[np.float64], NDArray[np.int64]]:
+           bj: NDArray[np.int64]) -> tuple[int, int, int]:
     """A new list for slot ``k`` and its selection: first every robot within ``first`` is
     listed and the selection taken on that list (rule 3 with D = D_k); where that cannot
     decide, the ring scan (``scan.select``) does, and the list is rule 1's.
 
     Returns:
-        ``(count, k1, k2, bx, by, bj)``: the selection as ``scan_list`` gives it, in the
-        buffers (``select`` may have had to replace them by larger ones).
+        ``(count, k1, k2)``: the selection as ``scan_list`` gives it, in the buffers. For a
+        crowd that outgrows them, ``select`` runs again on larger ones, and s1 and s2 are
+        copied into entries 0 and 1 of the buffers (``settle`` reads only those two).
     """
     over_sr = sr * (1.0 + LIST_SLACK)
     g = gslot[k]
@@ -236,24 +240,38 @@ def _fresh(k: int, xi: float, yi: float, x0: float, y0: float, start: NDArray[np
                                      ux, uy, bx, by, bd, bj)
     low = rad[k] * (1.0 - LIST_SLACK)
     if low > over_sr or (count >= 2 and low > total * (1.0 + LIST_SLACK)):
-        return count, k1, k2, bx, by, bj
-    while True:  # the list is too short to decide: the ring scan
-        count, k1, k2 = select(g, xi, yi, ti, tj, start, grobot, sx, sy, nx, ny, h, inv, slack,
-                               sr, flock, ux, uy, bx, by, bd, bj)
-        if count <= bx.shape[0]:
-            break
-        size = 2 * count  # a crowd: larger buffers, and this robot again
-        bx = np.empty(size)
-        by = np.empty(size)
-        bd = np.empty(size)
-        bj = np.empty(size, np.int64)
+        return count, k1, k2
+    # The list is too short to decide: the ring scan. The buffers are never rebound here or
+    # in ``decide``: an array rebound in a loop costs atomic reference counts every robot.
+    count, k1, k2 = select(g, xi, yi, ti, tj, start, grobot, sx, sy, nx, ny, h, inv, slack,
+                           sr, flock, ux, uy, bx, by, bd, bj)
+    cx, cy, cd, cj = bx, by, bd, bj
+    while count > cx.shape[0]:  # a crowd: larger buffers, and this robot again
+        size = 2 * count
+        cx = np.empty(size)
+        cy = np.empty(size)
+        cd = np.empty(size)
+        cj = np.empty(size, np.int64)
+        count, k1, k2 = select(g, xi, yi, ti, tj, start, grobot, sx, sy, nx, ny, h, inv,
+                               slack, sr, flock, ux, uy, cx, cy, cd, cj)
     reach = sr
     if k2 >= 0:
-        path = bd[k2] + norm(bx[k2] - bx[k1], by[k2] - by[k1])
+        path = cd[k2] + norm(cx[k2] - cx[k1], cy[k2] - cy[k1])
         reach = path if path < sr else sr
     cnt[k], rad[k] = gather(g, xi, yi, ti, tj, reach + skin, start, order, sx, sy, nx, ny, h,
                             inv, slack, nbr[k], dist[k], keys)
-    return count, k1, k2, bx, by, bj
+    if cx.shape[0] > bx.shape[0]:  # s1 and s2 into the caller's buffers
+        if k1 >= 0:
+            bx[0] = cx[k1]
+            by[0] = cy[k1]
+            bj[0] = cj[k1]
+            k1 = 0
+        if k2 >= 0:
+            bx[1] = cx[k2]
+            by[1] = cy[k2]
+            bj[1] = cj[k2]
+            k2 = 1
+    return count, k1, k2
 
 
 fresh = jit(_fresh)
@@ -340,12 +358,10 @@ def _decide(rowof: NDArray[np.int64], xy: NDArray[np.float64], robot: NDArray[np
                 kept = low > over_sr or (count >= 2 and low > total * (1.0 + LIST_SLACK))
             if not kept:
                 renewed[c] += 1
-                count, k1, k2, bx, by, bj = fresh(
+                count, k1, k2 = fresh(
                     k, xi, yi, x0, y0, start, order, grobot, gslot, sx, sy, nx, ny, h, inv,
                     slack, xy, robot, nbr, dist, cnt, rad, stamp, moved, first, skin, sr, flock,
                     ux, uy, keys, bx, by, bq, bj)
-                if bq.shape[0] < bx.shape[0]:
-                    bq = np.empty(bx.shape[0])
             gx, gy, j1, j2 = settle(bx, by, bj, k1, k2, count, flock, xi, yi, tx, ty, ux, uy,
                                     flock_distance, d_u, any_side)
             vx, vy = command(gx, gy, ox, oy, ook, q, proportional, v_max, gain, period, margin)
