@@ -14,8 +14,8 @@ from agents.controller import Params
 from tests.test_kernel_scan import OBSTACLES, laws, numpy_law
 from world import kernel
 from world.kernel import CompiledLaw
-from world.kernel.lists import CAPACITY
-from world.kernel.scan import PARALLEL_FROM
+from world.kernel.lists import CAPACITY, GATHER
+from world.kernel.scan import BUFFER, PARALLEL_FROM
 from world.physics import advance
 
 
@@ -119,6 +119,32 @@ def test_a_moving_swarm_with_a_crowd_on_one_spot(seed: int, mode: str) -> None:
         same(kernel, pos, None if tick % 2 else np.arange(0, 150, 3), 4.0, law, OBSTACLES,
              target)
         pos = pos + rng.uniform(-0.1, 0.1, size=pos.shape)
+
+
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["aggregate", "flock"]))
+def test_crowds_beyond_every_buffer(seed: int, mode: str) -> None:
+    """A spot holding more robots than a new list's scratch space (``GATHER``: gathered by
+    insertion) and than the candidate buffers (``BUFFER``: the ring scan's larger ones); a
+    tight cluster larger than the scratch space too, and one smaller but more than a list
+    holds (ranks, the farthest left out)."""
+    rng = np.random.default_rng(seed)
+    n = 640
+    pos = rng.uniform(0.0, 50.0, size=(n, 2))
+    spot = GATHER + 25
+    pos[:spot] = pos[0]
+    at = spot
+    for size in (GATHER + 40, 2 * CAPACITY):
+        pos[at:at + size] = pos[at] + rng.uniform(-0.6, 0.6, size=(size, 2))
+        at += size
+    law = Params(d_u=2.0, mode=mode)
+    target = np.array([15.0, 60.0])
+    kernel = CompiledLaw(law, 4.0, OBSTACLES, target)
+    assert spot > max(GATHER, BUFFER)
+    for tick in range(5):
+        same(kernel, pos, None if tick % 2 else np.arange(0, n, 2), 4.0, law, OBSTACLES,
+             target)
+        pos = pos + rng.uniform(-0.05, 0.05, size=pos.shape)
+        pos[: spot // 2] = pos[0]  # half of the spot stays on it
 
 
 def test_threads_and_lists_on_a_large_swarm() -> None:

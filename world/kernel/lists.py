@@ -61,10 +61,13 @@ from numpy.typing import NDArray
 
 from agents.kernel.jit import jit, prange, renamed
 from agents.kernel.law import command, norm, wins
-from world.kernel.scan import BUFFER, CHUNK, gather, lower_bounds, select, settle
+from world.kernel.gather import gather, lower_bounds
+from world.kernel.scan import BUFFER, CHUNK, select, settle
 
 #: Robots a list holds at most (rule 1).
 CAPACITY = 32
+#: Scratch space of a new list's gathering (``world.kernel.gather``), robots.
+GATHER = 128
 #: Relative slack of rule 3's certificate, far above the rounding of its few operations.
 LIST_SLACK = 1e-9
 #: Squared lengths below this are compared by their lengths (rule 6): far above the subnormal
@@ -217,6 +220,7 @@ def _fresh(k: int, xi: float, yi: float, x0: float, y0: float, start: NDArray[np
            nbr: NDArray[np.int32], dist: NDArray[np.float32], cnt: NDArray[np.int64],
            rad: NDArray[np.float64], stamp: NDArray[np.float64], moved: float, first: float,
            skin: float, sr: float, flock: bool, ux: float, uy: float, keys: NDArray[np.float64],
+           ids: NDArray[np.int64],
            bx: NDArray[np.float64], by: NDArray[np.float64], bd: NDArray[np.float64],
            bj: NDArray[np.int64]) -> tuple[int, int, int]:
     """A new list for slot ``k`` and its selection: first every robot within ``first`` is
@@ -233,7 +237,7 @@ def _fresh(k: int, xi: float, yi: float, x0: float, y0: float, start: NDArray[np
     ti = (xi - x0) * inv
     tj = (yi - y0) * inv
     cnt[k], rad[k] = gather(g, xi, yi, ti, tj, first, start, order, sx, sy, nx, ny, h, inv,
-                            slack, nbr[k], dist[k], keys)
+                            slack, nbr[k], dist[k], keys, ids)
     stamp[k, 0] = moved
     stamp[k, 1] = moved
     count, k1, k2, total = scan_list(k, xi, yi, xy, robot, nbr, dist, cnt[k], 0.0, sr, flock,
@@ -259,7 +263,7 @@ def _fresh(k: int, xi: float, yi: float, x0: float, y0: float, start: NDArray[np
         path = cd[k2] + norm(cx[k2] - cx[k1], cy[k2] - cy[k1])
         reach = path if path < sr else sr
     cnt[k], rad[k] = gather(g, xi, yi, ti, tj, reach + skin, start, order, sx, sy, nx, ny, h,
-                            inv, slack, nbr[k], dist[k], keys)
+                            inv, slack, nbr[k], dist[k], keys, ids)
     if cx.shape[0] > bx.shape[0]:  # s1 and s2 into the caller's buffers
         if k1 >= 0:
             bx[0] = cx[k1]
@@ -323,7 +327,8 @@ def _decide(rowof: NDArray[np.int64], xy: NDArray[np.float64], robot: NDArray[np
     chunks = (n + CHUNK - 1) // CHUNK
     renewed = np.zeros(chunks, np.int64)
     for c in prange(chunks):
-        keys = np.empty(nbr.shape[1])
+        keys = np.empty(GATHER)
+        ids = np.empty(GATHER, np.int64)
         bx = np.empty(BUFFER)
         by = np.empty(BUFFER)
         bq = np.empty(BUFFER)
@@ -361,7 +366,7 @@ def _decide(rowof: NDArray[np.int64], xy: NDArray[np.float64], robot: NDArray[np
                 count, k1, k2 = fresh(
                     k, xi, yi, x0, y0, start, order, grobot, gslot, sx, sy, nx, ny, h, inv,
                     slack, xy, robot, nbr, dist, cnt, rad, stamp, moved, first, skin, sr, flock,
-                    ux, uy, keys, bx, by, bq, bj)
+                    ux, uy, keys, ids, bx, by, bq, bj)
             gx, gy, j1, j2 = settle(bx, by, bj, k1, k2, count, flock, xi, yi, tx, ty, ux, uy,
                                     flock_distance, d_u, any_side)
             vx, vy = command(gx, gy, ox, oy, ook, q, proportional, v_max, gain, period, margin)

@@ -19,9 +19,8 @@ Rules:
 4. Selection breaks ties by the lowest robot index (``law.pick``), so the order in which cells
    are scanned never changes a result; each robot is decided by one thread, so neither does
    the thread count.
-5. ``gather`` lists the robots within a radius of a robot from the cell list, nearest first:
-   the neighbour lists of ``world.kernel.lists`` (its rule 1), which decides robots with
-   ``select`` where their lists cannot.
+5. New lists come from ``world.kernel.gather`` (nearest first, within a radius, from this
+   cell list).
 """
 
 from __future__ import annotations
@@ -34,8 +33,6 @@ from numpy.typing import NDArray
 from agents.kernel.jit import jit
 from agents.kernel.law import goal, norm, pick, second, wins
 
-#: Below this (units) a kept distance is stored as 0: float32's normal range starts at 1.2e-38.
-FLOAT32_NORMAL = 1e-37
 #: Robots per unit of parallel work; a result never depends on it.
 CHUNK = 512
 #: Candidate buffer a work unit starts with; a robot that sees more gets larger ones.
@@ -248,84 +245,6 @@ def _select(i: int, xi: float, yi: float, ti: float, tj: float, start: NDArray[n
 
 
 select = jit(_select, inline=True)
-
-
-def _lower_bounds(keys: NDArray[np.float64], count: int, dist: NDArray[np.float32]) -> None:
-    """Writes into ``dist[:count]`` a lower bound of each length whose square is in ``keys``
-    (rule 1's list distances): rounded down, never above 1e38 (float32), and never
-    decreasing where ``keys`` does not."""
-    for t in range(count):
-        low = math.sqrt(keys[t]) * (1.0 - 1e-6)
-        # float32 rounds to nearest: within 6e-8 of a normal value, far inside the 1e-6 taken
-        # off; below its normal range (1.2e-38) it may round up by half of 1.4e-45, so 0 there
-        dist[t] = np.float32(min(low, 1e38)) if low >= FLOAT32_NORMAL else np.float32(0.0)
-
-
-lower_bounds = jit(_lower_bounds, inline=True)
-
-
-def _gather(slot: int, xi: float, yi: float, ti: float, tj: float, reach: float,
-            start: NDArray[np.int64], order: NDArray[np.int64], sx: NDArray[np.float64],
-            sy: NDArray[np.float64], nx: int, ny: int, h: float, inv: float, slack: float,
-            out: NDArray[np.int32], dist: NDArray[np.float32], keys: NDArray[np.float64]
-            ) -> tuple[int, float]:
-    """Writes into ``out`` the entries of ``order`` (list slots) of the robots but the one in
-    sorted slot ``slot`` whose squared distance to ``(xi, yi)`` is at most ``reach``² (rule 1).
-
-    They are sorted by that squared distance (``keys``, same length as ``out``, is scratch
-    space), and ``dist`` gets a lower bound of each one's distance (rule 6).
-
-    When more than fit, the nearest ones are kept and the radius shrinks to below the
-    nearest one left out.
-
-    Returns:
-        ``(count, radius)``: how many were written, and a radius (units) such that every
-        robot left out is farther (rule 1).
-    """
-    cap = out.shape[0]
-    r2 = reach * reach
-    # Squared radius, in cells, of the disc whose cells can hold a robot within reach.
-    lim = ((reach + slack) * inv / (1.0 - RING_SLACK)) ** 2 * (1.0 + 1e-9)
-    span = math.sqrt(lim)
-    count = 0
-    left = math.inf  # the least squared distance left out for want of room
-    for b in range(max(cell(tj - span, ny - 1), 0), cell(tj + span, ny - 1) + 1):
-        gb = gap(tj, b)
-        rest = lim - gb * gb
-        if rest < 0.0:
-            continue
-        w = math.sqrt(rest) * (1.0 + 1e-9)  # the row's cells within the disc, one range
-        a0 = max(cell(ti - w, nx - 1), 0)
-        a1 = cell(ti + w, nx - 1)
-        if a0 <= a1:
-            row = b * nx
-            for k in range(start[row + a0], start[row + a1 + 1]):
-                rx = sx[k] - xi
-                ry = sy[k] - yi
-                sq = rx * rx + ry * ry
-                if sq > r2 or k == slot:
-                    continue
-                if count == cap:  # full: the farthest of the list and this one, one is out
-                    if sq >= keys[cap - 1]:
-                        left = min(left, sq)
-                        continue
-                    left = min(left, keys[cap - 1])
-                    count -= 1
-                at = count  # insertion sort: a list is a dozen robots
-                while at > 0 and keys[at - 1] > sq:
-                    keys[at] = keys[at - 1]
-                    out[at] = out[at - 1]
-                    at -= 1
-                keys[at] = sq
-                out[at] = order[k]
-                count += 1
-    lower_bounds(keys, count, dist)
-    if left < math.inf:
-        reach = min(reach, math.sqrt(left) * (1.0 - 1e-6))
-    return count, reach
-
-
-gather = jit(_gather, inline=True)
 
 
 def _settle_py(bx: NDArray[np.float64], by: NDArray[np.float64], bj: NDArray[np.int64],
