@@ -40,6 +40,8 @@ from world.kernel.scan import PARALLEL_FROM, build_grid
 from world.kernel.slots import (
     advance_parallel,
     advance_serial,
+    in_cells_parallel,
+    in_cells_serial,
     unslot_move_parallel,
     unslot_move_serial,
     unslot_parallel,
@@ -189,7 +191,7 @@ class CompiledLaw:
         sx, sy = self._buf("sx", (n,), np.float64), self._buf("sy", (n,), np.float64)
         if len(self._robot) == n:
             step = advance_parallel if n >= PARALLEL_FROM else advance_serial
-            moved = step(pos, self._robot, self._grid_slot, xy, sx, sy, self._moved)
+            moved = step(pos, self._robot, xy, self._moved)
             if math.isfinite(moved) and moved - self._sorted_at <= REORDER * self.sr:
                 self._moved = moved
                 return (xy, *self._cells(xy, sx, sy, moved), moved)
@@ -218,12 +220,12 @@ class CompiledLaw:
         index of each sorted slot, the sorted slot of each list slot, and its lag (units):
         how far a robot may now be from the cell it was sorted into. The cell list is kept
         while its lag is below ``LAG``·h: every bound of the scan counts the lag with the
-        cells' slack (``world.kernel.scan`` rule 2). A new one rewrites ``sx``, ``sy`` (the
-        positions in cell order) in its own order.
+        cells' slack (``world.kernel.scan`` rule 2).
 
         Args:
             xy: Shape ``(n, 2)``: positions now by list slot, units.
-            sx, sy: Shape ``(n,)``: the same in the kept cell list's order.
+            sx, sy: Shape ``(n,)``: written with the same in the order of the cell list
+                returned (``world.kernel.slots`` rule 5).
             moved: D now (``world.kernel.lists`` rule 2), units.
         """
         lag = (moved - self._cells_at) * (1.0 + LIST_SLACK)
@@ -236,6 +238,9 @@ class CompiledLaw:
             self._cells_at, lag = moved, 0.0
             np.take(xs, self._grid.order, out=sx)
             np.take(ys, self._grid.order, out=sy)
+        else:
+            fill = in_cells_parallel if len(xy) >= PARALLEL_FROM else in_cells_serial
+            fill(self._grid.order, xy, sx, sy)
         return self._grid, self._grid_robot, self._grid_slot, lag
 
     def decide(self, positions: ArrayLike, rows: ArrayLike | None = None, *,

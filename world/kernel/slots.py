@@ -14,6 +14,12 @@ Rules:
    robot by them for dt as ``world.physics.advance`` does (p + v·dt, the same two roundings:
    no fused multiply-add, ``agents.kernel.jit`` rule 1), in one pass: the batch simulator's
    tick then reads and writes its (n, 2) arrays once, not in four numpy passes.
+5. Reads at random, writes in order. The positions go into slots (``advance``) and into cell
+   order (``in_cells``) in two kernels, each reading at random and writing in order. At
+   N = 1e5 on 2 threads, one loop writing into cell order at random took 0.71–0.72 ms a call
+   run alone and 0.92–0.99 interleaved with the two, which took 0.40–0.41 alone and
+   0.80–0.87 interleaved; the one loop took as long on one thread as on two. Written as two
+   loops in one kernel, they took as long as the one.
 """
 
 from __future__ import annotations
@@ -30,16 +36,14 @@ from world.kernel.scan import CHUNK
 UP = 1e-12
 
 
-def _advance(pos: NDArray[np.float64], robot: NDArray[np.int64], gslot: NDArray[np.int64],
-             xy: NDArray[np.float64], sx: NDArray[np.float64], sy: NDArray[np.float64],
+def _advance(pos: NDArray[np.float64], robot: NDArray[np.int64], xy: NDArray[np.float64],
              total: float) -> float:
     """D after this call's moves (rule 2): ``total`` plus an upper bound of the largest
     |p_k − p'_k| over robots, units, where p' are the positions of the previous call.
 
     ``xy`` (shape ``(n, 2)``, by slot) holds p' and is overwritten with the positions ``pos``
-    (shape ``(n, 2)``, by robot) by slot; ``sx``, ``sy`` (shape ``(n,)``) get them in cell
-    order. ``robot[k]`` is the robot in slot k, ``gslot[k]`` its place in cell order. The
-    largest move is a max over chunks, so the thread count never changes D.
+    (shape ``(n, 2)``, by robot) by slot; ``robot[k]`` is the robot in slot k. The largest
+    move is a max over chunks, so the thread count never changes D.
     """
     n = robot.shape[0]
     chunks = (n + CHUNK - 1) // CHUNK
@@ -57,9 +61,6 @@ def _advance(pos: NDArray[np.float64], robot: NDArray[np.int64], gslot: NDArray[
                 m = d
             xy[k, 0] = x
             xy[k, 1] = y
-            g = gslot[k]
-            sx[g] = x
-            sy[g] = y
         most[c] = m
     up = math.sqrt(most.max()) * (1.0 + UP) + 1e-150  # squares below the smallest float read as 0
     return (total + up) * (1.0 + UP)
@@ -67,6 +68,22 @@ def _advance(pos: NDArray[np.float64], robot: NDArray[np.int64], gslot: NDArray[
 
 advance_parallel = jit(_advance, parallel=True)
 advance_serial = jit(renamed(_advance, "_advance_serial"))
+
+
+def _in_cells(order: NDArray[np.int64], xy: NDArray[np.float64], sx: NDArray[np.float64],
+              sy: NDArray[np.float64]) -> None:
+    """Rule 5: ``sx``, ``sy`` (shape ``(n,)``) get the positions ``xy`` (shape ``(n, 2)``, by
+    slot) in cell order; ``order[g]`` is the slot at place g."""
+    n = order.shape[0]
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        for g in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            k = order[g]
+            sx[g] = xy[k, 0]
+            sy[g] = xy[k, 1]
+
+
+in_cells_parallel = jit(_in_cells, parallel=True)
+in_cells_serial = jit(renamed(_in_cells, "_in_cells_serial"))
 
 
 def _unslot(slot: NDArray[np.int64], rows: NDArray[np.float64],
