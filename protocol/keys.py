@@ -65,17 +65,21 @@ class Keys:
     def prefix(self) -> str:
         return f"tfa/{self.swarm}"
 
+    def head(self, kind: str) -> str:
+        """What a robot's key of ``kind`` (sense, cmd, alive, served) holds before its id."""
+        return f"{self.prefix}/world/served/" if kind == "served" else f"{self.prefix}/{kind}/"
+
     def sense(self, robot_id: int) -> str:
-        return f"{self.prefix}/sense/{check_robot_id(robot_id)}"
+        return f"{self.head('sense')}{check_robot_id(robot_id)}"
 
     def cmd(self, robot_id: int) -> str:
-        return f"{self.prefix}/cmd/{check_robot_id(robot_id)}"
+        return f"{self.head('cmd')}{check_robot_id(robot_id)}"
 
     def alive(self, robot_id: int) -> str:
-        return f"{self.prefix}/alive/{check_robot_id(robot_id)}"
+        return f"{self.head('alive')}{check_robot_id(robot_id)}"
 
     def served(self, robot_id: int) -> str:
-        return f"{self.prefix}/world/served/{check_robot_id(robot_id)}"
+        return f"{self.head('served')}{check_robot_id(robot_id)}"
 
     @property
     def sense_all(self) -> str:
@@ -120,7 +124,7 @@ class Keys:
         Raises:
             ProtocolError: ``bad-key`` if ``key`` is not of that form.
         """
-        head = f"{self.prefix}/world/served/" if kind == "served" else f"{self.prefix}/{kind}/"
+        head = self.head(kind)
         tail = str(key)[len(head):] if str(key).startswith(head) else None
         if tail is None or not _ID_RE.match(tail):
             raise ProtocolError("bad-key", f"{key!r} is not a {kind} key of swarm {self.swarm!r}")

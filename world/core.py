@@ -112,7 +112,7 @@ class WorldCore:
         check_runner(scenario, "world")
         self.scenario = scenario
         self.keys = Keys(swarm)
-        self._sense_prefix, self._cmd_prefix = self.keys.sense(0)[:-1], self.keys.cmd(0)[:-1]
+        self._sense_prefix, self._cmd_prefix = self.keys.head("sense"), self.keys.head("cmd")
         self.seed = seed
         self.n = scenario.n
         self.sr = float(scenario.swarm.sr)
