@@ -14,7 +14,8 @@ from agents.controller import Params
 from tests.test_kernel_scan import OBSTACLES, laws, numpy_law
 from world import kernel
 from world.kernel import CompiledLaw
-from world.kernel.lists import CAPACITY, GATHER
+from world.kernel.gather import GATHER
+from world.kernel.lists import CAPACITY
 from world.kernel.scan import BUFFER, PARALLEL_FROM
 from world.physics import advance
 

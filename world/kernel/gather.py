@@ -28,6 +28,8 @@ from world.kernel.scan import RING_SLACK, cell, gap
 
 #: Below this (units) a kept distance is stored as 0: float32's normal range starts at 1.2e-38.
 FLOAT32_NORMAL = 1e-37
+#: The scratch space ``gather`` is given by its callers, robots (rule 1).
+GATHER = 128
 
 
 def _bound(key: float) -> np.float32:

@@ -61,13 +61,11 @@ from numpy.typing import NDArray
 
 from agents.kernel.jit import jit, prange, renamed
 from agents.kernel.law import command, norm, wins
-from world.kernel.gather import gather, lower_bounds
+from world.kernel.gather import GATHER, gather, lower_bounds
 from world.kernel.scan import BUFFER, CHUNK, select, settle
 
 #: Robots a list holds at most (rule 1).
 CAPACITY = 32
-#: Scratch space of a new list's gathering (``world.kernel.gather``), robots.
-GATHER = 128
 #: Relative slack of rule 3's certificate, far above the rounding of its few operations.
 LIST_SLACK = 1e-9
 #: Squared lengths below this are compared by their lengths (rule 6): far above the subnormal
